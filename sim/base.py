@@ -1,0 +1,137 @@
+"""SimBase: the simulated Jackal behind the RobotBase protocol."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from controllers.skid_steer import JACKAL, SkidSteer, _finite
+from sim import world as worlds
+from sim.camera import Camera, CameraConfig
+from stepnav.robot_base import Observation
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Rates of the simulated base. Physics runs at the model's timestep (2 ms, 500 Hz)."""
+
+    control_hz: float = 50.0
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    drive: SkidSteer = JACKAL
+
+    def __post_init__(self) -> None:
+        if _finite("control_hz", self.control_hz) <= 0:
+            raise ValueError(f"control_hz must be positive, got {self.control_hz!r}")
+
+
+def yaw_of(quat: np.ndarray) -> float:
+    """Yaw about +z of a MuJoCo (w, x, y, z) quaternion."""
+    w, x, y, z = quat
+    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+class SimBase:
+    """Physics at the model's rate, commands held between calls, the camera at its own rate.
+
+    Time passes only in ``advance``; a contact between the robot and any geom outside the
+    ground class latches ``collided`` until the next ``reset``.
+    """
+
+    def __init__(self, world: worlds.World | None = None, config: SimConfig = SimConfig()):
+        self.world = world if world is not None else worlds.from_xml(camera=config.camera)
+        self.config = config
+        m = self.world.model
+        self.timestep = float(m.opt.timestep)
+        steps = self.timestep * config.control_hz
+        if not 0 < steps <= 1:
+            raise ValueError(f"control_hz {config.control_hz} exceeds the physics rate {1 / self.timestep:.0f} Hz")
+        self.control_period = round(1.0 / (config.control_hz * self.timestep)) * self.timestep
+        self._actuators = [m.actuator(self.world.name(n)).id for n in worlds.WHEELS]
+        root = m.body(self.world.name("base_link"))
+        self._qpos = int(m.jnt_qposadr[root.jntadr[0]])
+        self._qvel = int(m.jnt_dofadr[root.jntadr[0]])
+        self._robot = self.world.robot_geoms()
+        self._hazard = ~self.world.ground_geoms() & ~self._robot
+        self.camera = Camera(m, self.world.name(worlds.CAMERA), config.camera)
+        self._frame_period = 1.0 / config.camera.rate_hz
+        self.reset()
+
+    @property
+    def time(self) -> float:
+        return float(self.world.data.time)
+
+    def reset(self, pose: tuple[float, float, float] | None = None) -> Observation:
+        m, d = self.world.model, self.world.data
+        mujoco.mj_resetData(m, d)
+        if pose is not None:
+            x, y, yaw = (_finite(name, v) for name, v in zip(("x", "y", "yaw"), pose))
+            d.qpos[self._qpos:self._qpos + 7] = [x, y, worlds.BASE_HEIGHT,
+                                                 np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+        mujoco.mj_forward(m, d)
+        self.collided = False
+        self.contacts: list[tuple[str, str]] = []
+        self._frame = self.camera.render(d)
+        self._frame_stamp = 0.0
+        return self.observe()
+
+    def command(self, v: float, omega: float) -> None:
+        left, right = self.config.drive.wheel_speeds(_finite("v", v), _finite("omega", omega))
+        self.world.data.ctrl[self._actuators] = [left, right, left, right]
+
+    def stop(self) -> None:
+        self.world.data.ctrl[self._actuators] = 0.0
+
+    def advance(self, seconds: float) -> None:
+        seconds = _finite("seconds", seconds)
+        if seconds < 0:
+            raise ValueError(f"seconds must be non-negative, got {seconds!r}")
+        m, d = self.world.model, self.world.data
+        for _ in range(int(round(seconds / self.timestep))):
+            mujoco.mj_step(m, d)
+            self._check_contacts()
+            if d.time - self._frame_stamp >= self._frame_period - 1e-9:
+                self._frame = self.camera.render(d)
+                self._frame_stamp = float(d.time)
+
+    def step(self) -> None:
+        """One control period."""
+        self.advance(self.control_period)
+
+    def _check_contacts(self) -> None:
+        d = self.world.data
+        if d.ncon == 0:
+            return
+        g1, g2 = d.contact.geom1, d.contact.geom2
+        hit = (self._robot[g1] & self._hazard[g2]) | (self._robot[g2] & self._hazard[g1])
+        if hit.any():
+            self.collided = True
+            m = self.world.model
+            for i in np.flatnonzero(hit)[:4]:
+                self.contacts.append((m.geom(g1[i]).name, m.geom(g2[i]).name))
+
+    def pose(self) -> np.ndarray:
+        q = self.world.data.qpos[self._qpos:self._qpos + 7]
+        return np.array([q[0], q[1], yaw_of(q[3:7])])
+
+    def body_velocity(self) -> np.ndarray:
+        """(v forward, omega about world z) from the free joint: linear in world, angular in body."""
+        d = self.world.data
+        q = d.qpos[self._qpos + 3:self._qpos + 7]
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, q)
+        rot = rot.reshape(3, 3)
+        lin = d.qvel[self._qvel:self._qvel + 3]
+        ang_world = rot @ d.qvel[self._qvel + 3:self._qvel + 6]
+        return np.array([float(lin @ rot[:, 0]), float(ang_world[2])])
+
+    def observe(self) -> Observation:
+        frame = self._frame
+        extras = {k: v for k, v in frame.items() if k != "rgb"}
+        return Observation(stamp=self.time, pose=self.pose(), velocity=self.body_velocity(),
+                           image=frame["rgb"], image_stamp=self._frame_stamp,
+                           collided=self.collided, extras=extras)
+
+    def close(self) -> None:
+        self.camera.close()
