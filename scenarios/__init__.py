@@ -1,0 +1,1 @@
+"""Procedural scene descriptions (numpy and scipy only; sim/ turns them into MuJoCo worlds)."""
