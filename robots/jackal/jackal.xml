@@ -27,7 +27,7 @@
         <joint type="hinge" axis="0 1 0" damping="0.01" armature="0.001"/>
       </default>
       <default class="drive">
-        <velocity kv="20" ctrlrange="-20.4082 20.4082" forcerange="-12 12"/>
+        <velocity kv="20" ctrlrange="-20.4082 20.4082" forcerange="-4 4"/>
       </default>
     </default>
   </default>
