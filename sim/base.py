@@ -72,8 +72,8 @@ class SimBase:
         mujoco.mj_forward(m, d)
         self.collided = False
         self.contacts: list[tuple[str, str]] = []
-        self._frame = self.camera.render(d)
-        self._frame_stamp = 0.0
+        self._next_frame = 0.0
+        self._render()
         return self.observe()
 
     def command(self, v: float, omega: float) -> None:
@@ -91,9 +91,14 @@ class SimBase:
         for _ in range(int(round(seconds / self.timestep))):
             mujoco.mj_step(m, d)
             self._check_contacts()
-            if d.time - self._frame_stamp >= self._frame_period - 1e-9:
-                self._frame = self.camera.render(d)
-                self._frame_stamp = float(d.time)
+            if d.time >= self._next_frame - 1e-9:
+                self._render()
+
+    def _render(self) -> None:
+        # Frames fall on a fixed schedule (k / rate), so the camera rate does not drift.
+        self._frame = self.camera.render(self.world.data)
+        self._frame_stamp = float(self.world.data.time)
+        self._next_frame += self._frame_period
 
     def step(self) -> None:
         """One control period."""

@@ -1,0 +1,46 @@
+"""The stepnav command: instant help, the demo run, clear errors."""
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+
+
+def _run(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "stepnav.cli", *args], capture_output=True,
+                          text=True, **kw)
+
+
+def test_help_is_instant_and_imports_nothing_heavy():
+    code = ("import sys; from stepnav import cli; cli.build_parser().format_help(); "
+            "print(sorted(m for m in ('mujoco', 'torch', 'rerun', 'cv2') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+    assert "demo" in _run("--help").stdout
+
+
+def test_demo_writes_frames_and_a_recording(tmp_path):
+    out = tmp_path / "demo"
+    r = _run("demo", "--out", str(out), "--seconds", "2")
+    assert r.returncode == 0, r.stderr
+    frames = sorted((out / "frames").glob("*.png"))
+    assert len(frames) == 9  # t = 0 and every 0.25 s up to 2 s
+    image = cv2.imread(str(frames[-1]))
+    assert image.shape == (96, 96, 3) and image.std() > 10
+    first = cv2.imread(str(frames[0])).astype(int)
+    assert np.abs(image.astype(int) - first).mean() > 1  # the view moved with the robot
+    rrd = out / "demo.rrd"
+    assert rrd.stat().st_size > 10_000 and rrd.read_bytes()[:4] == b"RRF2"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == 9 and not summary["collided"]
+    assert summary["distance_m"] > 1.2
+    assert not list(out.glob(".*"))  # no temporary files left behind
+
+
+def test_bad_arguments_exit_with_a_message(tmp_path):
+    r = _run("demo", "--out", str(tmp_path), "--seconds", "-1")
+    assert r.returncode == 2 and "seconds must be a positive number" in r.stderr
+    r = _run("nonsense")
+    assert r.returncode == 2 and "invalid choice" in r.stderr
