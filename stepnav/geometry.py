@@ -1,0 +1,43 @@
+"""Planar geometry shared by the data loader, the prior and the policy: frames and arc length."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def to_robot_frame(pose, points) -> np.ndarray:
+    """World points (..., 2) into the frame of ``pose`` = (x, y, yaw): x forward, y left."""
+    x, y, yaw = (float(v) for v in np.asarray(pose, dtype=np.float64).reshape(3))
+    d = np.asarray(points, dtype=np.float64) - np.array([x, y])
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+
+
+def resample_arclength(points, count: int, spacing: float, start=None) -> np.ndarray:
+    """``count`` points at arc lengths ``spacing, 2*spacing, ...`` along a polyline.
+
+    ``points`` (N, 2) is the polyline; ``start`` (2,) is prepended when given (the robot, for a
+    future path that does not include it). Beyond the polyline's end the last point repeats, so
+    a path shorter than the horizon stops where it ends (a robot reaching its goal).
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if start is not None:
+        p = np.concatenate([np.asarray(start, dtype=np.float64).reshape(1, 2), p], axis=0)
+    if len(p) == 0:
+        raise ValueError("points must hold at least one point")
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    targets = spacing * np.arange(1, count + 1)
+    if s[-1] <= 0:
+        return np.repeat(p[:1], count, axis=0)
+    # np.interp needs strictly increasing abscissae: drop repeated points first
+    keep = np.concatenate([[True], seg > 1e-12])
+    s, p = s[keep], p[keep]
+    t = np.minimum(targets, s[-1])
+    return np.stack([np.interp(t, s, p[:, 0]), np.interp(t, s, p[:, 1])], axis=-1)
+
+
+def polyline_length(points) -> np.ndarray:
+    """Length of polylines (..., N, 2) -> (...)."""
+    p = np.asarray(points, dtype=np.float64)
+    return np.linalg.norm(np.diff(p, axis=-2), axis=-1).sum(axis=-1)
