@@ -51,6 +51,10 @@ class SkidSteer:
             left, right = left * scale, right * scale
         return left, right
 
+    def saturate(self, v: float, omega: float) -> tuple[float, float]:
+        """The twist the base will actually drive for the command (v, omega)."""
+        return self.twist(*self.wheel_speeds(v, omega))
+
     def twist(self, left: float, right: float) -> tuple[float, float]:
         """(left, right) wheel speeds in rad/s -> (v, omega), the inverse of ``wheel_speeds``."""
         left, right = _finite("left", left), _finite("right", right)

@@ -1,0 +1,228 @@
+"""The 50 Hz tracker: plan in, smooth (v, omega) out.
+
+One control period: advance the arc-length reference (ruckig, position interface), compare the
+robot with it (Kanayama), saturate to what the wheels can do keeping curvature, and smooth the
+result (ruckig, velocity interface) so that the command stream never exceeds the velocity,
+acceleration and jerk limits. A plan older than ``plan_timeout`` stops the robot through the same
+smoother, that is within the deceleration and jerk limits; a final plan ends with a point law
+that puts the robot on the goal.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.limits import JACKAL_LIMITS, MotionLimits, finite, positive
+from controllers.path import Path
+from controllers.plan import distinct, to_world, validate_plan, validate_pose, validate_twist
+from controllers.reference import ArcLengthReference, ReferencePoint, SpeedPolicy
+from controllers.skid_steer import JACKAL, SkidSteer
+from controllers.smoothing import VelocitySmoother
+from controllers.tracking import GoalApproach, TrackingError, TrackingGains, kanayama, tracking_error
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Everything the tracker needs; defaults follow the Jackal.
+
+    ``reference_headroom`` is the share of the acceleration and jerk limits the reference may
+    use: the rest is for the feedback, so that the smoother clips corrections only in a
+    transient. ``goal_tolerance`` 0.03 m is where the final approach stops: success in the
+    benchmark is 0.2 m, the sim tests ask for 0.05 m, and the 2 cm left cover the stopping
+    ramp and wheel slip. ``max_plan_range`` 10 m is beyond any planner's field (the BEV grid
+    reaches 7 m) yet catches plans in the wrong units or frame. A plan that starts more
+    than ``align_angle`` (26 degrees) off the robot's heading while the reference is at rest
+    is met by turning in place first, as a skid-steer base does best; driving off along
+    the robot's heading would sweep it sideways off the path.
+    """
+
+    limits: MotionLimits = JACKAL_LIMITS
+    speed: SpeedPolicy = field(default_factory=SpeedPolicy)
+    gains: TrackingGains = field(default_factory=TrackingGains)
+    drive: SkidSteer = JACKAL
+    control_hz: float = 50.0
+    plan_timeout: float = 1.0  # s
+    reference_headroom: float = 0.8
+    goal_tolerance: float = 0.02  # m
+    approach_radius: float = 0.06  # m: inside it the final approach stops steering
+    max_plan_range: float = 10.0  # m
+    max_waypoints: int = 64
+    path_resolution: float = 0.02  # m
+    align_angle: float = 0.45  # rad: from rest, turn in place first above this heading error
+    aligned_angle: float = 0.1  # rad: and drive off once below this
+
+    def __post_init__(self) -> None:
+        for name in ("control_hz", "plan_timeout", "goal_tolerance", "approach_radius",
+                     "max_plan_range",
+                     "path_resolution", "align_angle", "aligned_angle"):
+            positive(name, getattr(self, name))
+        if not self.aligned_angle < self.align_angle <= np.pi:
+            raise ValueError(f"align_angle must be in (aligned_angle, pi], got {self.align_angle!r}"
+                             f" with aligned_angle {self.aligned_angle!r}")
+        if not 0 < finite("reference_headroom", self.reference_headroom) <= 1:
+            raise ValueError(f"reference_headroom must be in (0, 1], got {self.reference_headroom!r}")
+        if not isinstance(self.max_waypoints, (int, np.integer)) or self.max_waypoints < 1:
+            raise ValueError(f"max_waypoints must be a positive integer, got {self.max_waypoints!r}")
+        if self.limits.max_speed > self.drive.max_speed:
+            raise ValueError(f"limits.max_speed {self.limits.max_speed} exceeds the drive's "
+                             f"{self.drive.max_speed} m/s")
+        if self.limits.max_yaw_rate > self.drive.max_yaw_rate:
+            raise ValueError(f"limits.max_yaw_rate {self.limits.max_yaw_rate} exceeds the drive's "
+                             f"{self.drive.max_yaw_rate} rad/s")
+        if self.speed.cruise_speed > self.limits.max_speed:
+            raise ValueError(f"speed.cruise_speed {self.speed.cruise_speed} exceeds "
+                             f"limits.max_speed {self.limits.max_speed} m/s")
+
+    @property
+    def control_period(self) -> float:
+        return 1.0 / self.control_hz
+
+
+
+
+class Mode(enum.Enum):
+    IDLE = "idle"  # no plan yet
+    TRACKING = "tracking"  # following the reference along the plan
+    APPROACH = "approach"  # the reference is at the goal; the point law closes the last cm
+    ARRIVED = "arrived"  # at the goal, commanding rest
+    HOLD = "hold"  # the plan is "stay here": commanding rest
+    STALE = "stale"  # no fresh plan: braking to rest
+
+
+class Tracker:
+    """Turns plans (robot frame at planning time) into a smooth 50 Hz (v, omega) stream."""
+
+    def __init__(self, config: TrackerConfig = TrackerConfig()):
+        self.config = config
+        self._reference_limits = config.limits.scaled(config.reference_headroom)
+        self.smoother = VelocitySmoother(config.limits)
+        self.reset()
+
+    def reset(self) -> None:
+        self.mode = Mode.IDLE
+        self.reference: ArcLengthReference | None = None
+        self.reference_point: ReferencePoint | None = None
+        self.error: TrackingError | None = None
+        self.goal: np.ndarray | None = None
+        self.plan_stamp = -np.inf
+        self.stamp: float | None = None
+        self.pose: np.ndarray | None = None
+        self._approach: GoalApproach | None = None
+        self.aligning = False
+        self.smoother.reset()
+
+    @property
+    def ruckig_calculations(self) -> int:
+        return self.smoother.calculations + (self.reference.calculations if self.reference else 0)
+
+    def set_plan(self, plan, pose_at_plan_time, stamp: float, is_goal_final: bool = False) -> None:
+        """Accept a plan, or raise ValueError with the reason and keep the previous one.
+
+        ``plan`` is K x 2 waypoints in the robot frame of ``pose_at_plan_time`` (world x, y,
+        yaw); ``is_goal_final`` says that the last waypoint is the goal itself.
+        """
+        cfg = self.config
+        points = validate_plan(plan, cfg.max_plan_range, cfg.max_waypoints)
+        origin = validate_pose("pose_at_plan_time", pose_at_plan_time)
+        stamp = finite("stamp", stamp)
+        if not isinstance(is_goal_final, (bool, np.bool_)):
+            raise ValueError(f"is_goal_final must be a bool, got {is_goal_final!r}")
+        world = distinct(to_world(points, origin))
+        if len(world) == 1 and np.linalg.norm(world[0] - origin[:2]) > 1e-3:
+            world = np.vstack([origin[:2], world])  # a lone waypoint: go there from the origin
+        self.plan_stamp = stamp
+        here = self.pose if self.pose is not None else origin
+        if len(world) == 1:
+            self.mode, self.reference, self.goal = Mode.HOLD, None, None
+            return
+        path = Path.through(world, cfg.path_resolution)
+        goal = path.end.copy() if is_goal_final else None
+        if goal is not None:
+            gap = np.linalg.norm(goal - here[:2])
+            if self.mode is Mode.ARRIVED and self.goal is not None and gap < cfg.approach_radius:
+                # Already there: the final approach ends at most this far off, and re-arming on
+                # a replan that moves the goal by millimetres would make the robot twitch.
+                self.goal = goal
+                return
+            if self.mode is Mode.APPROACH and self.goal is not None \
+                    and np.linalg.norm(goal - self.goal) < 0.1:
+                self.goal = goal  # keep the point law (and its driving direction) running
+                return
+        if self.reference is not None and self.mode in (Mode.TRACKING, Mode.APPROACH):
+            self.reference = self.reference.rebased(path)
+        else:
+            s, _ = path.project(here[:2], heading=here[2])
+            v, _ = self.smoother.velocity
+            a, _ = self.smoother.acceleration
+            self.reference = ArcLengthReference(path, self._reference_limits, cfg.speed, s=s, v=v, a=a)
+        self.goal = goal
+        self.mode = Mode.TRACKING
+        self._approach = None
+
+    def update(self, pose, velocity, stamp: float) -> tuple[float, float]:
+        """The command (v, omega) to hold until the next update, for the robot at ``pose`` now.
+
+        ``velocity`` (measured v, omega) seeds the command stream on the first update, so a
+        tracker started on a moving robot does not command a jump.
+        """
+        cfg = self.config
+        pose = validate_pose("pose", pose)
+        measured = validate_twist("velocity", velocity)
+        stamp = finite("stamp", stamp)
+        if self.stamp is None:
+            self.smoother.reset(*measured)
+            dt = cfg.control_period
+        else:
+            dt = stamp - self.stamp
+            if dt < 0:
+                raise ValueError(f"stamp {stamp} is earlier than the previous update's {self.stamp}")
+        self.stamp, self.pose = stamp, pose
+        if self.mode in (Mode.TRACKING, Mode.APPROACH, Mode.HOLD) \
+                and stamp - self.plan_stamp > cfg.plan_timeout:
+            self.mode, self.reference, self._approach = Mode.STALE, None, None
+        v, omega, rates = 0.0, 0.0, (0.0, 0.0)
+        if self.mode is Mode.TRACKING and self._align(pose):
+            cap = cfg.gains.approach_yaw_rate
+            omega = float(np.clip(cfg.gains.k_alpha * self.error.heading, -cap, cap))
+        elif self.mode is Mode.TRACKING:
+            ref = self.reference.step(dt)
+            self.reference_point = ref
+            self.error = tracking_error(pose, ref.x, ref.y, ref.heading)
+            if self.goal is not None and ref.finished:
+                ahead = np.dot(self.goal - pose[:2], [np.cos(pose[2]), np.sin(pose[2])])
+                self._approach = GoalApproach(cfg.gains, cfg.goal_tolerance,
+                                              cfg.approach_radius, forward=ahead >= 0)
+                self.mode = Mode.APPROACH
+            else:
+                v, omega = kanayama(self.error, ref.v, ref.omega, cfg.gains)
+                rates = (ref.a, ref.omega_rate)
+        if self.mode is Mode.APPROACH:
+            v, omega = self._approach(pose, self.goal)
+            if self._approach.arrived:
+                self.mode, self._approach, v, omega = Mode.ARRIVED, None, 0.0, 0.0
+        feasible = self._feasible(v, omega)
+        if not np.allclose(feasible, (v, omega), rtol=1e-9, atol=1e-9):
+            rates = (0.0, 0.0)
+        return self.smoother.step(*feasible, dt, *rates)
+
+    def _align(self, pose: np.ndarray) -> bool:
+        """Whether to turn in place towards the path instead of stepping the reference."""
+        cfg = self.config
+        ref = self.reference.point()
+        if not self.aligning and (abs(ref.v) > 0.05 or ref.finished):
+            return False
+        self.reference_point = ref
+        self.error = tracking_error(pose, ref.x, ref.y, ref.heading)
+        limit = cfg.aligned_angle if self.aligning else cfg.align_angle
+        self.aligning = abs(self.error.heading) > limit
+        return self.aligning
+
+    def _feasible(self, v: float, omega: float) -> tuple[float, float]:
+        """Within the body limits, then within the wheel limits with the curvature kept."""
+        lim = self.config.limits
+        v = float(np.clip(v, -lim.max_speed, lim.max_speed))
+        omega = float(np.clip(omega, -lim.max_yaw_rate, lim.max_yaw_rate))
+        return self.config.drive.saturate(v, omega)
