@@ -46,9 +46,18 @@ class Path:
         self._curvature_rate: np.ndarray | None = None
 
     @classmethod
-    def through(cls, points: np.ndarray, resolution: float = 0.02) -> "Path":
-        """The not-a-knot cubic spline through ``points`` (K x 2, K >= 2, consecutive distinct)."""
+    def through(cls, points: np.ndarray, resolution: float = 0.02, lead_in: float = 0.0) -> "Path":
+        """The not-a-knot cubic spline through ``points`` (K x 2, K >= 2, consecutive distinct).
+
+        ``lead_in`` continues the first cubic backwards by that much arc length (at most one
+        waypoint spacing), and the path starts there: a plan's first waypoint is one spacing
+        ahead of the robot, and a reference on a straight tangent behind it would lose the
+        curvature, and with it the feedforward yaw rate, right where the robot is.
+        """
         resolution = positive("resolution", resolution)
+        lead_in = float(lead_in)
+        if not np.isfinite(lead_in) or lead_in < 0:
+            raise ValueError(f"lead_in must be a non-negative number of metres, got {lead_in!r}")
         points = np.asarray(points, dtype=float)
         if points.ndim != 2 or points.shape[1] != 2 or len(points) < 2:
             raise ValueError(f"points must be an array of shape (K, 2) with K >= 2, got shape {points.shape}")
@@ -62,6 +71,11 @@ class Path:
         frac = np.concatenate([np.arange(c) / c for c in counts])
         seg = np.append(seg, len(chord) - 1)
         frac = np.append(frac, 1.0)
+        back = min(lead_in, chord[0])
+        if back > 0:
+            n = int(np.ceil(back / resolution))
+            seg = np.concatenate([np.zeros(n, dtype=int), seg])
+            frac = np.concatenate([-back / chord[0] * np.arange(n, 0, -1) / n, frac])
         w = chord[seg][:, None]
         u = frac[:, None] * w
         m0, m1 = mm[seg], mm[seg + 1]

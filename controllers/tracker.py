@@ -83,6 +83,11 @@ class TrackerConfig:
 
 
 
+# Turning in place to face a path is only worth it with this much path left ahead; on less, a
+# skid-steer base scrubs more sideways while turning than the path is long.
+ALIGN_MIN_LENGTH = 0.2  # m
+
+
 class Mode(enum.Enum):
     IDLE = "idle"  # no plan yet
     TRACKING = "tracking"  # following the reference along the plan
@@ -138,7 +143,9 @@ class Tracker:
         if len(world) == 1:
             self.mode, self.reference, self.goal = Mode.HOLD, None, None
             return
-        path = Path.through(world, cfg.path_resolution)
+        # The path begins level with the robot, not one waypoint spacing ahead of it.
+        lead_in = float(np.linalg.norm(world[0] - origin[:2]))
+        path = Path.through(world, cfg.path_resolution, lead_in=lead_in)
         goal = path.end.copy() if is_goal_final else None
         if goal is not None:
             gap = np.linalg.norm(goal - here[:2])
@@ -151,6 +158,11 @@ class Tracker:
                     and np.linalg.norm(goal - self.goal) < 0.1:
                 self.goal = goal  # keep the point law (and its driving direction) running
                 return
+        if goal is not None and np.linalg.norm(goal - here[:2]) < cfg.approach_radius:
+            # Too close for a profile to mean anything: the point law finishes the job.
+            self.mode, self.reference, self.goal = Mode.APPROACH, None, goal
+            self._approach = GoalApproach(cfg.gains, cfg.goal_tolerance, cfg.approach_radius)
+            return
         if self.reference is not None and self.mode in (Mode.TRACKING, Mode.APPROACH):
             self.reference = self.reference.rebased(path)
         else:
@@ -212,7 +224,8 @@ class Tracker:
         """Whether to turn in place towards the path instead of stepping the reference."""
         cfg = self.config
         ref = self.reference.point()
-        if not self.aligning and (abs(ref.v) > 0.05 or ref.finished):
+        if not self.aligning and (abs(ref.v) > 0.05 or ref.finished
+                                  or self.reference.path.length - ref.s < ALIGN_MIN_LENGTH):
             return False
         self.reference_point = ref
         self.error = tracking_error(pose, ref.x, ref.y, ref.heading)

@@ -18,7 +18,7 @@ CONFIG = TrackerConfig()
 LIMITS = CONFIG.limits
 DT = CONFIG.control_period
 REPLAN_PERIOD = 0.25  # s, the navigator's planning rate
-SPACING = 0.4  # m between plan waypoints
+SPACING = 0.25  # m between plan waypoints (stepnav.plan.PlanSpec)
 WAYPOINTS = 8
 
 
@@ -67,9 +67,9 @@ class Route:
         return float(np.min(np.linalg.norm(point - (a + t[:, None] * d), axis=1)))
 
     def plan(self, pose: np.ndarray, offset: float = 0.0) -> tuple[np.ndarray, bool]:
-        """K waypoints from the robot's nearest point on, robot frame; shifted left by ``offset``."""
+        """K waypoints ahead of the robot's nearest point, robot frame; shifted left by ``offset``."""
         s0 = self.s[self.nearest(pose[:2])]
-        s = s0 + SPACING * np.arange(WAYPOINTS)
+        s = s0 + SPACING * np.arange(1, WAYPOINTS + 1)
         final = s[-1] >= self.s[-1]
         s = np.append(s[s < self.s[-1]], self.s[-1]) if final else s
         pts = np.column_stack([np.interp(s, self.s, self.xy[:, 0]), np.interp(s, self.s, self.xy[:, 1])])
