@@ -26,10 +26,130 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_demo)
 
 
+def _add_hil(sub: argparse._SubParsersAction) -> None:
+    def run_hil(args: argparse.Namespace) -> int:
+        from hil import commands
+
+        try:
+            return getattr(commands, args.hil_command.replace("-", "_"))(args)
+        except (TimeoutError, ConnectionError, RuntimeError) as exc:  # the vehicle, not the arguments
+            print(f"stepnav hil {args.hil_command}: {exc}", file=sys.stderr)
+            return 1
+
+    p = sub.add_parser("hil", help="hardware in the loop: MAVLink bridge, simulated vehicle, checks")
+    hil = p.add_subparsers(dest="hil_command", required=True, metavar="HIL_COMMAND")
+
+    def link_args(q: argparse.ArgumentParser, camera: bool = True) -> None:
+        q.add_argument("--connect", required=True,
+                       help="pymavlink connection string, e.g. udpout:127.0.0.1:14550 or /dev/ttyTHS0,921600")
+        q.add_argument("--key", default=None, help="MAVLink 2 signing key file (32 bytes or 64 hex digits, mode 600)")
+        q.add_argument("--require-signing", action="store_true", help="refuse to run without signing")
+        q.add_argument("--system-id", type=int, default=255, help="our system id (default: 255, a GCS)")
+        q.add_argument("--target-system", type=int, default=1, help="the vehicle's system id (default: 1)")
+        q.add_argument("--verbose", action="store_true")
+        if camera:
+            q.add_argument("--camera", default=None,
+                           help="OpenCV VideoCapture source: device index, file, HTTP/RTSP URL or GStreamer pipeline")
+            q.add_argument("--width", type=int, default=96, help="policy input width (default: 96)")
+            q.add_argument("--height", type=int, default=96, help="policy input height (default: 96)")
+
+    q = hil.add_parser("sim-vehicle", help="serve the simulator as an ArduPilot-Rover-like MAVLink vehicle")
+    q.add_argument("--listen", default="udpin:127.0.0.1:14550",
+                   help="udpin:HOST:PORT to serve MAVLink on; port 0 picks a free one (default: %(default)s)")
+    q.add_argument("--camera-port", type=int, default=8554,
+                   help="MJPEG-over-HTTP camera port on the same host; 0 picks a free one, -1 none (default: 8554)")
+    q.add_argument("--camera-hz", type=float, default=None, help="camera rate (default: the simulator's, 4 Hz)")
+    q.add_argument("--key", default=None, help="signing key file: with it, unsigned packets are rejected")
+    q.add_argument("--world", choices=("default", "flat"), default="default",
+                   help="robots/jackal/scene.xml or an empty 30 m arena (default: default)")
+    q.add_argument("--pose", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "YAW"),
+                   help="start pose, ENU metres and radians")
+    q.add_argument("--system-id", type=int, default=1)
+    q.add_argument("--gcs-system-id", type=int, default=255, help="the only system id obeyed (default: 255)")
+    q.add_argument("--gcs-timeout", type=float, default=1.5, help="GCS heartbeat failsafe, s (default: 1.5)")
+    q.add_argument("--setpoint-timeout", type=float, default=1.0, help="stop without setpoints, s (default: 1.0)")
+    q.add_argument("--odometry-hz", type=float, default=50.0, help="ODOMETRY rate (default: 50)")
+    q.add_argument("--verbose", action="store_true")
+
+    q = hil.add_parser("run", help="drive any MAVLink base with the navigator")
+    link_args(q)
+    q.add_argument("--checkpoint", required=True, help="trained policy checkpoint")
+    q.add_argument("--goal-x", type=float, default=5.0, help="goal ahead of the start, m (default: 5)")
+    q.add_argument("--goal-y", type=float, default=0.0, help="goal to the left of the start, m (default: 0)")
+    q.add_argument("--arm", action="store_true", help="switch to GUIDED and arm (never done without it)")
+
+    q = hil.add_parser("check", help="pre-field-trial validation suite; writes report.json and report.md")
+    link_args(q)
+    q.add_argument("--out", default="runs/hil-check", help="report folder (default: runs/hil-check)")
+    q.add_argument("--yes", action="store_true", help="run the motion checks without asking")
+    q.add_argument("--speed", type=float, default=0.3, help="motion test speed, m/s (default: 0.3)")
+    q.add_argument("--distance", type=float, default=1.0, help="motion test bound, m (default: 1.0)")
+
+    q = hil.add_parser("stop", help="e-stop: zero velocity and a forced disarm sent straight to the vehicle")
+    link_args(q, camera=False)
+    q.add_argument("--retries", type=int, default=10)
+
+    q = hil.add_parser("keygen", help="write a fresh 32-byte signing key (mode 600)")
+    q.add_argument("--out", required=True, help="key file, outside the repository")
+    q.add_argument("--force", action="store_true", help="replace an existing file")
+    p.set_defaults(handler=run_hil)
+
+
+def _scenes(args: argparse.Namespace) -> int:
+    import json
+
+    from scenarios import check_kind, check_seed
+    from scenarios.randomize import distribution
+    from scenarios.splits import parse_seeds
+
+    check_kind(args.kind)
+    distribution(args.randomization)
+    if args.action == "preview":
+        from sim.scene_tools import preview
+
+        seed = check_seed(args.seed)
+        info = preview(args.kind, seed, Path(args.out), args.randomization)
+        print(f"wrote {info['out']}: {args.kind} seed {seed}, path {info['path_length_m']:.1f} m, "
+              f"{info['geoms']} geoms, {info['agents']} agents")
+        return 0
+    from sim.scene_tools import stats
+
+    report = stats(args.kind, parse_seeds(args.seeds), args.randomization)
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"{report['scenes']} {report['kind']} scenes ({report['randomization']})")
+    print(f"  generation  median {report['generate_ms_median']:.1f} ms")
+    print(f"  compilation median {report['compile_ms_median']:.1f} ms "
+          f"(generation + compilation at most {report['total_ms_max']:.0f} ms)")
+    print(f"  feasible    {report['feasible']}/{report['scenes']}")
+    print(f"  path        median {report['path_m_median']:.1f} m, straight "
+          f"{report['straight_m_median']:.1f} m, detour x{report['detour_ratio_median']:.2f}")
+    print(f"  geoms       median {report['geoms_median']:.0f}, agents {report['agents_median']:.0f}")
+    return 0
+
+
+def _add_scenes(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("scenes", help="procedural scenes: preview one, or time and check many")
+    acts = p.add_subparsers(dest="action", required=True, metavar="ACTION")
+    for name, text in (("preview", "top-down map beside the robot's first camera view (PNG)"),
+                       ("stats", "generation and compile times and feasibility over seeds")):
+        a = acts.add_parser(name, help=text)
+        a.add_argument("--kind", required=True, help="indoor or urban")
+        a.add_argument("--randomization", default="basic", help="basic or adaptation (default: basic)")
+        if name == "preview":
+            a.add_argument("--seed", type=int, default=0, help="scene seed (default: 0)")
+            a.add_argument("--out", default="scene.png", help="PNG path (default: scene.png)")
+        else:
+            a.add_argument("--seeds", default="0-99", help="e.g. 0-99 or 1,4,10-12 (default: 0-99)")
+            a.add_argument("--json", action="store_true", help="print the figures as JSON")
+        a.set_defaults(handler=_scenes)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stepnav", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_demo,):
+    for add in (_add_demo, _add_hil, _add_scenes):
         add(sub)
     return parser
 

@@ -1,0 +1,133 @@
+"""MAVLink 2 plumbing shared by the bridge and the simulated vehicle: constants, keys, signing."""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import os
+import stat
+import time
+from pathlib import Path
+
+# pymavlink picks its wire version when mavutil is first imported; signing and ODOMETRY need v2.
+os.environ["MAVLINK20"] = "1"
+
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+# ArduPilot Rover custom modes (Rover/mode.h).
+MODE_MANUAL, MODE_HOLD, MODE_GUIDED = 0, 4, 15
+MODE_NAMES = {MODE_MANUAL: "MANUAL", MODE_HOLD: "HOLD", MODE_GUIDED: "GUIDED"}
+
+# SET_POSITION_TARGET_LOCAL_NED: ignore position, acceleration and yaw; use velocity and yaw rate.
+M = mavlink
+VELOCITY_YAW_RATE_MASK = (
+    M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
+    | M.POSITION_TARGET_TYPEMASK_Z_IGNORE | M.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+)
+FORCE_DISARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that disarms whatever the state
+
+STATE_MESSAGES = ("ODOMETRY", "LOCAL_POSITION_NED", "ATTITUDE")
+STATE_IDS = (M.MAVLINK_MSG_ID_ODOMETRY, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE)
+
+KEY_BYTES = 32
+
+
+def load_key(path: Path | str) -> bytes:
+    """A 32-byte signing key from a file: 32 raw bytes, or 64 hex digits (whitespace ignored).
+
+    The file must not be readable by group or others, the way ssh treats private keys.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"key file {str(path)!r} does not exist")
+    if path.stat().st_mode & (stat.S_IRWXG | stat.S_IRWXO):
+        raise ValueError(f"key file {str(path)!r} is accessible by group or others; chmod 600 it")
+    raw = path.read_bytes()
+    if len(raw) == KEY_BYTES:
+        return raw
+    text = raw.decode("ascii", errors="replace").strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    if len(key) != KEY_BYTES:
+        raise ValueError(f"key file {str(path)!r} must hold 32 raw bytes or 64 hex digits, "
+                         f"got {len(raw)} bytes")
+    return key
+
+
+def write_key(path: Path | str, key: bytes | None = None) -> bytes:
+    """Write a fresh (or the given) key as hex, readable by the owner only."""
+    key = os.urandom(KEY_BYTES) if key is None else key
+    if len(key) != KEY_BYTES:
+        raise ValueError(f"key must be {KEY_BYTES} bytes, got {len(key)}")
+    path = Path(path)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(key.hex() + "\n")
+    os.chmod(path, 0o600)
+    return key
+
+
+def _check_signature(self: mavlink.MAVLink, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+    """pymavlink's check, reordered: the digest first, then the replay window.
+
+    pymavlink records a stream's timestamp before it compares digests, so one forged packet
+    with a far-future timestamp would lock the genuine sender out; here a packet must be
+    authentic before its timestamp counts.
+    """
+    signing = self.signing
+    digest = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+    if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+        return False
+    tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+    timestamp = tlow + (thigh << 32)
+    key = (msgbuf[-13], src_system, src_component)
+    last = signing.stream_timestamps.get(key)
+    if last is not None and timestamp <= last:
+        return False
+    if last is None and timestamp + 6000 * 1000 < signing.timestamp:  # a new stream > 1 min old
+        return False
+    signing.stream_timestamps[key] = timestamp
+    signing.timestamp = max(signing.timestamp, timestamp)
+    return True
+
+
+class _HardenedMAVLink(mavlink.MAVLink):
+    check_signature = _check_signature
+
+
+def harden(mav: mavlink.MAVLink) -> mavlink.MAVLink:
+    """Give an existing parser the reordered signature check."""
+    mav.__class__ = _HardenedMAVLink
+    return mav
+
+
+def signing_timestamp() -> int:
+    """Now in MAVLink signing units: 10 us since 2015-01-01 UTC."""
+    return int((time.time() - 1420070400) * 100_000)
+
+
+def setup_signing(mav: mavlink.MAVLink, key: bytes, link_id: int, on_unsigned=None) -> None:
+    """Sign everything sent and reject every unsigned or wrongly signed packet received.
+
+    ``on_unsigned(msg_id)`` is told about each rejected unsigned packet (for counting); it never
+    lets one through.
+    """
+    harden(mav)
+    s = mav.signing
+    s.secret_key, s.sign_outgoing, s.link_id = key, True, int(link_id)
+    s.timestamp = signing_timestamp()
+
+    def reject(_mav, msg_id):
+        if on_unsigned is not None:
+            on_unsigned(msg_id)
+        return False
+
+    s.allow_unsigned_callback = reject
+
+
+__all__ = ["mavutil", "mavlink", "load_key", "write_key", "setup_signing", "harden"]

@@ -1,0 +1,454 @@
+"""The simulator served as a MAVLink vehicle with ArduPilot Rover's conventions.
+
+One process: ``SimBase`` paced at real time (one control period per tick), a UDP endpoint that
+talks to every peer it hears (as an autopilot's UDP port does), telemetry streams at requested
+rates, and the front camera published as MJPEG over HTTP, never over MAVLink.
+
+Control is accepted only from the configured GCS system id and only when addressed to this
+vehicle; setpoints move the robot only when it is armed and in GUIDED. Every packet goes through
+a robust parser and a handler that counts and logs what it rejects rather than raising.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import select
+import socket
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from hil import frames, link
+from hil.camera import MjpegServer
+from hil.link import mavlink as M
+from sim.base import SimBase
+
+log = logging.getLogger("hil.vehicle")
+
+MAV_RESULT = M.enums["MAV_RESULT"]
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Identity, failsafes and rates of the simulated vehicle.
+
+    - ``gcs_timeout`` (1.5 s): with no HEARTBEAT from ``gcs_system_id`` for this long while armed
+      in GUIDED, the vehicle switches to HOLD and stays there (ArduPilot's GCS failsafe with
+      FS_ACTION = Hold); only that system id's heartbeats count.
+    - ``setpoint_timeout`` (1.0 s): with no setpoint for this long the vehicle stops but stays in
+      GUIDED, so a lost bridge brings the robot to rest within 2 s.
+    - ``odometry_hz`` (50): ODOMETRY stream rate until a SET_MESSAGE_INTERVAL changes it.
+    - ``peer_timeout`` (5 s): telemetry goes to every address heard from within this time.
+    - ``max_peers`` (8): parsers kept per source address; the oldest is dropped beyond this, so a
+      flood from many ports cannot grow memory.
+    """
+
+    system_id: int = 1
+    component_id: int = M.MAV_COMP_ID_AUTOPILOT1
+    gcs_system_id: int = 255
+    gcs_timeout: float = 1.5
+    setpoint_timeout: float = 1.0
+    odometry_hz: float = 50.0
+    heartbeat_hz: float = 1.0
+    peer_timeout: float = 5.0
+    max_peers: int = 8
+    link_id: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("system_id", "gcs_system_id"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or not 1 <= v <= 255:
+                raise ValueError(f"{name} must be an integer in [1, 255], got {v!r}")
+        for name in ("gcs_timeout", "setpoint_timeout", "odometry_hz", "heartbeat_hz", "peer_timeout"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        if not isinstance(self.max_peers, int) or self.max_peers < 1:
+            raise ValueError(f"max_peers must be a positive integer, got {self.max_peers!r}")
+
+
+@dataclass
+class Counters:
+    """What the vehicle received and what it did with it (printed as JSON on exit)."""
+
+    datagrams: int = 0
+    messages: int = 0
+    bad_data: int = 0
+    parser_errors: int = 0
+    unknown: int = 0
+    unhandled: int = 0
+    rejected_unsigned: int = 0
+    rejected_bad_signature: int = 0
+    wrong_target: int = 0
+    wrong_source: int = 0
+    gcs_heartbeats: int = 0
+    setpoints_obeyed: int = 0
+    setpoints_obeyed_unsigned: int = 0
+    setpoints_not_guided: int = 0
+    setpoints_invalid: int = 0
+    setpoints_clamped: int = 0
+    setpoints_unsupported: int = 0
+    commands: int = 0
+    commands_unsupported: int = 0
+    arms: int = 0
+    disarms: int = 0
+    setpoint_timeouts: int = 0
+    gcs_failsafes: int = 0
+    overruns: int = 0
+    frames_published: int = 0
+    events: list = field(default_factory=list)
+
+
+class _Peers:
+    """A UDP server socket that replies to every recently heard address, with a parser for each."""
+
+    def __init__(self, host: str, port: int, make_parser, config: VehicleConfig):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((host, port))
+        self.sock.setblocking(False)
+        self.address = self.sock.getsockname()[:2]
+        self._make_parser, self._config = make_parser, config
+        self.parsers: dict = {}
+        self.heard: dict = {}
+
+    def parser(self, addr):
+        p = self.parsers.get(addr)
+        if p is None:
+            if len(self.parsers) >= self._config.max_peers:
+                oldest = min(self.parsers, key=lambda a: self.heard.get(a, 0.0))
+                self.parsers.pop(oldest, None)
+                self.heard.pop(oldest, None)
+            p = self.parsers[addr] = self._make_parser()
+        return p
+
+    def write(self, buf: bytes) -> None:
+        now = time.monotonic()
+        for addr, t in list(self.heard.items()):
+            if now - t > self._config.peer_timeout:
+                del self.heard[addr]
+                continue
+            try:
+                self.sock.sendto(buf, addr)
+            except OSError as exc:  # an unreachable peer must not stop the vehicle
+                log.debug("send to %s failed: %s", addr, exc)
+
+
+class Vehicle:
+    def __init__(self, sim: SimBase, config: VehicleConfig = VehicleConfig(), *, host: str = "127.0.0.1",
+                 port: int = 0, key: bytes | None = None, camera: MjpegServer | None = None):
+        self.sim, self.config, self.key, self.camera = sim, config, key, camera
+        self.counters = Counters()
+        self._signing = None
+        self.peers = _Peers(host, port, self._new_parser, config)
+        self.out = M.MAVLink(self.peers, srcSystem=config.system_id, srcComponent=config.component_id)
+        if key is not None:
+            link.setup_signing(self.out, key, config.link_id)
+            self._signing = self.out.signing
+        self.boot = time.monotonic()
+        self.armed = False
+        self.mode = link.MODE_HOLD
+        self.last_gcs_heartbeat = -math.inf
+        self.setpoint = (0.0, 0.0)
+        self.last_setpoint = -math.inf
+        self._timed_out = True
+        self.intervals = {M.MAVLINK_MSG_ID_ODOMETRY: 1.0 / config.odometry_hz,
+                          M.MAVLINK_MSG_ID_HEARTBEAT: 1.0 / config.heartbeat_hz,
+                          M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: None,
+                          M.MAVLINK_MSG_ID_ATTITUDE: None}
+        self._due = {k: 0.0 for k in self.intervals}
+        self._frame_stamp = -math.inf
+        self._frame_index = 0
+
+    # -- receiving -------------------------------------------------------------------------
+    def _new_parser(self) -> M.MAVLink:
+        p = M.MAVLink(None, srcSystem=self.config.system_id, srcComponent=self.config.component_id)
+        p.robust_parsing = True
+        if self._signing is not None:
+            link.harden(p)
+            p.signing = self._signing  # one replay window for all peers
+        return p
+
+    def receive(self, addr, data: bytes, now: float) -> None:
+        """Parse one datagram and act on it. Never raises: bad input is counted and dropped."""
+        c = self.counters
+        c.datagrams += 1
+        parser = self.peers.parser(addr)
+        s = parser.signing
+        before = (s.reject_count, s.badsig_count)
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception as exc:  # noqa: BLE001 - malformed bytes must never stop the vehicle
+            c.parser_errors += 1
+            log.debug("parser error from %s: %s", addr, exc)
+            parser.buf, parser.buf_index = bytearray(), 0
+            msgs = []
+        if s.secret_key is not None:
+            bad = s.badsig_count - before[1]
+            c.rejected_bad_signature += bad
+            c.rejected_unsigned += s.reject_count - before[0] - bad
+        for msg in msgs:
+            try:
+                self._dispatch(addr, msg, now)
+            except Exception as exc:  # noqa: BLE001
+                c.parser_errors += 1
+                log.warning("dropped a %s that could not be handled: %s", msg.get_type(), exc)
+
+    def _dispatch(self, addr, msg, now: float) -> None:
+        c = self.counters
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            c.bad_data += 1
+            return
+        if kind == "UNKNOWN" or kind.startswith("UNKNOWN_"):
+            c.unknown += 1
+            return
+        c.messages += 1
+        self.peers.heard[addr] = now
+        src = msg.get_srcSystem()
+        handler = getattr(self, f"_on_{kind.lower()}", None)
+        if kind == "HEARTBEAT":
+            if src == self.config.gcs_system_id:
+                self.last_gcs_heartbeat = now
+                c.gcs_heartbeats += 1
+            return
+        if kind == "TIMESYNC":
+            if msg.tc1 == 0:  # a request; answer with our clock
+                self.out.timesync_send(int((now - self.boot) * 1e9), msg.ts1)
+            return
+        if handler is None:
+            c.unhandled += 1
+            return
+        if src != self.config.gcs_system_id:
+            c.wrong_source += 1
+            log.info("ignored %s from system %d (GCS is %d)", kind, src, self.config.gcs_system_id)
+            return
+        if msg.target_system != self.config.system_id:
+            c.wrong_target += 1
+            return
+        handler(msg, now)
+
+    def _event(self, text: str, now: float) -> None:
+        log.info(text)
+        self.counters.events.append((round(now - self.boot, 3), text))
+        del self.counters.events[:-50]
+        self.out.statustext_send(M.MAV_SEVERITY_INFO, text.encode()[:50])
+
+    def _ack(self, command: int, result: int) -> None:
+        self.out.command_ack_send(command, result)
+
+    def _set_mode(self, mode: int, now: float) -> bool:
+        if mode not in link.MODE_NAMES:
+            return False
+        if mode != self.mode:
+            self.mode = mode
+            self._event(f"mode {link.MODE_NAMES[mode]}", now)
+        return True
+
+    def _on_set_mode(self, msg, now: float) -> None:
+        ok = bool(msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and self._set_mode(int(msg.custom_mode), now)
+        self._ack(M.MAV_CMD_DO_SET_MODE, M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_UNSUPPORTED)
+
+    def _on_command_long(self, msg, now: float) -> None:
+        c = self.counters
+        if msg.target_component not in (0, self.config.component_id):
+            c.wrong_target += 1
+            return
+        c.commands += 1
+        cmd, p = msg.command, (msg.param1, msg.param2, msg.param3)
+        result = M.MAV_RESULT_ACCEPTED
+        if not all(math.isfinite(x) for x in p):
+            result = M.MAV_RESULT_DENIED
+        elif cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] == 1.0:
+                if not self.armed:
+                    self.armed, c.arms = True, c.arms + 1
+                    self.last_gcs_heartbeat = max(self.last_gcs_heartbeat, now)
+                    self._event("armed", now)
+            elif p[0] == 0.0:
+                if self.armed:
+                    self.armed, c.disarms = False, c.disarms + 1
+                    self._event("disarmed", now)
+            else:
+                result = M.MAV_RESULT_DENIED
+        elif cmd == M.MAV_CMD_DO_SET_MODE:
+            ok = int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and self._set_mode(int(p[1]), now)
+            result = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_UNSUPPORTED
+        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            msg_id, interval = int(p[0]), p[1]
+            if msg_id not in self.intervals:
+                result = M.MAV_RESULT_UNSUPPORTED
+            elif interval == -1:
+                self.intervals[msg_id] = None
+            elif interval == 0:
+                self.intervals[msg_id] = self._default_interval(msg_id)
+            elif interval >= 1000:  # at most 1 kHz; ArduPilot clamps the same way
+                self.intervals[msg_id] = interval * 1e-6
+            else:
+                result = M.MAV_RESULT_DENIED
+        else:
+            c.commands_unsupported += 1
+            result = M.MAV_RESULT_UNSUPPORTED
+        self._ack(cmd, result)
+
+    def _default_interval(self, msg_id: int) -> float | None:
+        return {M.MAVLINK_MSG_ID_ODOMETRY: 1.0 / self.config.odometry_hz,
+                M.MAVLINK_MSG_ID_HEARTBEAT: 1.0 / self.config.heartbeat_hz}.get(msg_id)
+
+    def _on_set_position_target_local_ned(self, msg, now: float) -> None:
+        c = self.counters
+        if (msg.coordinate_frame not in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED)
+                or msg.type_mask != link.VELOCITY_YAW_RATE_MASK):
+            c.setpoints_unsupported += 1
+            return
+        if not (self.armed and self.mode == link.MODE_GUIDED):
+            c.setpoints_not_guided += 1
+            return
+        if not (math.isfinite(msg.vx) and math.isfinite(msg.yaw_rate)):
+            # A corrupt command is no reason to keep driving on the last good one.
+            c.setpoints_invalid += 1
+            self.setpoint, self.last_setpoint = (0.0, 0.0), now
+            log.warning("non-finite setpoint: stopping")
+            return
+        _, twist = frames.ned_frd_to_enu_flu(twist_frd=(msg.vx, msg.vy, msg.yaw_rate))
+        drive = self.sim.config.drive
+        v = float(np.clip(twist[0], -drive.max_speed, drive.max_speed))
+        omega = float(np.clip(twist[2], -drive.max_yaw_rate, drive.max_yaw_rate))
+        if (v, omega) != (twist[0], twist[2]):
+            c.setpoints_clamped += 1
+        c.setpoints_obeyed += 1
+        if self._signing is not None and not msg.get_signed():
+            c.setpoints_obeyed_unsigned += 1
+        self.setpoint, self.last_setpoint = (v, omega), now
+        self._timed_out = False
+
+    # -- the control tick ------------------------------------------------------------------
+    def tick(self, now: float) -> None:
+        c = self.counters
+        cfg = self.config
+        if self.armed and self.mode == link.MODE_GUIDED and now - self.last_gcs_heartbeat > cfg.gcs_timeout:
+            c.gcs_failsafes += 1
+            self._set_mode(link.MODE_HOLD, now)
+            self._event("GCS failsafe: HOLD", now)
+        fresh = now - self.last_setpoint <= cfg.setpoint_timeout
+        if not fresh and not self._timed_out:
+            self._timed_out = True
+            c.setpoint_timeouts += 1
+            self._event("setpoint timeout: stop", now)
+        if self.armed and self.mode == link.MODE_GUIDED and fresh:
+            self.sim.command(*self.setpoint)
+        else:
+            self.sim.stop()
+        self.sim.step()
+        self._stream(now)
+
+    def _stream(self, now: float) -> None:
+        obs = self.sim.observe()
+        t_ms = int((now - self.boot) * 1000)
+        for msg_id, interval in self.intervals.items():
+            if interval is None or now < self._due[msg_id]:
+                continue
+            self._due[msg_id] = max(self._due[msg_id] + interval, now - interval)
+            self._send(msg_id, obs, t_ms)
+        if self.camera is not None and obs.image is not None and obs.image_stamp > self._frame_stamp:
+            self._frame_stamp = obs.image_stamp
+            self.camera.publish(obs.image, time.time())
+            self._frame_index += 1
+            self.counters.frames_published += 1
+
+    def _send(self, msg_id: int, obs, t_ms: int) -> None:
+        pose, twist = frames.enu_flu_to_ned_frd(obs.pose, (obs.velocity[0], 0.0, obs.velocity[1]))
+        q = frames.yaw_quaternion(pose[2])
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+            base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+            if self.mode == link.MODE_GUIDED:
+                base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+            status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
+            self.out.heartbeat_send(M.MAV_TYPE_GROUND_ROVER, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+                                    self.mode, status)
+        elif msg_id == M.MAVLINK_MSG_ID_ODOMETRY:
+            nan21 = [math.nan] * 21  # unknown covariance, as the message defines it
+            self.out.odometry_send(t_ms * 1000, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD,
+                                   pose[0], pose[1], 0.0, q, twist[0], twist[1], 0.0,
+                                   0.0, 0.0, twist[2], nan21, nan21, 0, M.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+        elif msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            c, s = math.cos(pose[2]), math.sin(pose[2])
+            self.out.local_position_ned_send(t_ms, pose[0], pose[1], 0.0, twist[0] * c, twist[0] * s, 0.0)
+        elif msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
+            self.out.attitude_send(t_ms, 0.0, 0.0, pose[2], 0.0, 0.0, twist[2])
+
+    def run(self, should_stop) -> None:
+        """Real-time loop until ``should_stop()``: receive until the tick is due, then tick."""
+        period = self.sim.control_period
+        next_tick = time.monotonic()
+        sock = self.peers.sock
+        while not should_stop():
+            while True:
+                wait = next_tick - time.monotonic()
+                if wait <= 0:
+                    break
+                ready, _, _ = select.select([sock], [], [], wait)
+                if ready:
+                    self._drain(sock)
+            now = time.monotonic()
+            self.tick(now)
+            next_tick += period
+            if time.monotonic() - next_tick > 5 * period:  # fell behind: do not try to catch up
+                self.counters.overruns += 1
+                next_tick = time.monotonic()
+
+    def _drain(self, sock: socket.socket) -> None:
+        for _ in range(256):
+            try:
+                data, addr = sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # e.g. an ICMP port-unreachable from a departed peer
+                log.debug("recv: %s", exc)
+                continue
+            self.receive(addr, data, time.monotonic())
+
+    def summary(self) -> dict:
+        out = asdict(self.counters)
+        out.update(pose=[round(float(x), 4) for x in self.sim.pose()], armed=self.armed,
+                   mode=link.MODE_NAMES.get(self.mode, str(self.mode)))
+        return out
+
+
+def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: bytes | None,
+          world: str = "default", pose=(0.0, 0.0, 0.0), camera_hz: float | None = None,
+          should_stop=lambda: False, announce=print) -> dict:
+    """Build the simulator and serve it until ``should_stop()``; returns the counters."""
+    scheme, _, rest = listen.partition(":")
+    host, _, port = rest.rpartition(":")
+    if scheme != "udpin" or not host or not port.isdigit():
+        raise ValueError(f"listen must look like udpin:HOST:PORT, got {listen!r}")
+    from sim import world as worlds
+    from sim.base import SimConfig
+    from sim.camera import CameraConfig
+
+    cam = CameraConfig() if camera_hz is None else CameraConfig(rate_hz=camera_hz)
+    sim_config = SimConfig(camera=cam)
+    if world == "flat":
+        w = worlds.compose(worlds.flat_arena(30), camera=cam)
+    elif world == "default":
+        w = worlds.from_xml(camera=cam)
+    else:
+        raise ValueError(f"world must be 'default' or 'flat', got {world!r}")
+    sim = SimBase(w, sim_config)
+    sim.reset(tuple(pose))
+    server = MjpegServer(host, camera_port) if camera_port is not None else None
+    vehicle = Vehicle(sim, config, host=host, port=int(port), key=key, camera=server)
+    announce(json.dumps({"mavlink": f"udpin:{vehicle.peers.address[0]}:{vehicle.peers.address[1]}",
+                         "camera": server.url if server else None, "signing": key is not None}))
+    sys.stdout.flush()
+    try:
+        vehicle.run(should_stop)
+    finally:
+        if server is not None:
+            server.close()
+        sim.close()
+    return vehicle.summary()

@@ -1,0 +1,280 @@
+"""Real processes over UDP loopback: the simulated vehicle, a monitoring GCS and a lossy link."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil import link
+from hil.link import mavlink as M
+from hil.link import mavutil
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def cli(*args, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "stepnav.cli", *args], capture_output=True, text=True,
+                          cwd=ROOT, **kw)
+
+
+class VehicleProcess:
+    """``stepnav hil sim-vehicle`` on free ports; ``finish()`` stops it and returns its counters."""
+
+    def __init__(self, *args: str, tmp: Path):
+        self.stderr_path = tmp / f"vehicle-{time.monotonic_ns()}.log"
+        self._err = open(self.stderr_path, "w")
+        self.proc = subprocess.Popen([sys.executable, "-m", "stepnav.cli", "hil", "sim-vehicle",
+                                      "--listen", "udpin:127.0.0.1:0", "--camera-port", "0", *args],
+                                     stdout=subprocess.PIPE, stderr=self._err, text=True, cwd=ROOT)
+        line = self.proc.stdout.readline()
+        if not line:
+            self.proc.wait(5)
+            raise RuntimeError("vehicle did not start:\n" + self.stderr_path.read_text())
+        info = json.loads(line)
+        self.port = int(info["mavlink"].rsplit(":", 1)[1])
+        self.camera = info["camera"]
+        self.summary = None
+
+    @property
+    def connect(self) -> str:
+        return f"udpout:127.0.0.1:{self.port}"
+
+    def finish(self) -> dict:
+        if self.summary is None:
+            self.proc.send_signal(signal.SIGTERM)
+            out, _ = self.proc.communicate(timeout=10)
+            self._err.close()
+            lines = [ln for ln in out.splitlines() if ln.startswith('{"summary"')]
+            assert lines, "no summary from the vehicle:\n" + self.stderr_path.read_text()[-3000:]
+            self.summary = json.loads(lines[-1])["summary"]
+        return self.summary
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(5)
+        self._err.close()
+
+
+@pytest.fixture
+def vehicle(tmp_path):
+    started = []
+
+    def start(*args: str) -> VehicleProcess:
+        v = VehicleProcess(*args, tmp=tmp_path)
+        started.append(v)
+        return v
+
+    yield start
+    for v in started:
+        v.kill()
+
+
+@pytest.fixture
+def key_file(tmp_path) -> Path:
+    path = tmp_path / "signing.key"
+    link.write_key(path)
+    return path
+
+
+class Monitor:
+    """A second GCS (system 254, so its heartbeats must not count for the failsafe) that records
+    the vehicle's ODOMETRY speed and HEARTBEAT state with arrival times."""
+
+    def __init__(self, port: int, key: bytes | None = None, system_id: int = 254):
+        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=system_id,
+                                               source_component=1, dialect="ardupilotmega")
+        self.conn.first_byte = False
+        if key is not None:
+            link.setup_signing(self.conn.mav, key, link_id=9)
+        self.speeds: list[tuple[float, float]] = []
+        self.poses: list[tuple[float, float, float]] = []
+        self.states: list[tuple[float, bool, int]] = []
+        self._running = True
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        next_hb = 0.0
+        while self._running:
+            now = time.monotonic()
+            if now >= next_hb:
+                self.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                next_hb = now + 0.5
+            msg = self.conn.recv_match(blocking=True, timeout=0.05)
+            if msg is None:
+                continue
+            t = time.monotonic()
+            if msg.get_type() == "ODOMETRY":
+                self.speeds.append((t, float(np.hypot(msg.vx, msg.vy))))
+                self.poses.append((t, msg.x, msg.y))
+            elif msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() == 1:
+                self.states.append((t, bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED), msg.custom_mode))
+
+    def speed_since(self, t: float) -> list[tuple[float, float]]:
+        return [(ti - t, v) for ti, v in list(self.speeds) if ti >= t]
+
+    def wait_for(self, predicate, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate(self):
+                return True
+            time.sleep(0.01)
+        return False
+
+    def close(self) -> None:
+        self._running = False
+        self._thread.join(2)
+        self.conn.close()
+
+
+@pytest.fixture
+def monitor():
+    made = []
+
+    def make(port: int, key: bytes | None = None, **kw) -> Monitor:
+        m = Monitor(port, key, **kw)
+        made.append(m)
+        return m
+
+    yield make
+    for m in made:
+        m.close()
+
+
+class LossProxy:
+    """A UDP relay between a bridge (which sends to ``port``) and a vehicle, dropping a seeded
+    fraction of the datagrams each way and, on demand, every vehicle message of chosen ids."""
+
+    def __init__(self, vehicle_port: int, loss: float = 0.0, seed: int = 0):
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind(("127.0.0.1", 0))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.bind(("127.0.0.1", 0))
+        self.port = self.front.getsockname()[1]
+        self.vehicle = ("127.0.0.1", vehicle_port)
+        self.loss = loss
+        self.up_rng, self.down_rng = np.random.default_rng(seed), np.random.default_rng(seed + 1)
+        self.drop_ids: set[int] = set()
+        self.dropped = {"up": 0, "down": 0}
+        self.passed = {"up": 0, "down": 0}
+        self.setpoints: list[tuple[float, float, float]] = []  # (t, vx, yaw_rate) bridge -> vehicle
+        self._parser = M.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._bridge = None
+        self._running = True
+        self._threads = [threading.Thread(target=self._up, daemon=True),
+                         threading.Thread(target=self._down, daemon=True)]
+        for th in self._threads:
+            th.start()
+
+    @staticmethod
+    def msg_id(data: bytes) -> int:
+        if data[:1] == b"\xfd" and len(data) >= 10:
+            return data[7] | data[8] << 8 | data[9] << 16
+        if data[:1] == b"\xfe" and len(data) >= 6:
+            return data[5]
+        return -1
+
+    def _up(self) -> None:
+        self.front.settimeout(0.1)
+        while self._running:
+            try:
+                data, addr = self.front.recvfrom(65536)
+            except (socket.timeout, OSError):
+                continue
+            self._bridge = addr
+            if self.msg_id(data) == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+                for m in self._parser.parse_buffer(data) or []:
+                    if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+                        self.setpoints.append((time.monotonic(), m.vx, m.yaw_rate))
+            if self.up_rng.random() < self.loss:
+                self.dropped["up"] += 1
+                continue
+            self.passed["up"] += 1
+            self.back.sendto(data, self.vehicle)
+
+    def _down(self) -> None:
+        self.back.settimeout(0.1)
+        while self._running:
+            try:
+                data, _ = self.back.recvfrom(65536)
+            except (socket.timeout, OSError):
+                continue
+            if self._bridge is None or self.msg_id(data) in self.drop_ids:
+                continue
+            if self.down_rng.random() < self.loss:
+                self.dropped["down"] += 1
+                continue
+            self.passed["down"] += 1
+            self.front.sendto(data, self._bridge)
+
+    def close(self) -> None:
+        self._running = False
+        for th in self._threads:
+            th.join(1)
+        self.front.close()
+        self.back.close()
+
+
+@pytest.fixture
+def proxy():
+    made = []
+
+    def make(vehicle_port: int, **kw) -> LossProxy:
+        p = LossProxy(vehicle_port, **kw)
+        made.append(p)
+        return p
+
+    yield make
+    for p in made:
+        p.close()
+
+
+BRIDGE_SCRIPT = """
+import sys, time, math
+from hil.bridge import BridgeConfig, MavlinkBase, install_signal_stop
+from hil.link import MODE_GUIDED
+connect, v, omega = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+key = sys.argv[4] if len(sys.argv) > 4 else None
+base = MavlinkBase(BridgeConfig(connect, key_file=key, require_signing=key is not None))
+install_signal_stop(base)
+base.set_mode(MODE_GUIDED)
+base.arm()
+base.reset()
+print("driving", flush=True)
+while True:
+    base.command(v, omega)
+    base.advance(0.02)
+"""
+
+
+@pytest.fixture
+def bridge_process(tmp_path):
+    """A bridge in its own process that arms, then drives at a constant twist until signalled."""
+    procs = []
+
+    def start(connect: str, v: float, omega: float = 0.0, key: Path | None = None) -> subprocess.Popen:
+        args = [sys.executable, "-c", BRIDGE_SCRIPT, connect, str(v), str(omega)] + ([str(key)] if key else [])
+        p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                             env={**os.environ, "PYTHONPATH": str(ROOT)})
+        procs.append(p)
+        line = p.stdout.readline()
+        assert line.strip() == "driving", p.stderr.read()
+        return p
+
+    yield start
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+            p.wait(5)

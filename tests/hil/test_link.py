@@ -1,0 +1,82 @@
+"""Signing keys and MAVLink 2 signing, parser to parser."""
+
+import os
+
+import pytest
+
+from hil import link
+from hil.link import mavlink as M
+
+
+class Wire:
+    def __init__(self):
+        self.packets = []
+
+    def write(self, buf):
+        self.packets.append(bytes(buf))
+
+
+def endpoint(key=None, system=1, link_id=1):
+    wire = Wire()
+    mav = M.MAVLink(wire, srcSystem=system, srcComponent=1)
+    mav.robust_parsing = True
+    if key is not None:
+        link.setup_signing(mav, key, link_id)
+    return mav, wire
+
+
+def deliver(receiver, packets):
+    out = []
+    for p in packets:
+        out += [m for m in receiver.parse_buffer(p) or [] if m.get_type() != "BAD_DATA"]
+    return out
+
+
+def test_keys_load_from_raw_or_hex_and_must_be_private(tmp_path):
+    raw = tmp_path / "raw.key"
+    raw.write_bytes(os.urandom(32))
+    raw.chmod(0o600)
+    assert link.load_key(raw) == raw.read_bytes()
+    hexed = tmp_path / "hex.key"
+    key = link.write_key(hexed)
+    assert link.load_key(hexed) == key and (hexed.stat().st_mode & 0o777) == 0o600
+    hexed.chmod(0o644)
+    with pytest.raises(ValueError, match="chmod 600"):
+        link.load_key(hexed)
+    short = tmp_path / "short.key"
+    short.write_text("abcd")
+    short.chmod(0o600)
+    with pytest.raises(ValueError, match="32 raw bytes or 64 hex"):
+        link.load_key(short)
+    with pytest.raises(FileNotFoundError, match="missing"):
+        link.load_key(tmp_path / "missing")
+
+
+def test_signed_accepted_unsigned_and_wrong_key_rejected_and_counted():
+    key = os.urandom(32)
+    vehicle, _ = endpoint(key)
+    good, good_wire = endpoint(key, system=255, link_id=2)
+    plain, plain_wire = endpoint(None, system=255)
+    wrong, wrong_wire = endpoint(os.urandom(32), system=255, link_id=3)
+    for mav in (good, plain, wrong):
+        mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert len(deliver(vehicle, good_wire.packets)) == 2
+    assert deliver(vehicle, plain_wire.packets) == []
+    assert deliver(vehicle, wrong_wire.packets) == []
+    s = vehicle.signing
+    assert s.badsig_count == 2 and s.reject_count == 4 and s.goodsig_count == 2
+    # a replayed packet is refused too
+    assert deliver(vehicle, good_wire.packets[:1]) == []
+
+
+def test_a_forged_future_timestamp_does_not_lock_out_the_genuine_sender():
+    key = os.urandom(32)
+    vehicle, _ = endpoint(key)
+    good, good_wire = endpoint(key, system=255, link_id=2)
+    forger, forged_wire = endpoint(os.urandom(32), system=255, link_id=2)  # same stream, wrong key
+    forger.signing.timestamp += 10 ** 12
+    forger.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    assert deliver(vehicle, forged_wire.packets) == []
+    good.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    assert [m.get_type() for m in deliver(vehicle, good_wire.packets)] == ["HEARTBEAT"]
