@@ -1,0 +1,181 @@
+"""The Navigator: the one loop that drives any RobotBase with any Policy, in sim and on hardware.
+
+Each control tick (50 Hz) it reads the base, ends the episode on arrival or collision, asks the
+policy for a plan at the planning rate, hands plans to the tracker once their compute latency
+has passed, and sends the tracker's command. A plan computed at robot time t from the view at
+t takes effect at t + latency, where latency is a configured constant per method (``fixed``,
+deterministic) or the wall time the policy took (``measured``). A slow method thus pays for its
+slowness in closed loop, as it would on the robot.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.tracker import Tracker, TrackerConfig
+from stepnav.geometry import polyline_length, to_robot_frame
+from stepnav.plan import Plan, Policy, PolicyObservation
+from stepnav.robot_base import Observation, RobotBase
+
+LATENCY_MODES = ("fixed", "measured")
+
+
+@dataclass(frozen=True)
+class NavigatorConfig:
+    """``subgoal_radius``: an intermediate subgoal counts as passed this close (the final goal
+    needs ``goal_radius``, the paper's 0.2 m). ``max_plans``: the paper's 500 planning steps."""
+
+    plan_hz: float = 4.0
+    context: int = 4  # frames given to the policy, oldest first, at the camera's rate
+    latency: str = "fixed"
+    fixed_latency: float = 0.05  # s, used when latency == "fixed"
+    goal_radius: float = 0.2
+    subgoal_radius: float = 0.6
+    max_plans: int = 500
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("plan_hz", "goal_radius", "subgoal_radius"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise ValueError(f"{name} must be positive, got {value!r}")
+        if self.latency not in LATENCY_MODES:
+            raise ValueError(f"latency must be one of {LATENCY_MODES}, got {self.latency!r}")
+        if not np.isfinite(self.fixed_latency) or self.fixed_latency < 0:
+            raise ValueError(f"fixed_latency must be >= 0 s, got {self.fixed_latency!r}")
+        for name in ("context", "max_plans"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """A (sub)goal of a route: its world position and, when known, its goal image."""
+
+    position: np.ndarray  # (2,) world metres
+    image: np.ndarray | None = None
+
+
+@dataclass
+class Trace:
+    """What one episode did, at the control rate."""
+
+    stamps: list = field(default_factory=list)
+    poses: list = field(default_factory=list)
+    commands: list = field(default_factory=list)
+    plans: list = field(default_factory=list)  # (stamp_applied, pose_at_plan, Plan)
+    rejected: list = field(default_factory=list)  # (stamp, reason)
+    compute_ms: list = field(default_factory=list)
+    outcome: str = "running"  # success | collision | timeout
+    subgoals_passed: int = 0
+
+    @property
+    def positions(self) -> np.ndarray:
+        return np.array([p[:2] for p in self.poses]) if self.poses else np.zeros((0, 2))
+
+
+class Navigator:
+    def __init__(self, base: RobotBase, policy: Policy, config: NavigatorConfig = NavigatorConfig(),
+                 clock=time.perf_counter):
+        self.base, self.policy, self.config, self._clock = base, policy, config, clock
+        self.tracker = Tracker(config.tracker)
+        self.control_period = config.tracker.control_period
+        self.plan_period = 1.0 / config.plan_hz
+        if self.plan_period < self.control_period - 1e-9:
+            raise ValueError(f"plan_hz {config.plan_hz} exceeds the control rate "
+                             f"{config.tracker.control_hz} Hz")
+
+    def run(self, route: list[Waypoint], on_tick=None) -> Trace:
+        """Drive through ``route`` (subgoals in order, the last is the goal) until an outcome.
+
+        ``on_tick(observation, trace)``, when given, is called every control tick (recording).
+        """
+        if not route:
+            raise ValueError("route must hold at least one waypoint (the goal)")
+        cfg = self.config
+        self.tracker.reset()
+        trace, frames = Trace(), deque(maxlen=cfg.context)
+        pending: deque[tuple[float, np.ndarray, Plan, bool]] = deque()
+        target, next_plan = 0, None
+        while True:
+            obs = self.base.observe()
+            now = obs.stamp
+            if not frames or frames[-1][0] != obs.image_stamp:
+                frames.append((obs.image_stamp, obs.image))
+            trace.stamps.append(now)
+            trace.poses.append(np.asarray(obs.pose, dtype=float).copy())
+            while target < len(route) - 1 and \
+                    np.linalg.norm(route[target].position - obs.pose[:2]) < cfg.subgoal_radius:
+                target += 1
+                trace.subgoals_passed += 1
+            goal = route[target]
+            final = target == len(route) - 1
+            if obs.collided:
+                trace.outcome = "collision"
+            elif final and np.linalg.norm(goal.position - obs.pose[:2]) < cfg.goal_radius:
+                trace.outcome = "success"
+            elif next_plan is None or now >= next_plan - 1e-9:
+                if len(trace.compute_ms) >= cfg.max_plans:
+                    trace.outcome = "timeout"
+                else:
+                    next_plan = (next_plan or now) + self.plan_period
+                    pending.append(self._plan(obs, frames, goal, final, trace))
+            if on_tick is not None:
+                on_tick(obs, trace)
+            if trace.outcome != "running":
+                self.base.stop()
+                return trace
+            while pending and pending[0][0] <= now + 1e-9:
+                self._apply(pending.popleft(), trace)
+            v, omega = self.tracker.update(obs.pose, obs.velocity, now)
+            trace.commands.append((v, omega))
+            self.base.command(v, omega)
+            self.base.advance(self.control_period)
+
+    def _plan(self, obs: Observation, frames, goal: Waypoint, final: bool, trace: Trace):
+        context = np.stack([image for _, image in frames])
+        if len(context) < self.config.context:  # the first ticks: repeat the oldest view
+            pad = np.repeat(context[:1], self.config.context - len(context), axis=0)
+            context = np.concatenate([pad, context])
+        goal_robot = to_robot_frame(obs.pose, goal.position)
+        request = PolicyObservation(context=context, goal_image=goal.image,
+                                    goal_position=goal_robot, speed=float(obs.velocity[0]))
+        start = self._clock()
+        plan = self.policy.plan(request)
+        compute = self._clock() - start
+        trace.compute_ms.append(1e3 * compute)
+        latency = compute if self.config.latency == "measured" else self.config.fixed_latency
+        waypoints, reaches_goal = _end_at_goal(np.asarray(plan.waypoints, float), goal_robot,
+                                               final)
+        plan.waypoints = waypoints
+        return obs.stamp + latency, np.asarray(obs.pose, float).copy(), plan, reaches_goal
+
+    def _apply(self, item, trace: Trace) -> None:
+        stamp, pose, plan, reaches_goal = item
+        try:
+            self.tracker.set_plan(plan.waypoints, pose, stamp, is_goal_final=reaches_goal)
+        except ValueError as exc:  # the tracker keeps the last valid plan, or stops when stale
+            trace.rejected.append((stamp, str(exc)))
+            return
+        trace.plans.append((stamp, pose, plan))
+
+
+def _end_at_goal(waypoints: np.ndarray, goal: np.ndarray, final: bool) -> tuple[np.ndarray, bool]:
+    """When the final goal lies within the plan's reach, end the plan on the goal itself.
+
+    The policy's last waypoints near a goal are a learned guess; the goal position is known.
+    The plan is cut where it comes closest to the goal, and the goal appended, so the tracker's
+    final approach converges on the true goal and stops.
+    """
+    if not final or not np.isfinite(waypoints).all() or waypoints.ndim != 2 or len(waypoints) == 0:
+        return waypoints, False
+    reach = polyline_length(np.vstack([[0.0, 0.0], waypoints]))
+    if np.linalg.norm(goal) > reach:
+        return waypoints, False
+    closest = int(np.argmin(np.linalg.norm(waypoints - goal, axis=1)))
+    return np.vstack([waypoints[:closest], goal[None]]), True

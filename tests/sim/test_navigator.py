@@ -1,0 +1,122 @@
+"""The Navigator drives SimBase in closed loop: arrival, collision, routes, latency, bad plans."""
+
+import numpy as np
+import pytest
+
+from sim.base import SimBase, SimConfig
+from sim.world import compose, flat_arena
+from stepnav.geometry import resample_arclength
+from stepnav.navigator import Navigator, NavigatorConfig, Waypoint, _end_at_goal
+from stepnav.plan import Plan
+
+
+class StraightLine:
+    """Plans K waypoints on the straight line to the goal: a geometric reference policy."""
+
+    def __init__(self, spacing=0.25, k=8, corrupt_every=0):
+        self.spacing, self.k, self.calls, self.corrupt_every = spacing, k, 0, corrupt_every
+        self.contexts = []
+
+    def plan(self, obs):
+        self.calls += 1
+        self.contexts.append(obs.context.shape)
+        goal = np.asarray(obs.goal_position, float)
+        waypoints = resample_arclength([goal], self.k, self.spacing, start=[0.0, 0.0])
+        if self.corrupt_every and self.calls % self.corrupt_every == 0:
+            waypoints[3] = np.nan
+        return Plan(waypoints=waypoints.astype(np.float32))
+
+    def plan_batch(self, observations):
+        return [self.plan(o) for o in observations]
+
+
+@pytest.fixture(scope="module")
+def flat():
+    base = SimBase(compose(flat_arena(30)), SimConfig())
+    yield base
+    base.close()
+
+
+def test_reaches_a_goal_and_stops(flat):
+    flat.reset((0.0, 0.0, 0.0))
+    policy = StraightLine()
+    trace = Navigator(flat, policy).run([Waypoint(np.array([4.0, 1.5]))])
+    assert trace.outcome == "success"
+    assert np.linalg.norm(trace.positions[-1] - [4.0, 1.5]) < 0.2
+    # Planning at 4 Hz over an episode of T seconds: about 4 T plans.
+    duration = trace.stamps[-1] - trace.stamps[0]
+    assert len(trace.compute_ms) == pytest.approx(4 * duration, abs=2)
+    assert policy.contexts[0] == (4, 96, 96, 3)
+    assert not trace.rejected
+
+
+def test_route_through_subgoals(flat):
+    flat.reset((0.0, 0.0, 0.0))
+    route = [Waypoint(np.array([2.0, 0.0])), Waypoint(np.array([2.0, 2.0])),
+             Waypoint(np.array([0.0, 2.0]))]
+    trace = Navigator(flat, StraightLine()).run(route)
+    assert trace.outcome == "success" and trace.subgoals_passed == 2
+    # It went round the corner, not straight across the diagonal.
+    assert trace.positions[:, 0].max() > 1.5
+
+
+def test_collision_ends_the_episode():
+    base = SimBase()  # scene.xml: post_a stands at (3, 0.8)
+    base.reset((1.0, 0.8, 0.0))
+    trace = Navigator(base, StraightLine()).run([Waypoint(np.array([5.0, 0.8]))])
+    assert trace.outcome == "collision"
+    assert trace.positions[-1][0] < 2.9
+    base.close()
+
+
+def test_timeout_after_the_plan_budget(flat):
+    flat.reset((0.0, 0.0, 0.0))
+    cfg = NavigatorConfig(max_plans=8)
+    trace = Navigator(flat, StraightLine(), cfg).run([Waypoint(np.array([20.0, 0.0]))])
+    assert trace.outcome == "timeout" and len(trace.compute_ms) == 8
+
+
+def test_a_plan_takes_effect_only_after_its_latency(flat):
+    flat.reset((0.0, 0.0, 0.0))
+    cfg = NavigatorConfig(fixed_latency=0.5, max_plans=3)
+    trace = Navigator(flat, StraightLine(), cfg).run([Waypoint(np.array([5.0, 0.0]))])
+    first_applied = trace.plans[0][0]
+    assert first_applied == pytest.approx(0.5, abs=0.021)
+    moving = [t for t, (v, _) in zip(trace.stamps, trace.commands) if abs(v) > 1e-6]
+    assert moving[0] >= first_applied - 1e-9  # nothing moved before the plan arrived
+
+
+def test_measured_latency_uses_the_clock(flat):
+    flat.reset((0.0, 0.0, 0.0))
+    ticks = iter(np.arange(0, 1000, 0.15))  # every clock read advances 0.15 s
+    cfg = NavigatorConfig(latency="measured", max_plans=2)
+    trace = Navigator(flat, StraightLine(), cfg, clock=lambda: next(ticks)).run(
+        [Waypoint(np.array([5.0, 0.0]))])
+    assert trace.compute_ms[0] == pytest.approx(150.0)
+    assert trace.plans[0][0] == pytest.approx(0.15, abs=0.021)
+
+
+def test_invalid_plans_are_rejected_and_the_last_good_one_kept(flat):
+    flat.reset((0.0, 0.0, 0.0))
+    trace = Navigator(flat, StraightLine(corrupt_every=2)).run([Waypoint(np.array([3.0, 0.0]))])
+    assert trace.outcome == "success"
+    assert trace.rejected and all("not finite" in reason for _, reason in trace.rejected)
+
+
+def test_plans_end_on_a_goal_within_reach():
+    waypoints = np.c_[np.linspace(0.25, 2.0, 8), np.zeros(8)]
+    cut, final = _end_at_goal(waypoints, np.array([1.1, 0.1]), final=True)
+    assert final and np.allclose(cut[-1], [1.1, 0.1]) and len(cut) <= 5
+    same, final = _end_at_goal(waypoints, np.array([5.0, 0.0]), final=True)
+    assert not final and same is waypoints
+    _, final = _end_at_goal(waypoints, np.array([1.0, 0.0]), final=False)
+    assert not final
+
+
+def test_bad_configuration():
+    with pytest.raises(ValueError, match="latency"):
+        NavigatorConfig(latency="guess")
+    with pytest.raises(ValueError, match="plan_hz"):
+        NavigatorConfig(plan_hz=-1)
+    with pytest.raises(ValueError, match="route"):
+        Navigator(None, StraightLine()).run([])
