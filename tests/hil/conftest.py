@@ -22,9 +22,15 @@ from hil.link import mavutil
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def cli(*args, **kw) -> subprocess.CompletedProcess:
+def _cli(*args, **kw) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "stepnav.cli", *args], capture_output=True, text=True,
                           cwd=ROOT, **kw)
+
+
+@pytest.fixture
+def cli():
+    """Run ``stepnav ARGS...`` in a fresh process."""
+    return _cli
 
 
 class VehicleProcess:
@@ -169,6 +175,7 @@ class LossProxy:
         self.dropped = {"up": 0, "down": 0}
         self.passed = {"up": 0, "down": 0}
         self.setpoints: list[tuple[float, float, float]] = []  # (t, vx, yaw_rate) bridge -> vehicle
+        self.up_log: list[tuple[float, int]] = []  # (t, message id) of every bridge datagram
         self._parser = M.MAVLink(None)
         self._parser.robust_parsing = True
         self._bridge = None
@@ -194,6 +201,7 @@ class LossProxy:
             except (socket.timeout, OSError):
                 continue
             self._bridge = addr
+            self.up_log.append((time.monotonic(), self.msg_id(data)))
             if self.msg_id(data) == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
                 for m in self._parser.parse_buffer(data) or []:
                     if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":

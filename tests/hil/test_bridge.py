@@ -1,0 +1,178 @@
+"""The bridge's failsafes, e-stop and signing, against the vehicle process over UDP loopback."""
+
+import math
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from hil import link
+from hil.bridge import BridgeConfig, MavlinkBase
+from hil.camera import CameraConfig, MjpegServer
+from hil.link import MODE_GUIDED
+from hil.link import mavlink as M
+
+
+def drive(base, v, seconds, omega=0.0):
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        base.command(v, omega)
+        base.advance(0.02)
+
+
+def first_zero_after(setpoints, t):
+    return next((ts - t for ts, vx, _ in setpoints if ts > t and vx == 0.0), math.inf)
+
+
+def test_stale_odometry_commands_zero_within_0_6s(vehicle, proxy):
+    veh = vehicle("--world", "flat")
+    relay = proxy(veh.port)
+    with MavlinkBase(BridgeConfig(f"udpout:127.0.0.1:{relay.port}")) as base:
+        base.reset()
+        base.set_mode(MODE_GUIDED)
+        base.arm()
+        drive(base, 0.5, 1.0)
+        assert relay.setpoints[-1][1] == pytest.approx(0.5)
+        relay.drop_ids = set(link.STATE_IDS)
+        t_cut = time.monotonic()
+        drive(base, 0.5, 1.0)
+        delay = first_zero_after(relay.setpoints, t_cut)
+        print(f"\nodometry cut -> zero setpoint after {delay:.3f} s")
+        assert delay < 0.6
+        assert all(vx == 0.0 for ts, vx, _ in relay.setpoints if ts > t_cut + 0.6)
+        assert "odometry stale" in base.observe().extras["failsafe"]
+        relay.drop_ids = set()  # fresh odometry again: driving resumes
+        drive(base, 0.5, 0.5)
+        assert relay.setpoints[-1][1] == pytest.approx(0.5)
+        base.disarm()
+
+
+def test_invalid_stale_commands_and_stale_camera_give_zero(vehicle, proxy):
+    veh = vehicle("--world", "flat")
+    relay = proxy(veh.port)
+    cam = MjpegServer()
+    publishing = threading.Event()
+    publishing.set()
+    done = threading.Event()
+
+    def publish():
+        while not done.is_set():
+            if publishing.is_set():
+                cam.publish(np.full((96, 96, 3), 90, np.uint8), time.time())
+            time.sleep(0.05)
+
+    th = threading.Thread(target=publish, daemon=True)
+    th.start()
+    try:
+        with MavlinkBase(BridgeConfig(f"udpout:127.0.0.1:{relay.port}"), CameraConfig(cam.url)) as base:
+            base.reset()
+            base.set_mode(MODE_GUIDED)
+            base.arm()
+            for bad in ((math.nan, 0.0), (0.3, math.inf), (2.5, 0.0), (0.3, -4.5)):
+                drive(base, 0.3, 0.3)
+                assert relay.setpoints[-1][1] == pytest.approx(0.3)
+                t = time.monotonic()
+                base.command(*bad)
+                time.sleep(0.05)
+                assert first_zero_after(relay.setpoints, t) < 0.03
+                assert "invalid command" in base.reasons
+            drive(base, 0.3, 0.3)
+            t = time.monotonic()  # the caller falls silent: zero after the command timeout
+            time.sleep(0.8)
+            assert 0.45 < first_zero_after(relay.setpoints, t) < 0.6
+            drive(base, 0.3, 0.3)
+            publishing.clear()
+            t = time.monotonic()
+            drive(base, 0.3, 0.9)
+            assert first_zero_after(relay.setpoints, t) < 0.6
+            assert "camera stale" in base.reasons
+            assert base.counters["invalid_commands"] == 4
+            base.disarm()
+    finally:
+        done.set()
+        th.join()
+        cam.close()
+
+
+def test_sigterm_to_the_bridge_zeroes_then_disarms(vehicle, proxy, monitor, bridge_process):
+    veh = vehicle("--world", "flat")
+    relay = proxy(veh.port)
+    mon = monitor(veh.port)
+    bridge = bridge_process(f"udpout:127.0.0.1:{relay.port}", 0.8)
+    assert mon.wait_for(lambda m: m.speeds and m.speeds[-1][1] > 0.7, 5.0)
+    t = time.monotonic()
+    bridge.send_signal(signal.SIGTERM)
+    assert bridge.wait(5) == 128 + signal.SIGTERM
+    zero = first_zero_after(relay.setpoints, t)
+    arm_cmd = next(ts - t for ts, mid in relay.up_log if ts > t and mid == M.MAVLINK_MSG_ID_COMMAND_LONG)
+    assert zero < arm_cmd < 0.5  # zero first, then the disarm
+    assert mon.wait_for(lambda m: m.states and m.states[-1][0] > t and not m.states[-1][1], 2.0)
+    assert mon.wait_for(lambda m: m.speeds[-1][1] < 0.05, 1.0)
+    stopped = next(ts for ts, v in mon.speed_since(t) if v < 0.05)
+    print(f"\nSIGTERM -> zero sent after {zero * 1e3:.1f} ms, disarm after {arm_cmd * 1e3:.1f} ms, "
+          f"stopped after {stopped:.3f} s")
+    assert stopped < 0.8  # well before the vehicle's own 1 s setpoint timeout could act
+    assert veh.finish()["disarms"] == 1
+
+
+def test_stepnav_hil_stop_halts_and_disarms(vehicle, monitor, bridge_process, cli):
+    veh = vehicle("--world", "flat")
+    mon = monitor(veh.port)
+    bridge_process(veh.connect, 0.8)  # keeps streaming 0.8 m/s throughout
+    assert mon.wait_for(lambda m: m.speeds and m.speeds[-1][1] > 0.7, 5.0)
+    t = time.monotonic()
+    r = cli("hil", "stop", "--connect", veh.connect)
+    assert r.returncode == 0 and "disarmed" in r.stdout, r.stderr
+    assert mon.wait_for(lambda m: m.speeds[-1][1] < 0.05 and m.speeds[-1][0] > t, 2.0)
+    time.sleep(0.5)
+    assert max(v for _, v in mon.speed_since(time.monotonic() - 0.3)) < 0.05
+    assert veh.finish()["armed"] is False
+
+
+def test_signing_rejects_and_counts_every_unsigned_or_wrong_command(vehicle, monitor, key_file, tmp_path):
+    key = link.load_key(key_file)
+    veh = vehicle("--world", "flat", "--key", str(key_file))
+    with pytest.raises(ValueError, match="refusing to run unsigned"):
+        BridgeConfig(veh.connect, require_signing=True)
+    with MavlinkBase(BridgeConfig(veh.connect, key_file=str(key_file), require_signing=True)) as base:
+        base.reset()
+        base.set_mode(MODE_GUIDED)
+        base.arm()
+        drive(base, 0.0, 0.3)
+        # an unsigned GCS with the right system id, and one signing with the wrong key
+        wrong = tmp_path / "wrong.key"
+        link.write_key(wrong)
+        attackers = [monitor(veh.port, system_id=255), monitor(veh.port, link.load_key(wrong), system_id=255)]
+        sent = 0
+        t_end = time.monotonic() + 1.5
+        while time.monotonic() < t_end:
+            base.command(0.0, 0.0)
+            for a in attackers:
+                a.conn.mav.set_position_target_local_ned_send(
+                    0, 1, 1, M.MAV_FRAME_BODY_NED, link.VELOCITY_YAW_RATE_MASK, 0, 0, 0, 1.5, 0, 0, 0, 0, 0, 0, -1.0)
+                a.conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, link.FORCE_DISARM,
+                                             0, 0, 0, 0, 0)
+            sent += 2
+            time.sleep(0.02)
+        obs = base.observe()
+        assert abs(obs.velocity[0]) < 0.02 and abs(obs.velocity[1]) < 0.02 and obs.extras["armed"]
+        base.disarm()
+    s = veh.finish()
+    assert s["setpoints_obeyed_unsigned"] == 0 and s["disarms"] == 1
+    assert s["rejected_unsigned"] >= sent and s["rejected_bad_signature"] >= sent
+    print(f"\nsigning: {s['rejected_unsigned']} unsigned and {s['rejected_bad_signature']} wrongly signed "
+          f"packets rejected, 0 obeyed; {s['setpoints_obeyed']} signed setpoints obeyed")
+
+
+def test_bridge_requiring_signing_refuses_an_unsigned_vehicle(vehicle, key_file):
+    veh = vehicle("--world", "flat")
+    with pytest.raises(TimeoutError, match="unsigned"):
+        MavlinkBase(BridgeConfig(veh.connect, key_file=str(key_file), require_signing=True, connect_timeout=2.0))
+    # and an unsigned bridge is not even answered by a signing vehicle
+    signed = vehicle("--world", "flat", "--key", str(key_file))
+    with pytest.raises(TimeoutError, match="no HEARTBEAT"):
+        MavlinkBase(BridgeConfig(signed.connect, connect_timeout=2.0))
+    s = signed.finish()
+    assert s["arms"] == 0 and s["rejected_unsigned"] >= 2 and s["messages"] == 0
