@@ -146,10 +146,47 @@ def _add_scenes(sub: argparse._SubParsersAction) -> None:
         a.set_defaults(handler=_scenes)
 
 
+def _train(args: argparse.Namespace) -> int:
+    from stepnav.train import TrainConfig, train
+
+    cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                      workers=args.workers, threads=args.threads, max_samples=args.max_samples,
+                      device=args.device)
+    summary = train(args.method, Path(args.data), Path(args.out), cfg, resume=not args.no_resume,
+                    progress=not args.no_progress,
+                    metric_waypoint_spacing=args.metric_waypoint_spacing)
+    last = summary["history"][-1] if summary["history"] else {}
+    print(f"wrote {summary['out']}: {len(summary['history'])} epochs, "
+          f"train loss {last.get('train_loss', float('nan')):.4f}, "
+          f"val loss {last.get('val_loss', float('nan')):.4f}, {summary['threads']} threads, "
+          f"{summary['skipped']} trajectories skipped")
+    return 0
+
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train a method on a dataset in the GNM trajectory format")
+    p.add_argument("--method", default="stepnav", help="registered method (default: stepnav)")
+    p.add_argument("--data", required=True, help="dataset folder (trajectories + data_splits/)")
+    p.add_argument("--out", required=True, help="checkpoint path, resumed when it exists")
+    p.add_argument("--epochs", type=int, default=20, help="epochs in total (default: 20)")
+    p.add_argument("--batch-size", type=int, default=64, help="(default: 64)")
+    p.add_argument("--lr", type=float, default=1e-3, help="AdamW learning rate (default: 1e-3)")
+    p.add_argument("--seed", type=int, default=0, help="(default: 0)")
+    p.add_argument("--workers", type=int, default=0, help="loader processes (default: 0)")
+    p.add_argument("--threads", type=int, default=0, help="torch threads (default: all cores)")
+    p.add_argument("--max-samples", type=int, default=0, help="cap training samples (default: all)")
+    p.add_argument("--device", default="auto", help="auto, cpu or cuda (default: auto)")
+    p.add_argument("--metric-waypoint-spacing", type=float, default=None,
+                   help="metres between frames, when the data has no dataset.json")
+    p.add_argument("--no-resume", action="store_true", help="start afresh even if --out exists")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=_train)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stepnav", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_demo, _add_hil, _add_scenes):
+    for add in (_add_demo, _add_hil, _add_scenes, _add_train):
         add(sub)
     return parser
 

@@ -165,6 +165,14 @@ class FieldGrid:
                             padding_mode="border", align_corners=True)
         return out[:, 0, 0]
 
+    def heatmap(self, point, sigma: float = 0.5) -> np.ndarray:
+        """(rows, cols) float32 Gaussian bump (peak 1, ``sigma`` metres) at ``point`` (2,),
+        projected onto the border first when it lies outside the grid."""
+        g = self.project_to_border(np.asarray(point, dtype=np.float64).reshape(2))
+        c = self.centres()
+        d2 = ((c - g) ** 2).sum(axis=-1)
+        return np.exp(-0.5 * d2 / sigma ** 2).astype(np.float32)
+
     def as_dict(self) -> dict:
         return {"x_min": self.x_min, "x_max": self.x_max, "y_min": self.y_min,
                 "y_max": self.y_max, "rows": int(self.rows), "cols": int(self.cols)}

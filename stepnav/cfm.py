@@ -1,0 +1,122 @@
+"""Regularised conditional flow matching (Reg-CFM) over the plan's K waypoints.
+
+``v_theta(tau_t, t, c)`` is a small 1-D conv U-Net over the waypoints with FiLM on the time
+embedding and the context ``c`` (which carries ``z_c``). Training: ``tau_t = (1-t) tau_0 + t tau_1``
+with ``tau_0`` a prior sample and ``tau_1`` the expert's future, target ``u = tau_1 - tau_0``;
+the loss is ``|v - u|^2 + rho L_smooth + kappa L_safe`` with both regularisers on the predicted
+endpoint ``tau_1_hat = tau_t + (1 - t) v`` in metres.
+
+``L_smooth`` sums squared third differences (jerk) of the waypoints, the robot's position
+prepended so that the first waypoints count too.
+
+``L_safe`` is the barrier ``-log(d - eps)`` with clearance ``d = F(x)``: the field itself, which
+grows toward safe space (the paper's ``d ~ 1 - F`` would pull plans into obstacles). Below
+``d - eps = floor`` the barrier continues along its tangent line, so it stays finite with a
+gradient that still points out of the obstacle (a flat floor would stop pushing exactly where
+it matters).
+
+Inference: N Euler steps ``tau <- tau + v / N`` from the prior; N is chosen per call.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+
+@dataclass(frozen=True)
+class CFMConfig:
+    width: int = 64  # channels of the U-Net's top level
+    time_dim: int = 32
+    rho: float = 0.1  # weight of L_smooth (per m^2 of jerk)
+    kappa: float = 0.02  # weight of L_safe
+    barrier_eps: float = 0.1  # clearance (in F) below which the barrier would be infinite
+    barrier_floor: float = 0.05  # where the log turns into its tangent line
+    prior_noise: float = 0.05  # m, std of noise added to training prior samples
+    steps: int = 5  # default Euler steps at inference
+
+    def __post_init__(self):
+        if self.steps < 1:
+            raise ValueError(f"CFMConfig.steps must be >= 1, got {self.steps}")
+        if not self.barrier_floor > 0:
+            raise ValueError(f"CFMConfig.barrier_floor must be positive, got {self.barrier_floor}")
+
+
+def time_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
+    half = dim // 2
+    freqs = torch.exp(-math.log(1000.0) * torch.arange(half, device=t.device) / half)
+    a = t[:, None] * freqs[None, :] * 100.0
+    return torch.cat([a.sin(), a.cos()], dim=-1)
+
+
+class _Block(nn.Module):
+    def __init__(self, c_in: int, c_out: int, film_dim: int):
+        super().__init__()
+        self.conv1 = nn.Conv1d(c_in, c_out, 3, padding=1)
+        self.conv2 = nn.Conv1d(c_out, c_out, 3, padding=1)
+        self.film = nn.Linear(film_dim, 2 * c_out)
+        self.skip = nn.Conv1d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
+
+    def forward(self, x, film):
+        h = F.silu(self.conv1(x))
+        g, b = self.film(film).unsqueeze(-1).chunk(2, dim=1)
+        h = F.silu(self.conv2(h * (1 + g) + b))
+        return h + self.skip(x)
+
+
+class VelocityNet(nn.Module):
+    """(B, K, 2) normalised waypoints, t (B,), cond (B, C) -> velocity (B, K, 2)."""
+
+    def __init__(self, cond_dim: int, cfg: CFMConfig = CFMConfig()):
+        super().__init__()
+        w, film = cfg.width, cfg.width
+        self.time_dim = cfg.time_dim
+        self.film = nn.Sequential(nn.Linear(cfg.time_dim + cond_dim, film), nn.SiLU(),
+                                  nn.Linear(film, film))
+        self.down = _Block(2, w, film)
+        self.mid = _Block(w, 2 * w, film)
+        self.up = _Block(3 * w, w, film)
+        self.out = nn.Conv1d(w, 2, 1)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+
+    def forward(self, tau, t, cond):
+        film = self.film(torch.cat([time_embedding(t, self.time_dim), cond], dim=-1))
+        x = tau.transpose(1, 2)  # (B, 2, K)
+        h1 = self.down(x, film)
+        h2 = self.mid(F.avg_pool1d(h1, 2, ceil_mode=True), film)
+        h2 = F.interpolate(h2, size=h1.shape[-1], mode="nearest")
+        h = self.up(torch.cat([h1, h2], dim=1), film)
+        return self.out(h).transpose(1, 2)
+
+
+def jerk_penalty(waypoints: torch.Tensor) -> torch.Tensor:
+    """L_smooth per sample for (B, K, 2) metres, the robot's origin prepended."""
+    p = torch.cat([torch.zeros_like(waypoints[:, :1]), waypoints], dim=1)
+    if p.shape[1] < 4:
+        return p.new_zeros(p.shape[0])
+    j = p[:, 3:] - 3 * p[:, 2:-1] + 3 * p[:, 1:-2] - p[:, :-3]
+    return j.pow(2).sum((1, 2))
+
+
+def barrier(clearance: torch.Tensor, eps: float, floor: float) -> torch.Tensor:
+    """-log(d - eps), continued below d - eps = floor by its tangent line; elementwise."""
+    z = clearance - eps
+    safe = torch.clamp(z, min=floor)
+    return torch.where(z >= floor, -torch.log(safe), -math.log(floor) + (floor - z) / floor)
+
+
+def integrate(net: VelocityNet, tau0: torch.Tensor, cond: torch.Tensor, steps: int) -> torch.Tensor:
+    """N Euler steps of the learned flow from t = 0 to t = 1."""
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps}")
+    tau = tau0
+    dt = 1.0 / steps
+    for n in range(steps):
+        t = torch.full((tau.shape[0],), n * dt, dtype=tau.dtype, device=tau.device)
+        tau = tau + dt * net(tau, t, cond)
+    return tau

@@ -1,0 +1,61 @@
+"""Checkpoints: weights plus everything needed to trust them.
+
+A checkpoint is a ``torch.save`` dict of plain data: ``method``, ``config`` (dict),
+``normalisation`` (dict), ``data_fingerprint``, ``git_commit``, ``model`` (state dict) and, for
+resuming, ``optimizer``, ``epoch``, ``history``. It is written atomically. Loading with an
+expected config refuses a mismatch and lists each differing field.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import torch
+
+from stepnav.atomic import atomic_path
+from stepnav.config import differences
+
+FORMAT = 1
+
+
+def git_commit(cwd: Path | str | None = None) -> str:
+    """The current commit (with ``-dirty`` when the tree has changes), or ``unknown``."""
+    cwd = Path(cwd or Path(__file__).resolve().parent)
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True,
+                             text=True, timeout=10)
+        if rev.returncode != 0:
+            return "unknown"
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=cwd,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return rev.stdout.strip() + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def save(path: Path | str, payload: dict) -> None:
+    payload = {"format": FORMAT, **payload}
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
+
+
+def load(path: Path | str, method: str | None = None, config: dict | None = None) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist")
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # a truncated or foreign file
+        raise ValueError(f"checkpoint {str(path)!r} could not be read: {exc}") from None
+    if not isinstance(ck, dict) or ck.get("format") != FORMAT:
+        raise ValueError(f"checkpoint {str(path)!r} is not a stepnav checkpoint of format {FORMAT}")
+    if method is not None and ck.get("method") != method:
+        raise ValueError(f"checkpoint {str(path)!r} holds method {ck.get('method')!r}, "
+                         f"expected {method!r}")
+    if config is not None:
+        diff = differences(ck["config"], config)
+        if diff:
+            raise ValueError(f"checkpoint {str(path)!r} was trained with a different config: "
+                             + "; ".join(diff))
+    return ck

@@ -1,0 +1,113 @@
+"""Frame encoders: frames (B, T, 3, H, W) in [0, 1] -> per-frame features Z (B, T, D).
+
+``CNNEncoder`` is the default, small and trained from scratch (fast on a CPU).
+``VJEPA2Encoder`` wraps a V-JEPA 2 video model from ``transformers`` (the optional ``vjepa``
+extra), loaded only from a local directory, frozen, with a trained linear projection. Each frame
+is presented as a clip of ``tubelet_size`` copies of itself, so that one feature per frame comes
+out, as the DIFP stage expects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    kind: str = "cnn"  # "cnn" or "vjepa2"
+    dim: int = 128  # D, the feature size every later stage sees
+    image_size: int = 96  # frames are resized to image_size x image_size
+    channels: tuple = (16, 32, 64, 128)  # CNN widths, each stage halves the resolution
+    vjepa2_path: str = ""  # local directory of a VJEPA2 checkpoint (config.json + weights)
+
+    def __post_init__(self):
+        if self.kind not in ("cnn", "vjepa2"):
+            raise ValueError(f"EncoderConfig.kind must be 'cnn' or 'vjepa2', got {self.kind!r}")
+        if self.dim < 1 or self.image_size < 16:
+            raise ValueError(f"EncoderConfig.dim must be >= 1 and image_size >= 16, got "
+                             f"{self.dim}, {self.image_size}")
+
+
+class Encoder(nn.Module):
+    """Interface: ``forward(frames (B, T, 3, H, W)) -> (B, T, dim)``."""
+
+    dim: int
+
+
+class CNNEncoder(Encoder):
+    def __init__(self, cfg: EncoderConfig = EncoderConfig()):
+        super().__init__()
+        layers, c_in = [], 3
+        for c in cfg.channels:
+            layers += [nn.Conv2d(c_in, c, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(c),
+                       nn.ReLU(inplace=True)]
+            c_in = c
+        self.body = nn.Sequential(*layers)
+        self.head = nn.Linear(c_in, cfg.dim)
+        self.dim = cfg.dim
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        b, t = frames.shape[:2]
+        x = self.body((frames.flatten(0, 1) - 0.5) * 2.0)  # all frames in one pass
+        return self.head(x.mean(dim=(2, 3))).view(b, t, self.dim)
+
+
+class VJEPA2Encoder(Encoder):
+    """A frozen V-JEPA 2 backbone from a local directory, mean-pooled, then projected to dim."""
+
+    def __init__(self, cfg: EncoderConfig, model: nn.Module | None = None):
+        super().__init__()
+        if model is None:
+            model = load_vjepa2(cfg.vjepa2_path)
+        self.backbone = model
+        for p in self.backbone.parameters():
+            p.requires_grad_(False)
+        self.backbone.eval()
+        conf = self.backbone.config
+        self.tubelet = int(getattr(conf, "tubelet_size", 2))
+        self.crop = int(getattr(conf, "crop_size", cfg.image_size))
+        self.proj = nn.Linear(int(conf.hidden_size), cfg.dim)
+        self.dim = cfg.dim
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        self.backbone.eval()  # frozen: never in training mode
+        return self
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        b, t = frames.shape[:2]
+        x = frames.flatten(0, 1)
+        if x.shape[-1] != self.crop or x.shape[-2] != self.crop:
+            x = nn.functional.interpolate(x, size=(self.crop, self.crop), mode="bilinear",
+                                          align_corners=False, antialias=True)
+        mean = x.new_tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
+        std = x.new_tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
+        clip = ((x - mean) / std).unsqueeze(1).expand(-1, self.tubelet, -1, -1, -1)
+        with torch.no_grad():
+            tokens = self.backbone(pixel_values_videos=clip).last_hidden_state  # (BT, N, H)
+        return self.proj(tokens.mean(dim=1)).view(b, t, self.dim)
+
+
+def load_vjepa2(path: str | Path) -> nn.Module:
+    """A VJEPA2Model from a local directory; never contacts a model hub."""
+    if not path:
+        raise FileNotFoundError("vjepa2_path is empty: give the local directory of a VJEPA2 "
+                                "checkpoint (config.json and weights)")
+    p = Path(path)
+    if not (p / "config.json").is_file():
+        raise FileNotFoundError(f"vjepa2_path {str(p)!r} is not a directory holding a VJEPA2 "
+                                "checkpoint (no config.json there); nothing is downloaded")
+    try:
+        from transformers import VJEPA2Model
+    except ImportError as exc:
+        raise ImportError("the V-JEPA 2 encoder needs the optional extra: "
+                          "pip install 'stepnav-stack[vjepa]'") from exc
+    return VJEPA2Model.from_pretrained(str(p), local_files_only=True)
+
+
+def build_encoder(cfg: EncoderConfig) -> Encoder:
+    return CNNEncoder(cfg) if cfg.kind == "cnn" else VJEPA2Encoder(cfg)

@@ -1,0 +1,155 @@
+"""StepNav at inference: observation -> encoder -> DIFP -> field -> structured prior -> Reg-CFM.
+
+Deterministic for a given seed: the only random choices (sampling a prior by its weights, the
+Gaussian prior's noise) come from generators seeded at construction or by ``reseed``. The
+device is chosen at run time: ``auto`` takes CUDA when there is one.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from stepnav.cfm import integrate
+from stepnav.images import resize_frames
+from stepnav.model import StepNavConfig, StepNavModel
+from stepnav.plan import Plan, PolicyObservation
+from stepnav.prior import PriorExtractor
+
+
+def resolve_device(device: str | torch.device = "auto") -> torch.device:
+    name = str(device)
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device {name!r} was asked for but CUDA is not available here; "
+                         "use --device cpu or auto")
+    if not (name == "cpu" or name.startswith("cuda")):
+        raise ValueError(f"device must be auto, cpu or cuda[:N], got {name!r}")
+    return torch.device(name)
+
+
+def observation_batch(observations: Sequence[PolicyObservation], cfg: StepNavConfig,
+                      device: torch.device) -> dict:
+    """The network's input dict (see ``stepnav.model``) for a list of observations."""
+    if len(observations) == 0:
+        raise ValueError("observations is empty")
+    size, grid = cfg.encoder.image_size, cfg.grid
+    ctx, goal_img, has_img, goal_pos, has_pos, heat, speed = [], [], [], [], [], [], []
+    for i, ob in enumerate(observations):
+        if not isinstance(ob, PolicyObservation):
+            raise ValueError(f"observations[{i}] must be a PolicyObservation, got {type(ob).__name__}")
+        if ob.context.shape[0] != cfg.context:
+            raise ValueError(f"context must hold {cfg.context} frames, got {ob.context.shape[0]}")
+        ctx.append(resize_frames(ob.context, size))
+        if ob.goal_image is not None:
+            goal_img.append(resize_frames(ob.goal_image, size))
+        else:
+            goal_img.append(np.zeros((size, size, 3), np.uint8))
+        has_img.append(ob.goal_image is not None)
+        gp = np.zeros(2) if ob.goal_position is None else np.asarray(ob.goal_position, np.float64)
+        goal_pos.append(gp)
+        has_pos.append(ob.goal_position is not None)
+        heat.append(grid.heatmap(gp, cfg.goal_sigma) if ob.goal_position is not None
+                    else np.zeros(grid.shape, np.float32))
+        speed.append(float(ob.speed))
+    t = lambda a, dt=None: torch.as_tensor(np.stack(a) if dt is None else np.asarray(a, dt),
+                                           device=device)
+    return {"context": t(ctx), "goal_image": t(goal_img),
+            "has_image": t(has_img, bool), "has_position": t(has_pos, bool),
+            "goal_position": t(goal_pos, np.float32), "goal_heatmap": t(heat),
+            "speed": t(speed, np.float32)}
+
+
+class StepNavPolicy:
+    """``plan(observation) -> Plan``; ``plan_batch`` for several at once."""
+
+    def __init__(self, model: StepNavModel, device: str = "auto", seed: int = 0,
+                 steps: int | None = None, prior_kind: str | None = None):
+        self.device = resolve_device(device)
+        self.model = model.to(self.device).eval()
+        self.cfg: StepNavConfig = model.cfg
+        self.steps = self.cfg.cfm.steps if steps is None else _check_steps(steps)
+        self.prior_kind = prior_kind or self.cfg.prior_kind
+        if self.prior_kind not in ("structured", "gaussian"):
+            raise ValueError(f"prior_kind must be 'structured' or 'gaussian', got {self.prior_kind!r}")
+        self.extractor = PriorExtractor(self.cfg.grid, self.cfg.plan, self.cfg.prior)
+        self.reseed(seed)
+
+    @classmethod
+    def from_checkpoint(cls, path: Path | str, device: str = "auto", config=None, **kw):
+        from stepnav import checkpoint
+        from stepnav.config import from_dict, to_dict
+        from stepnav.normalisation import Normalisation
+
+        ck = checkpoint.load(path, config=None if config is None else to_dict(config))
+        cfg = from_dict(StepNavConfig, ck["config"])
+        model = StepNavModel(cfg, from_dict(Normalisation, ck["normalisation"]))
+        model.load_state_dict(ck["model"])
+        return cls(model, device=device, **kw)
+
+    def reseed(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.torch_gen = torch.Generator(device=self.device).manual_seed(int(seed))
+
+    def plan(self, observation: PolicyObservation, steps: int | None = None) -> Plan:
+        return self.plan_batch([observation], steps)[0]
+
+    def _sync(self):
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+
+    def plan_batch(self, observations: Sequence[PolicyObservation],
+                   steps: int | None = None) -> list[Plan]:
+        steps = self.steps if steps is None else _check_steps(steps)
+        cfg, model, norm = self.cfg, self.model, self.model.norm
+        clock = time.perf_counter
+        t0 = clock()
+        with torch.inference_mode():
+            batch = observation_batch(observations, cfg, self.device)
+            t1 = clock()
+            feats = model.features(batch)
+            self._sync()
+            t2 = clock()
+            cond, _ = model.condition(feats, batch)
+            self._sync()
+            t3 = clock()
+            fields = torch.sigmoid(model.field_logits(cond, batch)).float().cpu().numpy()
+            t4 = clock()
+            b, k = len(observations), cfg.plan.waypoints
+            if self.prior_kind == "structured":
+                results = [self.extractor.extract(fields[i], observations[i].goal_position)
+                           for i in range(b)]
+                priors = np.stack([r.priors for r in results])
+                weights = np.stack([r.weights for r in results])
+                if cfg.prior_selection == "best":
+                    chosen = weights.argmax(axis=1)
+                else:
+                    chosen = np.array([self.rng.choice(len(w), p=w / w.sum()) for w in weights])
+                tau0 = norm.to_net(torch.as_tensor(priors[np.arange(b), chosen], device=self.device))
+            else:
+                tau0 = torch.randn((b, k, 2), generator=self.torch_gen, device=self.device)
+                priors = norm.to_metres(tau0).cpu().numpy()[:, None]
+                weights = np.ones((b, 1), np.float32)
+                chosen = np.zeros(b, dtype=np.int64)
+            t5 = clock()
+            tau = integrate(model.velocity, tau0.to(cond.dtype), cond, steps)
+            plans = norm.to_metres(tau).float().cpu().numpy()
+            t6 = clock()
+        timings = {"input_ms": (t1 - t0) * 1e3, "encoder_ms": (t2 - t1) * 1e3,
+                   "difp_ms": (t3 - t2) * 1e3, "field_ms": (t4 - t3) * 1e3,
+                   "prior_ms": (t5 - t4) * 1e3, "refine_ms": (t6 - t5) * 1e3,
+                   "total_ms": (t6 - t0) * 1e3, "batch": b, "steps": steps}
+        return [Plan(waypoints=plans[i], priors=np.asarray(priors[i], np.float32),
+                     weights=np.asarray(weights[i], np.float32), chosen=int(chosen[i]),
+                     field=fields[i], timings=dict(timings)) for i in range(b)]
+
+
+def _check_steps(steps) -> int:
+    if not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ValueError(f"steps must be a positive integer, got {steps!r}")
+    return int(steps)

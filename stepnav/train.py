@@ -1,0 +1,178 @@
+"""Training any registered method on a dataset in the GNM trajectory format.
+
+One epoch per pass over the training split, a validation loss on the test split after each,
+and a checkpoint written atomically after each (so a killed run resumes from its last epoch).
+The checkpoint stores the method's config, the waypoint normalisation, the data fingerprint
+and the git commit; resuming refuses a different config or different data.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from stepnav import checkpoint, methods
+from stepnav.config import from_dict, to_dict
+from stepnav.data import DataConfig, TrajectoryDataset
+from stepnav.normalisation import Normalisation
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 20
+    batch_size: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    grad_clip: float = 1.0
+    seed: int = 0
+    workers: int = 0  # DataLoader processes; 0 loads in the training process
+    threads: int = 0  # torch threads; 0 = every core this process may use
+    max_samples: int = 0  # cap on training samples (0: all)
+    device: str = "auto"
+
+    def __post_init__(self):
+        for name in ("epochs", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be positive, got {self.lr}")
+
+
+def data_config_for(cfg) -> DataConfig:
+    return DataConfig(grid=cfg.grid, plan=cfg.plan, prior=cfg.prior, context=cfg.context,
+                      image_size=cfg.encoder.image_size, goal_sigma=cfg.goal_sigma)
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def _to_device(batch: dict, device) -> dict:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+def evaluate(model, loader, device, seed: int) -> float:
+    """Mean validation loss; fixed draws (prior choice, t, noise) so epochs compare."""
+    model.eval()
+    gen = torch.Generator(device=device).manual_seed(seed + 7919)
+    total, n = 0.0, 0
+    with torch.no_grad():
+        for batch in loader:
+            batch = _to_device(batch, device)
+            out = model.loss(batch, gen)
+            b = batch["waypoints"].shape[0]
+            total += float(out["loss"]) * b
+            n += b
+    return total / max(n, 1)
+
+
+def train(method: str, data_dir: Path | str, out: Path | str, cfg: TrainConfig = TrainConfig(),
+          model_config=None, resume: bool = True, progress: bool = True,
+          metric_waypoint_spacing: float | None = None, log=print) -> dict:
+    from torch.utils.data import DataLoader
+    from tqdm import tqdm
+
+    from stepnav.policy import resolve_device
+
+    spec = methods.get(method)
+    model_cfg = model_config or spec.default_config()
+    out = Path(out)
+    threads = cfg.threads or _cores()
+    torch.set_num_threads(threads)
+    device = resolve_device(cfg.device)
+    torch.manual_seed(cfg.seed)
+
+    dcfg = data_config_for(model_cfg)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        train_ds = TrajectoryDataset(data_dir, "train", dcfg, max_samples=cfg.max_samples,
+                                     metric_waypoint_spacing=metric_waypoint_spacing)
+        val_ds = TrajectoryDataset(data_dir, "test", dcfg,
+                                   metric_waypoint_spacing=metric_waypoint_spacing)
+    for w in caught:
+        log(f"warning: {w.message}")
+    log(f"train {train_ds.report()}")
+    log(f"val   {val_ds.report()}")
+    if len(train_ds) == 0:
+        raise ValueError(f"data {str(data_dir)!r} has no usable training samples")
+    fingerprint = f"{train_ds.fingerprint}-{val_ds.fingerprint}"
+
+    start_epoch, history, state = 0, [], None
+    if out.exists() and resume:
+        state = checkpoint.load(out, method=method, config=to_dict(model_cfg))
+        if state.get("data_fingerprint") != fingerprint:
+            raise ValueError(f"checkpoint {str(out)!r} was trained on other data (fingerprint "
+                             f"{state.get('data_fingerprint')}, this data {fingerprint}); "
+                             "use another --out or --no-resume")
+        norm = from_dict(Normalisation, state["normalisation"])
+        start_epoch, history = int(state["epoch"]), list(state["history"])
+        log(f"resuming {out} after epoch {start_epoch}")
+    else:
+        norm = Normalisation.fit(train_ds.all_waypoints())
+
+    model = spec.build_model(model_cfg, norm).to(device)
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=cfg.lr,
+                            weight_decay=cfg.weight_decay)
+    if state is not None:
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+
+    loader_gen = torch.Generator().manual_seed(cfg.seed)
+    train_loader = DataLoader(train_ds, batch_size=cfg.batch_size, shuffle=True,
+                              generator=loader_gen, num_workers=cfg.workers,
+                              persistent_workers=cfg.workers > 0, drop_last=len(train_ds) > cfg.batch_size)
+    val_loader = DataLoader(val_ds, batch_size=cfg.batch_size, num_workers=cfg.workers) \
+        if len(val_ds) else None
+    commit = checkpoint.git_commit()
+    step_gen = torch.Generator(device=device)
+    t_start = time.perf_counter()
+    for epoch in range(start_epoch, cfg.epochs):
+        # per-epoch seeds: a resumed run draws what an uninterrupted one would have
+        loader_gen.manual_seed(cfg.seed * 1000 + epoch)
+        step_gen.manual_seed(cfg.seed * 1000 + epoch + 1)
+        model.train()
+        losses = []
+        bar = tqdm(train_loader, desc=f"{method} epoch {epoch + 1}/{cfg.epochs}",
+                   disable=not progress, leave=False)
+        for batch in bar:
+            batch = _to_device(batch, device)
+            out_loss = model.loss(batch, step_gen)
+            opt.zero_grad(set_to_none=True)
+            out_loss["loss"].backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+            losses.append(float(out_loss["loss"].detach()))
+            bar.set_postfix(loss=f"{losses[-1]:.4f}")
+        val = evaluate(model, val_loader, device, cfg.seed) if val_loader else float("nan")
+        history.append({"epoch": epoch + 1, "train_loss": float(np.mean(losses)),
+                        "val_loss": val, "wall_s": time.perf_counter() - t_start})
+        log(f"epoch {epoch + 1}: train {history[-1]['train_loss']:.4f}  val {val:.4f}")
+        checkpoint.save(out, {
+            "method": method, "config": to_dict(model_cfg), "normalisation": to_dict(norm),
+            "data_fingerprint": fingerprint, "git_commit": commit, "data": str(data_dir),
+            "model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1,
+            "history": history, "train_config": to_dict(cfg), "threads": threads})
+    return {"out": str(out), "history": history, "threads": threads,
+            "train_samples": len(train_ds), "val_samples": len(val_ds),
+            "skipped": len(train_ds.skipped) + len(val_ds.skipped)}
+
+
+def load_policy(path: Path | str, device: str = "auto", method: str | None = None,
+                config=None, **kw):
+    """A ready policy from a checkpoint of any registered method; a given ``config`` must
+    match the stored one."""
+    ck = checkpoint.load(path, method=method, config=None if config is None else to_dict(config))
+    spec = methods.get(ck["method"])
+    cfg = from_dict(spec.config_cls, ck["config"])
+    model = spec.build_model(cfg, from_dict(Normalisation, ck["normalisation"]))
+    model.load_state_dict(ck["model"])
+    return spec.build_policy(model, device=device, **kw)

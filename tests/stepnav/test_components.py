@@ -1,0 +1,143 @@
+"""Encoders, DIFP, the field's energy and the Reg-CFM pieces, each against its mathematics."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import torch
+
+from stepnav.cfm import CFMConfig, VelocityNet, barrier, integrate, jerk_penalty
+from stepnav.difp import DIFP, difp_objective
+from stepnav.encoders import CNNEncoder, EncoderConfig, VJEPA2Encoder, load_vjepa2
+from stepnav.field import FieldDecoder, derivative_penalties, field_energy, field_loss
+
+
+def test_cnn_encoder_shapes_and_frame_independence():
+    enc = CNNEncoder(EncoderConfig(dim=32, image_size=32)).eval()
+    x = torch.rand(2, 5, 3, 32, 32)
+    z = enc(x)
+    assert z.shape == (2, 5, 32)
+    assert torch.allclose(enc(x[:, 2:3])[:, 0], z[:, 2], atol=1e-5)
+
+
+def test_difp_output_zeroes_the_objective_gradient():
+    torch.manual_seed(0)
+    d = DIFP(dim=6, context=5).double()
+    z = torch.randn(3, 5, 6, dtype=torch.float64)
+    refined, zc = d(z)
+    for b in range(3):
+        zr = refined[b].clone().requires_grad_(True)
+        (g,) = torch.autograd.grad(difp_objective(zr, z[b], zc[b]), zr)
+        assert g.abs().max() < 1e-5
+        # and it is the minimum: any perturbation raises the objective
+        base = difp_objective(refined[b], z[b], zc[b])
+        assert difp_objective(refined[b] + 1e-2 * torch.randn(5, 6, dtype=torch.float64),
+                              z[b], zc[b]) > base
+    off = DIFP(dim=6, context=5, enabled=False).double()
+    same, zc2 = off(z)
+    assert torch.equal(same, z) and zc2.shape == (3, 6)
+
+
+def _difference_operators(h, w):
+    def d1(n):
+        return sp.diags([-np.ones(n - 1), np.ones(n - 1)], [0, 1], shape=(n - 1, n))
+
+    def d2(n):
+        return sp.diags([np.ones(n - 2), -2 * np.ones(n - 2), np.ones(n - 2)], [0, 1, 2],
+                        shape=(n - 2, n))
+
+    ih, iw = sp.identity(h), sp.identity(w)
+    dx, dy = sp.kron(d1(h), iw), sp.kron(ih, d1(w))
+    dxx, dyy, dxy = sp.kron(d2(h), iw), sp.kron(ih, d2(w)), sp.kron(d1(h), d1(w))
+    return sp.vstack([dx, dy]), sp.vstack([dxx, dyy, np.sqrt(2) * dxy])
+
+
+def test_field_energy_minimum_solves_the_euler_lagrange_system():
+    h, w, mu, nu = 12, 10, 0.5, 0.2
+    rng = np.random.default_rng(0)
+    y = (rng.random((h, w)) > 0.5).astype(np.float64)
+    D, H = _difference_operators(h, w)
+    A = sp.identity(h * w) + mu * (D.T @ D) + nu * (H.T @ H)
+    direct = spla.spsolve(A.tocsc(), y.ravel()).reshape(h, w)
+    # the penalties are exactly the quadratic forms of these operators
+    f = torch.tensor(rng.random((1, h, w)))
+    g, hs = derivative_penalties(f)
+    fv = f[0].numpy().ravel()
+    assert np.isclose(g.item(), fv @ (D.T @ D) @ fv) and np.isclose(hs.item(), fv @ (H.T @ H) @ fv)
+    # minimising the discrete energy reaches the direct solve
+    x = torch.zeros(1, h, w, dtype=torch.float64, requires_grad=True)
+    opt = torch.optim.LBFGS([x], max_iter=500, tolerance_grad=1e-12, tolerance_change=1e-14,
+                            line_search_fn="strong_wolfe")
+    yt = torch.tensor(y)[None]
+
+    def closure():
+        opt.zero_grad()
+        e = field_energy(x, yt, mu, nu).sum()
+        e.backward()
+        return e
+
+    opt.step(closure)
+    assert np.abs(x.detach()[0].numpy() - direct).max() < 1e-6
+
+
+def test_field_loss_and_decoder_shapes():
+    dec = FieldDecoder(16, (64, 64))
+    logits = dec(torch.randn(2, 16), torch.zeros(2, 64, 64))
+    assert logits.shape == (2, 64, 64)
+    label = torch.zeros(2, 64, 64)
+    flat = field_loss(torch.zeros(2, 64, 64), label, 0.01, 0.001)
+    assert np.isclose(flat.item(), np.log(2))  # BCE at p = 0.5, no derivative penalty
+    rough = torch.zeros(2, 64, 64)
+    rough[:, ::2] = 4.0
+    smooth = torch.full((2, 64, 64), 2.0)  # roughly the same mean probability, no derivatives
+    assert field_loss(rough, label, 1.0, 1.0) > field_loss(rough, label, 0.0, 0.0)
+    assert field_loss(smooth, label, 1.0, 1.0) == field_loss(smooth, label, 0.0, 0.0)
+
+
+def test_jerk_barrier_and_euler_integration():
+    line = torch.linspace(0.25, 2.0, 8)[None, :, None] * torch.tensor([1.0, 0.0])
+    assert jerk_penalty(line).item() < 1e-10  # constant velocity: no jerk
+    quad = torch.stack([torch.arange(1, 9.0) ** 2 * 0.01, torch.zeros(8)], -1)[None]
+    assert jerk_penalty(quad).item() < 1e-10  # constant acceleration: no jerk either
+    cubic = torch.stack([torch.arange(1, 9.0) ** 3 * 0.01, torch.zeros(8)], -1)[None]
+    assert np.isclose(jerk_penalty(cubic).item(), 6 * (0.06 ** 2))  # 6 triples, jerk 6*0.01
+    d = torch.tensor([0.0, 0.1, 0.14, 0.15, 0.5, 1.0], requires_grad=True)
+    phi = barrier(d, eps=0.1, floor=0.05)
+    assert torch.isfinite(phi).all()
+    assert np.isclose(phi[3].item(), -np.log(0.05)) and np.isclose(phi[5].item(), -np.log(0.9))
+    (g,) = torch.autograd.grad(phi.sum(), d)
+    assert (g < 0).all()  # more clearance always lowers the barrier, also below the floor
+    assert np.all(np.diff(phi.detach().numpy()) < 0)
+    # a constant velocity field moves tau0 by exactly v in any number of steps
+    net = VelocityNet(4, CFMConfig(width=8))
+    torch.nn.init.constant_(net.out.bias, 0.3)
+    tau0 = torch.zeros(2, 8, 2)
+    for n in (1, 3, 10):
+        assert torch.allclose(integrate(net, tau0, torch.zeros(2, 4), n), tau0 + 0.3, atol=1e-6)
+    with pytest.raises(ValueError, match="steps"):
+        integrate(net, tau0, torch.zeros(2, 4), 0)
+
+
+def test_vjepa2_adapter_refuses_a_missing_directory(tmp_path):
+    with pytest.raises(FileNotFoundError, match="vjepa2_path"):
+        load_vjepa2(tmp_path / "nowhere")
+    with pytest.raises(FileNotFoundError, match="vjepa2_path"):
+        load_vjepa2("")
+
+
+def test_vjepa2_adapter_with_a_tiny_random_model(tmp_path):
+    transformers = pytest.importorskip("transformers")
+    conf = transformers.VJEPA2Config(
+        crop_size=32, patch_size=16, frames_per_clip=2, tubelet_size=2, hidden_size=32,
+        num_hidden_layers=1, num_attention_heads=2, mlp_ratio=2.0, pred_hidden_size=16,
+        pred_num_hidden_layers=1, pred_num_attention_heads=2, pred_num_mask_tokens=2)
+    torch.manual_seed(0)
+    transformers.VJEPA2Model(conf).save_pretrained(tmp_path / "vjepa2")
+    enc = VJEPA2Encoder(EncoderConfig(kind="vjepa2", dim=8, image_size=32,
+                                      vjepa2_path=str(tmp_path / "vjepa2")))
+    assert not any(p.requires_grad for p in enc.backbone.parameters())
+    assert all(p.requires_grad for p in enc.proj.parameters())
+    z = enc(torch.rand(2, 3, 3, 32, 32))
+    assert z.shape == (2, 3, 8)
+    enc.train()
+    assert not enc.backbone.training

@@ -1,0 +1,116 @@
+"""End to end: train a tiny StepNav, resume, reload, and plan identically; the policy API."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from stepnav import methods
+from stepnav.cfm import CFMConfig
+from stepnav.encoders import EncoderConfig
+from stepnav.model import StepNavConfig, StepNavModel
+from stepnav.plan import PolicyObservation
+from stepnav.policy import StepNavPolicy
+from stepnav.train import TrainConfig, load_policy, train
+
+from fixture_data import write_dataset
+
+TINY = StepNavConfig(encoder=EncoderConfig(dim=16, image_size=32, channels=(8, 16, 16, 16)),
+                     cond_dim=32, cfm=CFMConfig(width=16, time_dim=16))
+
+
+def _obs(rng, goal=(3.0, 0.5), t=4, image=True):
+    ctx = rng.integers(0, 255, (t, 120, 160, 3), dtype=np.uint8)
+    gi = rng.integers(0, 255, (120, 160, 3), dtype=np.uint8) if image else None
+    return PolicyObservation(ctx, goal_image=gi, goal_position=None if goal is None else np.array(goal),
+                             speed=0.4)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data")
+    write_dataset(root, n_traj=8, frames=40, test_names=2)
+    out = root / "ck.pt"
+    cfg = TrainConfig(epochs=3, batch_size=32, lr=3e-3, threads=2)
+    logs = []
+    summary = train("stepnav", root, out, cfg, model_config=TINY, progress=False, log=logs.append)
+    return root, out, cfg, summary, logs
+
+
+def test_training_lowers_the_loss_and_records_what_it_needs(trained):
+    root, out, cfg, summary, logs = trained
+    h = summary["history"]
+    assert summary["train_samples"] >= 200 and len(h) == 3
+    assert h[-1]["train_loss"] < h[0]["train_loss"] and h[-1]["val_loss"] < h[0]["val_loss"]
+    ck = torch.load(out, weights_only=True)
+    assert ck["method"] == "stepnav" and ck["epoch"] == 3 and len(ck["git_commit"]) >= 7
+    assert ck["data_fingerprint"] and ck["normalisation"]["scale"][0] > 0.5
+    assert ck["threads"] == 2 and any("6 trajectories" in line for line in logs)
+
+
+def test_resume_continues_and_mismatches_are_refused(trained):
+    root, out, cfg, summary, _ = trained
+    more = train("stepnav", root, out, dataclasses.replace(cfg, epochs=4), model_config=TINY,
+                 progress=False, log=lambda *_: None)
+    assert len(more["history"]) == 4 and more["history"][:3] == summary["history"]
+    other = dataclasses.replace(TINY, cond_dim=16)
+    with pytest.raises(ValueError, match="cond_dim: stored 32, given 16"):
+        train("stepnav", root, out, cfg, model_config=other, progress=False, log=lambda *_: None)
+    with pytest.raises(ValueError, match="cond_dim"):
+        load_policy(out, config=other)
+
+
+def test_reloaded_policy_plans_identically(trained):
+    root, out, *_ = trained
+    a = load_policy(out, device="cpu", seed=3)
+    b = StepNavPolicy.from_checkpoint(out, device="cpu", seed=3)
+    rng = np.random.default_rng(0)
+    obs = [_obs(rng), _obs(rng, goal=None), _obs(rng, image=False, goal=(20.0, -3.0))]
+    for ob in obs:
+        pa, pb = a.plan(ob), b.plan(ob)
+        assert np.array_equal(pa.waypoints, pb.waypoints) and np.array_equal(pa.field, pb.field)
+        assert pa.waypoints.shape == (8, 2) and pa.priors.shape == (5, 8, 2)
+        assert np.isfinite(pa.waypoints).all() and 0 <= pa.chosen < 5
+        assert set(pa.timings) >= {"encoder_ms", "difp_ms", "field_ms", "prior_ms", "refine_ms"}
+
+
+def test_batches_match_single_plans_and_seeds_are_deterministic():
+    torch.manual_seed(0)
+    model = StepNavModel(dataclasses.replace(TINY, prior_selection="sample"))
+    rng = np.random.default_rng(1)
+    obs = [_obs(rng) for _ in range(3)]
+    p1 = StepNavPolicy(model, device="cpu", seed=5).plan_batch(obs, steps=2)
+    p2 = StepNavPolicy(model, device="cpu", seed=5).plan_batch(obs, steps=2)
+    single = StepNavPolicy(model, device="cpu", seed=5)
+    for a, b in zip(p1, p2):
+        assert np.array_equal(a.waypoints, b.waypoints) and a.chosen == b.chosen
+    for ob, a in zip(obs, p1):
+        s = single.plan(ob, steps=2)
+        assert np.allclose(s.field, a.field, atol=1e-5)
+    g = StepNavPolicy(model, device="cpu", seed=1, prior_kind="gaussian")
+    assert np.array_equal(g.plan(obs[0]).waypoints,
+                          StepNavPolicy(model, device="cpu", seed=1, prior_kind="gaussian").plan(obs[0]).waypoints)
+
+
+def test_policy_refuses_bad_input_and_devices():
+    model = StepNavModel(TINY)
+    pol = StepNavPolicy(model, device="cpu")
+    rng = np.random.default_rng(2)
+    with pytest.raises(ValueError, match="context"):
+        pol.plan(_obs(rng, t=3))
+    with pytest.raises(ValueError, match="steps"):
+        pol.plan(_obs(rng), steps=0)
+    with pytest.raises(ValueError, match="device"):
+        StepNavPolicy(model, device="tpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="CUDA"):
+            StepNavPolicy(model, device="cuda")
+
+
+def test_registry_variants_are_config_switches():
+    assert {"stepnav", "stepnav-nodifp", "stepnav-gaussian", "stepnav-cfm"} <= set(methods.names())
+    assert methods.get("stepnav-nodifp").default_config().difp is False
+    assert methods.get("stepnav-cfm").default_config().cfm.rho == 0.0
+    with pytest.raises(ValueError, match="method must be one of"):
+        methods.get("nonsense")
