@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -39,9 +40,12 @@ class SimBase:
     ground class latches ``collided`` until the next ``reset``.
     """
 
-    def __init__(self, world: worlds.World | None = None, config: SimConfig = SimConfig()):
+    def __init__(self, world: worlds.World | None = None, config: SimConfig = SimConfig(),
+                 on_step: Callable[[float], None] | None = None):
+        """``on_step(t)`` runs before every physics step and at reset (e.g. moving agents)."""
         self.world = world if world is not None else worlds.from_xml(camera=config.camera)
         self.config = config
+        self.on_step = on_step
         m = self.world.model
         self.timestep = float(m.opt.timestep)
         steps = self.timestep * config.control_hz
@@ -69,6 +73,8 @@ class SimBase:
             x, y, yaw = (_finite(name, v) for name, v in zip(("x", "y", "yaw"), pose))
             d.qpos[self._qpos:self._qpos + 7] = [x, y, worlds.BASE_HEIGHT,
                                                  np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+        if self.on_step is not None:
+            self.on_step(float(d.time))
         mujoco.mj_forward(m, d)
         self.collided = False
         self.contacts: list[tuple[str, str]] = []
@@ -89,6 +95,8 @@ class SimBase:
             raise ValueError(f"seconds must be non-negative, got {seconds!r}")
         m, d = self.world.model, self.world.data
         for _ in range(int(round(seconds / self.timestep))):
+            if self.on_step is not None:
+                self.on_step(float(d.time))
             mujoco.mj_step(m, d)
             self._check_contacts()
             if d.time >= self._next_frame - 1e-9:

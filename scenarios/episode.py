@@ -1,0 +1,79 @@
+"""Start, goal and route of an episode, chosen so that the episode is feasible by construction."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from scenarios.layout import Pose, frozen_array
+from scenarios.occupancy import OccupancyGrid, Planner
+
+
+@dataclass(frozen=True, eq=False)
+class Episode:
+    start: Pose
+    goal: Pose
+    route: tuple[Pose, ...]
+    path: np.ndarray
+    length: float
+
+
+def choose(grid: OccupancyGrid, rng: np.random.Generator, min_distance: float,
+           max_distance: float, route_spacing: float, regions: np.ndarray | None = None,
+           attempts: int = 40) -> Episode:
+    """A start in the largest traversable component and a goal reachable from it whose
+    straight-line distance lies in [min_distance, max_distance] (max is relaxed if nothing
+    qualifies). With ``regions`` (an int map over the fine grid, -1 = none), start and goal
+    lie in different non-negative regions: different city blocks.
+    """
+    planner = Planner(grid)
+    labels = planner.labels
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    if sizes.max(initial=0) == 0:
+        raise ValueError("the scene has no traversable space")
+    main = labels == int(np.argmax(sizes))
+    cy, cx = np.nonzero(main)
+    fine_region = None
+    if regions is not None:
+        fine_region = regions[2 * cy, 2 * cx]
+        keep = fine_region >= 0
+        cy, cx, fine_region = cy[keep], cx[keep], fine_region[keep]
+    for _ in range(attempts):
+        k = int(rng.integers(len(cy)))
+        start_xy = grid.center_of(2 * cy[k], 2 * cx[k])
+        search = planner.search(start_xy)
+        cells, _ = search.reachable_cells()
+        goal_xy = grid.center_of(2 * cells[:, 0] + 1, 2 * cells[:, 1] + 1)
+        far = np.linalg.norm(goal_xy - start_xy, axis=1)
+        ok = far >= min_distance
+        if regions is not None:
+            reg = regions[2 * cells[:, 0] + 1, 2 * cells[:, 1] + 1]
+            ok &= (reg >= 0) & (reg != fine_region[k])
+        if not ok.any():
+            continue
+        near = ok & (far <= max_distance)
+        pool = np.flatnonzero(near if near.any() else ok)
+        goal_xy = goal_xy[int(pool[rng.integers(len(pool))])]
+        length, path = search.path_to(goal_xy)
+        return _episode(rng, path, length, route_spacing)
+    raise ValueError(f"min_goal_distance {min_distance} m cannot be met in this scene")
+
+
+def _episode(rng, path: np.ndarray, length: float, spacing: float) -> Episode:
+    seg = np.diff(path, axis=0)
+    heading = np.arctan2(seg[:, 1], seg[:, 0])
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))])
+    route = []
+    for s in np.arange(spacing, length - 0.5 * spacing, spacing):
+        i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
+        u = (s - cum[i]) / max(cum[i + 1] - cum[i], 1e-12)
+        x, y = path[i] + u * seg[i]
+        route.append(Pose(float(x), float(y), float(heading[i])))
+    goal = Pose(float(path[-1, 0]), float(path[-1, 1]), float(heading[-1]))
+    route.append(goal)
+    # Facing roughly along the first leg: the policy should not start by searching for its route.
+    yaw = float(np.angle(np.exp(1j * (heading[0] + rng.uniform(-np.pi / 6, np.pi / 6)))))
+    start = Pose(float(path[0, 0]), float(path[0, 1]), yaw)
+    return Episode(start, goal, tuple(route), frozen_array(path), float(length))
