@@ -92,3 +92,13 @@ def test_bad_input_names_the_argument():
             scenarios.generate("indoor", seed)
     with pytest.raises(ValueError, match="min_goal_distance"):
         scenarios.generate("urban", 0, min_goal_distance=-2.0)
+
+
+def test_scenarios_never_import_the_simulator():
+    import subprocess
+    import sys
+
+    code = "import sys, scenarios; scenarios.generate('urban', 0); " \
+           "print(sorted(m for m in ('mujoco', 'torch') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
