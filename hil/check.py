@@ -174,6 +174,11 @@ def check_heartbeat_loss(base: MavlinkBase, cfg: CheckConfig, trace: list, t0: f
         time.sleep(0.02)
     extra["mode_after"] = MODE_NAMES.get(base.vehicle["mode"], base.vehicle["mode"])
     ok = t <= cfg.heartbeat_stop_limit and base.vehicle["mode"] != MODE_GUIDED
+    sent = base.counters["heartbeats"]  # back to GUIDED only once the vehicle hears us again,
+    deadline = time.monotonic() + 2.0  # or its failsafe would trip straight away
+    while base.counters["heartbeats"] == sent and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.05)
     try:
         base.set_mode(MODE_GUIDED)
     except (TimeoutError, RuntimeError) as exc:

@@ -42,9 +42,9 @@ class VehicleConfig:
     - ``setpoint_timeout`` (1.0 s): with no setpoint for this long the vehicle stops but stays in
       GUIDED, so a lost bridge brings the robot to rest within 2 s.
     - ``odometry_hz`` (50): ODOMETRY stream rate until a SET_MESSAGE_INTERVAL changes it.
-    - ``peer_timeout`` (5 s): telemetry goes to every address heard from within this time.
-    - ``max_peers`` (8): parsers kept per source address; the oldest is dropped beyond this, so a
-      flood from many ports cannot grow memory.
+    - ``peer_timeout`` (5 s): telemetry goes to every address that sent an accepted message
+      within this time.
+    - ``max_peers`` (8): at most this many such addresses; the stalest is dropped beyond it.
     """
 
     system_id: int = 1
@@ -104,26 +104,20 @@ class Counters:
 
 
 class _Peers:
-    """A UDP server socket that replies to every recently heard address, with a parser for each."""
+    """A UDP server socket that replies to every recently heard address (at most ``max_peers``)."""
 
-    def __init__(self, host: str, port: int, make_parser, config: VehicleConfig):
+    def __init__(self, host: str, port: int, config: VehicleConfig):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
         self.sock.setblocking(False)
         self.address = self.sock.getsockname()[:2]
-        self._make_parser, self._config = make_parser, config
-        self.parsers: dict = {}
+        self._config = config
         self.heard: dict = {}
 
-    def parser(self, addr):
-        p = self.parsers.get(addr)
-        if p is None:
-            if len(self.parsers) >= self._config.max_peers:
-                oldest = min(self.parsers, key=lambda a: self.heard.get(a, 0.0))
-                self.parsers.pop(oldest, None)
-                self.heard.pop(oldest, None)
-            p = self.parsers[addr] = self._make_parser()
-        return p
+    def hear(self, addr, now: float) -> None:
+        if addr not in self.heard and len(self.heard) >= self._config.max_peers:
+            del self.heard[min(self.heard, key=self.heard.get)]
+        self.heard[addr] = now
 
     def write(self, buf: bytes) -> None:
         now = time.monotonic()
@@ -142,12 +136,14 @@ class Vehicle:
                  port: int = 0, key: bytes | None = None, camera: MjpegServer | None = None):
         self.sim, self.config, self.key, self.camera = sim, config, key, camera
         self.counters = Counters()
-        self._signing = None
-        self.peers = _Peers(host, port, self._new_parser, config)
+        self.peers = _Peers(host, port, config)
         self.out = M.MAVLink(self.peers, srcSystem=config.system_id, srcComponent=config.component_id)
+        self.parser = M.MAVLink(None, srcSystem=config.system_id, srcComponent=config.component_id)
+        self.parser.robust_parsing = True
         if key is not None:
             link.setup_signing(self.out, key, config.link_id)
-            self._signing = self.out.signing
+            link.setup_signing(self.parser, key, config.link_id)
+            self.parser.signing = self.out.signing  # one replay window for sending and receiving
         self.boot = time.monotonic()
         self.armed = False
         self.mode = link.MODE_HOLD
@@ -164,19 +160,11 @@ class Vehicle:
         self._frame_index = 0
 
     # -- receiving -------------------------------------------------------------------------
-    def _new_parser(self) -> M.MAVLink:
-        p = M.MAVLink(None, srcSystem=self.config.system_id, srcComponent=self.config.component_id)
-        p.robust_parsing = True
-        if self._signing is not None:
-            link.harden(p)
-            p.signing = self._signing  # one replay window for all peers
-        return p
-
     def receive(self, addr, data: bytes, now: float) -> None:
         """Parse one datagram and act on it. Never raises: bad input is counted and dropped."""
         c = self.counters
         c.datagrams += 1
-        parser = self.peers.parser(addr)
+        parser = self.parser
         s = parser.signing
         before = (s.reject_count, s.badsig_count)
         try:
@@ -184,8 +172,11 @@ class Vehicle:
         except Exception as exc:  # noqa: BLE001 - malformed bytes must never stop the vehicle
             c.parser_errors += 1
             log.debug("parser error from %s: %s", addr, exc)
-            parser.buf, parser.buf_index = bytearray(), 0
             msgs = []
+        # A datagram holds whole frames: a truncated tail is dropped here rather than allowed to
+        # swallow the start of the next datagram, which may come from someone else.
+        parser.buf, parser.buf_index = bytearray(), 0
+        parser.expected_length = M.HEADER_LEN_V1 + 2
         if s.secret_key is not None:
             bad = s.badsig_count - before[1]
             c.rejected_bad_signature += bad
@@ -207,7 +198,7 @@ class Vehicle:
             c.unknown += 1
             return
         c.messages += 1
-        self.peers.heard[addr] = now
+        self.peers.hear(addr, now)
         src = msg.get_srcSystem()
         handler = getattr(self, f"_on_{kind.lower()}", None)
         if kind == "HEARTBEAT":
@@ -320,7 +311,7 @@ class Vehicle:
         if (v, omega) != (twist[0], twist[2]):
             c.setpoints_clamped += 1
         c.setpoints_obeyed += 1
-        if self._signing is not None and not msg.get_signed():
+        if self.key is not None and not msg.get_signed():
             c.setpoints_obeyed_unsigned += 1
         self.setpoint, self.last_setpoint = (v, omega), now
         self._timed_out = False
