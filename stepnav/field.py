@@ -12,7 +12,7 @@ over the cells where its stencil fits. Its stationarity condition is the linear 
 Euler-Lagrange equation ``F - y - mu Lap F + nu Lap^2 F = 0``. (The paper prints the two
 derivative terms with the opposite signs; with a positive mu the sign must be as here for the
 gradient term to smooth.) Training replaces the squared error by BCE on the decoder's logits,
-as the issue asks; the regulariser is the same.
+for a probabilistic output; the regulariser is the same.
 """
 
 from __future__ import annotations
