@@ -37,7 +37,7 @@ def bench(kind: str, scenes: int, frames: int) -> dict:
         comp.append(t2 - t1)
         geoms.append(w.model.ngeom)
         cam = Camera(w.model, w.name("front"), scene.camera_config(layout, CameraConfig()))
-        scene.apply_render_flags(cam._renderer.scene, layout)
+        scene.apply_render_flags(cam.scene, layout)
         driver = scene.AgentDriver(w, layout)
         qadr = w.model.jnt_qposadr[w.model.body(w.root_body).jntadr[0]]
         cam.render(w.data)  # first frame uploads textures

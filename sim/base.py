@@ -70,9 +70,7 @@ class SimBase:
         m, d = self.world.model, self.world.data
         mujoco.mj_resetData(m, d)
         if pose is not None:
-            x, y, yaw = (_finite(name, v) for name, v in zip(("x", "y", "yaw"), pose))
-            d.qpos[self._qpos:self._qpos + 7] = [x, y, worlds.BASE_HEIGHT,
-                                                 np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+            self._place(pose)
         if self.on_step is not None:
             self.on_step(float(d.time))
         mujoco.mj_forward(m, d)
@@ -123,6 +121,25 @@ class SimBase:
             m = self.world.model
             for i in np.flatnonzero(hit)[:4]:
                 self.contacts.append((m.geom(g1[i]).name, m.geom(g2[i]).name))
+
+    def _place(self, pose) -> None:
+        """Put the base at (x, y, yaw) on the floor."""
+        x, y, yaw = (_finite(name, v) for name, v in zip(("x", "y", "yaw"), pose))
+        self.world.data.qpos[self._qpos:self._qpos + 7] = [
+            x, y, worlds.BASE_HEIGHT, np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+
+    def view_from(self, pose: tuple[float, float, float]) -> np.ndarray:
+        """The camera frame the robot would see at ``pose`` (a goal image), state untouched."""
+        m, d = self.world.model, self.world.data
+        saved = d.qpos[self._qpos:self._qpos + 7].copy()
+        self._place(pose)
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_camlight(m, d)
+        image = self.camera.render(d)["rgb"]
+        d.qpos[self._qpos:self._qpos + 7] = saved
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_camlight(m, d)
+        return image
 
     def pose(self) -> np.ndarray:
         q = self.world.data.qpos[self._qpos:self._qpos + 7]

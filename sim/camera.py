@@ -71,6 +71,11 @@ class Camera:
         self._renderer = mujoco.Renderer(model, config.height, config.width)
         self._rgb = np.empty((config.height, config.width, 3), np.uint8)
 
+    @property
+    def scene(self) -> mujoco.MjvScene:
+        """The renderer's scene, whose flags (fog, ...) persist across frames."""
+        return self._renderer.scene
+
     def render(self, data: mujoco.MjData) -> dict[str, np.ndarray]:
         """RGB always; depth (m) and segmentation (geom ids) when configured. Returns copies."""
         r = self._renderer

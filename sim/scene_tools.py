@@ -88,7 +88,7 @@ def first_view(layout: SceneLayout, size: int = 256) -> np.ndarray:
     w = scene.world(layout, config)
     cam = Camera(w.model, w.name("front"), scene.camera_config(layout, config))
     try:
-        scene.apply_render_flags(cam._renderer.scene, layout)
+        scene.apply_render_flags(cam.scene, layout)
         rgb = cam.render(w.data)["rgb"]
     finally:
         cam.close()

@@ -183,10 +183,37 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_train)
 
 
+def _collect(args: argparse.Namespace) -> int:
+    from sim.collect import collect
+
+    kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
+    if not kinds:
+        raise ValueError(f"--kinds must list kinds separated by commas, got {args.kinds!r}")
+    summary = collect(kinds, args.split, args.episodes, Path(args.out), workers=args.workers,
+                      randomization=args.randomization, start=args.start,
+                      progress=not args.no_progress)
+    print(f"{summary['trajectories']} of {summary['episodes']} episodes are trajectories in "
+          f"{args.out}; failed: {summary['failed'] or 'none'}")
+    return 0
+
+
+def _add_collect(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("collect", help="expert demonstrations in the GNM trajectory format")
+    p.add_argument("--kinds", default="indoor,urban", help="scene kinds (default: indoor,urban)")
+    p.add_argument("--split", default="train", help="train or val (default: train)")
+    p.add_argument("--episodes", type=int, required=True, help="seeds per kind")
+    p.add_argument("--workers", type=int, default=1, help="processes (default: 1)")
+    p.add_argument("--out", default="data/sim", help="dataset folder (default: data/sim)")
+    p.add_argument("--randomization", default="basic", help="(default: basic)")
+    p.add_argument("--start", type=int, default=0, help="first seed to consider (default: 0)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=_collect)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stepnav", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_demo, _add_hil, _add_scenes, _add_train):
+    for add in (_add_demo, _add_hil, _add_scenes, _add_collect, _add_train):
         add(sub)
     return parser
 

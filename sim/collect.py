@@ -1,0 +1,185 @@
+"""Expert demonstrations in the GNM trajectory format, with a privileged sidecar.
+
+Each episode is one scene seed: the expert drives it through the Navigator and the tracker, and
+every camera frame (4 Hz) is kept with the pose it was taken at. A successful episode becomes a
+trajectory folder ``<kind>_<seed>/`` (``0.jpg..``, ``traj_data.pkl``, ``sidecar.npz``, see
+stepnav/data.py). It is written to a temporary folder and renamed, so an interrupted run leaves
+no half-written trajectory, and a rerun skips what is there. ``collect_log.jsonl`` records every
+episode's outcome, failures included, so that a resumed run does not retry them either.
+
+Success-field labels on the FieldGrid at each frame's pose: channel 0 is the inflated free space
+(the scene's traversability map) connected (8-neighbour) to the robot's cell, channel 1 the
+expert's executed future path. The loader and the offline metrics read these same arrays.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import pickle
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from controllers.plan import to_world
+from stepnav import atomic
+from stepnav.field_grid import FieldGrid
+from stepnav.geometry import to_robot_frame
+
+LOG = "collect_log.jsonl"
+SPLIT_DIRS = {"train": "train", "val": "test"}  # the GNM format knows train and test only
+JPEG_QUALITY = 95
+
+
+@dataclass(frozen=True)
+class CollectJob:
+    kind: str
+    seed: int
+    out: str
+    randomization: str = "basic"
+
+    @property
+    def name(self) -> str:
+        return f"{self.kind}_{self.seed:06d}"
+
+
+def field_labels(layout, poses: np.ndarray, grid: FieldGrid = FieldGrid()) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2, H, W) labels and (N, H, W) occupancy for frames at ``poses`` (N, 3)."""
+    centres = grid.centres().reshape(-1, 2)
+    robot = tuple(grid.robot_cell())
+    n = len(poses)
+    labels = np.zeros((n, 2) + grid.shape, np.uint8)
+    occupancy = np.zeros((n,) + grid.shape, np.uint8)
+    eight = np.ones((3, 3), bool)
+    for i, pose in enumerate(poses):
+        world = to_world(centres, pose)
+        free = layout.grid.is_traversable(world).reshape(grid.shape)
+        occupancy[i] = layout.grid.is_occupied(world).reshape(grid.shape)
+        comp, _ = ndimage.label(free, structure=eight)
+        if comp[robot] > 0:
+            labels[i, 0] = comp == comp[robot]
+        labels[i, 1] = grid.splat(to_robot_frame(pose, poses[i:, :2])) > 0
+    return labels, occupancy
+
+
+def run_job(job: CollectJob) -> dict:
+    """Drive one episode and write its trajectory; returns its log record."""
+    from sim.episode import build
+    from sim.expert import ExpertPolicy
+    from stepnav.navigator import Navigator
+
+    out = Path(job.out)
+    final = out / job.name
+    if final.is_dir():
+        return {"name": job.name, "outcome": "exists"}
+    episode = build(job.kind, job.seed, job.randomization, goal_images=False)
+    sim = episode.sim
+    policy = ExpertPolicy(episode.layout, pose=sim.pose, clock=lambda: sim.time)
+    frames: list[tuple[float, np.ndarray, np.ndarray]] = []
+
+    def record(obs, trace):
+        if not frames or frames[-1][0] != obs.image_stamp:
+            frames.append((obs.image_stamp, obs.image, sim.pose()))
+
+    trace = Navigator(episode.base, policy).run(episode.route, on_tick=record)
+    episode.close()
+    record_ = {"name": job.name, "kind": job.kind, "seed": job.seed, "outcome": trace.outcome,
+               "frames": len(frames), "sim_seconds": round(trace.stamps[-1], 3)}
+    if trace.outcome != "success":
+        return record_
+    poses = np.array([p for _, _, p in frames])
+    labels, occupancy = field_labels(episode.layout, poses)
+    tmp = out / f".{job.name}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for i, (_, image, _) in enumerate(frames):
+        ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR),
+                               [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        (tmp / f"{i}.jpg").write_bytes(jpg.tobytes())
+    with open(tmp / "traj_data.pkl", "wb") as f:
+        pickle.dump({"position": poses[:, :2].astype(np.float64),
+                     "yaw": poses[:, 2].astype(np.float64)}, f)
+    g = FieldGrid()
+    goal = np.array(episode.layout.goal.as_tuple(), np.float64)
+    np.savez_compressed(tmp / "sidecar.npz", field_labels=labels, occupancy=occupancy,
+                        grid=np.array([g.x_min, g.x_max, g.y_min, g.y_max, g.rows, g.cols], float),
+                        goal_poses=np.repeat(goal[None], len(poses), axis=0),
+                        scene_seed=np.int64(job.seed))
+    os.replace(tmp, final)
+    record_["spacing_m"] = float(np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1).mean())
+    return record_
+
+
+def _read_log(out: Path) -> dict[str, dict]:
+    path = out / LOG
+    if not path.is_file():
+        return {}
+    records = {}
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut by a kill: that episode reruns
+        records[rec["name"]] = rec
+    return records
+
+
+def collect(kinds: list[str], split: str, episodes: int, out: Path | str, workers: int = 1,
+            randomization: str = "basic", start: int = 0, progress: bool = True) -> dict:
+    """Collect ``episodes`` seeds of ``split`` per kind (seeds in order, from ``start``)."""
+    import scenarios
+    from scenarios.splits import check_split, seeds
+    from tqdm import tqdm
+
+    for kind in kinds:
+        scenarios.check_kind(kind)
+    check_split(split)
+    if split == "test":
+        raise ValueError("split must be train or val: test seeds are for evaluation only")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = _read_log(out)
+    jobs = [CollectJob(kind, seed, str(out), randomization)
+            for kind in kinds for seed in seeds(split, episodes, start)]
+    todo = [j for j in jobs if j.name not in log and not (out / j.name).is_dir()]
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=f"collect {split}",
+               unit="traj", disable=not progress)
+    # spawn: every worker opens its own EGL context; none is inherited through fork.
+    ctx = mp.get_context("spawn")
+    pool = ctx.Pool(workers) if workers > 1 and len(todo) > 1 else None
+    results = pool.imap_unordered(run_job, todo) if pool else map(run_job, todo)
+    with open(out / LOG, "a") as f:
+        for rec in results:
+            f.write(json.dumps(rec) + "\n")
+            f.flush()
+            log[rec["name"]] = rec
+            bar.update(1)
+    if pool:
+        pool.close()
+        pool.join()
+    bar.close()
+    _write_index(out, split, [j.name for j in jobs])
+    done = [log[j.name] for j in jobs if j.name in log]
+    ok = [r for r in done if r.get("outcome") == "success" or (out / r["name"]).is_dir()]
+    return {"episodes": len(jobs), "trajectories": len(ok),
+            "failed": {r["name"]: r["outcome"] for r in done if r not in ok}}
+
+
+def _write_index(out: Path, split: str, names: list[str]) -> None:
+    """The split file lists every trajectory folder of this split, in seed order; the dataset
+    config gives the mean spacing between consecutive frames over all trajectories."""
+    present = sorted(n for n in names if (out / n).is_dir())
+    split_file = out / "data_splits" / "sim" / SPLIT_DIRS[split] / "traj_names.txt"
+    previous = set(split_file.read_text().split()) if split_file.is_file() else set()
+    atomic.write_text(split_file, "\n".join(sorted(previous | set(present))) + "\n")
+    spacings = [r["spacing_m"] for r in _read_log(out).values() if "spacing_m" in r]
+    info = {"name": "sim", "metric_waypoint_spacing": round(float(np.mean(spacings)), 4)
+            if spacings else 0.25, "frame_rate_hz": 4.0}
+    atomic.write_text(out / "dataset.json", json.dumps(info, indent=2) + "\n")

@@ -1,0 +1,47 @@
+"""One episode's world: a generated scene, the Jackal in it, the agents moving, the domain shift
+applied, and the route with its goal images. Collection and evaluation both start here."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+import scenarios
+from scenarios.layout import SceneLayout
+from sim import scene
+from sim.base import SimBase, SimConfig
+from sim.camera import CameraConfig
+from sim.perturb import PerturbedBase
+from stepnav.navigator import Waypoint
+
+
+@dataclass
+class EpisodeWorld:
+    layout: SceneLayout
+    sim: SimBase  # the simulator itself, for privileged reads (pose, time, contacts)
+    base: PerturbedBase  # what the navigator drives: latency and the image sensor applied
+    route: list[Waypoint]
+
+    def close(self) -> None:
+        self.sim.close()
+
+
+def build(kind: str, seed: int, randomization: str = "basic",
+          camera: CameraConfig = CameraConfig(), goal_images: bool = True) -> EpisodeWorld:
+    layout = scenarios.generate(kind, seed, randomization)
+    world = scene.world(layout, camera)
+    agents = scene.AgentDriver(world, layout)
+    sim = SimBase(world, SimConfig(camera=scene.camera_config(layout, camera)),
+                  on_step=agents.update)
+    scene.apply_render_flags(sim.camera.scene, layout)
+    # The sensor noise has its own stream, derived from the scene seed alone.
+    base = PerturbedBase(sim, latency=layout.params.dynamics.latency_s,
+                         image_filter=lambda rgb, rng: scene.degrade(rgb, layout, rng),
+                         seed=seed)
+    base.reset(layout.start.as_tuple())
+    route = []
+    for pose in layout.route:
+        image = sim.view_from(pose.as_tuple()) if goal_images else None
+        route.append(Waypoint(np.array(pose.as_tuple()[:2]), image))
+    return EpisodeWorld(layout, sim, base, route)

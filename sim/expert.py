@@ -1,0 +1,136 @@
+"""The privileged expert: it plans on the ground-truth map and knows where the agents are.
+
+Global plan: the scene's shortest path in the inflated map (``layout.path``) is resampled at
+0.1 m and relaxed by gradient descent on
+
+    sum_i |p[i+1] - 2 p[i] + p[i-1]|^2  +  w sum_i max(0, d_safe - d(p[i]))^2,
+
+d the distance to the nearest obstacle cell. The result keeps its topology (it starts from the
+shortest path) but moves off the corners that a shortest path grazes, and bends smoothly, which
+a tracker follows better. Points are only accepted where the map is traversable.
+
+Local plans: every planning step the expert takes K waypoints at the plan's arc-length spacing
+along the global path ahead of the robot's progress, in the robot frame, so the same Navigator
+and tracker execute it as they execute a learned policy. It yields to moving agents: when an
+agent is predicted inside the swept corridor ahead, it plans to stay in place.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from scenarios.layout import AgentTracks, SceneLayout
+from stepnav.geometry import resample_arclength, to_robot_frame
+from stepnav.plan import Plan, PlanSpec, PolicyObservation
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    spacing: float = 0.1  # m between points of the relaxed global path
+    safe_distance: float = 0.75  # m of clearance the relaxation aims for
+    clearance_weight: float = 40.0
+    iterations: int = 300
+    step: float = 0.05
+    search_window: float = 2.0  # m ahead of the last progress where the robot is looked for
+    yield_horizon: float = 2.5  # s of agent motion predicted
+    yield_distance: float = 0.9  # m: an agent this close to the corridor ahead stops the robot
+    yield_ahead: float = 2.5  # m of corridor ahead that is checked
+
+
+def clearance_map(layout: SceneLayout) -> np.ndarray:
+    """Distance (m) from each cell centre to the nearest occupied cell."""
+    grid = layout.grid
+    return ndimage.distance_transform_edt(~grid.occupied) * grid.resolution
+
+
+def relax_path(layout: SceneLayout, cfg: ExpertConfig = ExpertConfig()) -> np.ndarray:
+    grid = layout.grid
+    path = np.vstack([layout.start.as_tuple()[:2], layout.path[1:]])
+    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    n = max(int(np.ceil(length / cfg.spacing)), 2)
+    pts = np.vstack([path[:1], resample_arclength(path, n, length / n)])
+    dist = clearance_map(layout)
+    gy, gx = np.gradient(dist, grid.resolution)
+    ok = grid.traversable
+    for _ in range(cfg.iterations):
+        inner = pts[1:-1]
+        lap = pts[:-2] - 2 * inner + pts[2:]
+        d, ddx, ddy = (_sample(layer, grid, inner) for layer in (dist, gx, gy))
+        push = np.clip(cfg.safe_distance - d, 0.0, None)
+        grad_clear = -2 * cfg.clearance_weight * push[:, None] * np.c_[ddx, ddy]
+        # Smoothness pulls each point toward its neighbours' midpoint.
+        step = cfg.step * (lap - cfg.spacing**2 * grad_clear)
+        candidate = inner + np.clip(step, -0.02, 0.02)
+        iy, ix = grid.cell_of(candidate)
+        inside = grid.inside(iy, ix)
+        keep = np.zeros(len(candidate), bool)
+        keep[inside] = ok[iy[inside], ix[inside]]
+        pts[1:-1][keep] = candidate[keep]
+    return pts
+
+
+def _sample(layer: np.ndarray, grid, xy: np.ndarray) -> np.ndarray:
+    """Bilinear sample of a cell-centred layer at world points."""
+    fx = (xy[:, 0] - grid.origin[0]) / grid.resolution - 0.5
+    fy = (xy[:, 1] - grid.origin[1]) / grid.resolution - 0.5
+    return ndimage.map_coordinates(layer, [fy, fx], order=1, mode="nearest")
+
+
+class ExpertPolicy:
+    """A Policy with privileged access: ``pose`` and ``clock`` read the simulator."""
+
+    def __init__(self, layout: SceneLayout, pose, clock, plan_spec: PlanSpec = PlanSpec(),
+                 config: ExpertConfig = ExpertConfig()):
+        self.layout, self.pose, self.clock = layout, pose, clock
+        self.spec, self.config = plan_spec, config
+        self.path = relax_path(layout, config)
+        seg = np.linalg.norm(np.diff(self.path, axis=0), axis=1)
+        self.cum = np.concatenate([[0.0], np.cumsum(seg)])
+        self.progress = 0.0
+        self.tracks = AgentTracks(layout.agents)
+        self.yields = 0
+
+    def _locate(self, xy: np.ndarray) -> float:
+        """Arc length of the closest path point within the search window ahead."""
+        lo = np.searchsorted(self.cum, self.progress - 0.5)
+        hi = np.searchsorted(self.cum, self.progress + self.config.search_window) + 1
+        window = self.path[lo:hi]
+        i = int(np.argmin(np.linalg.norm(window - xy, axis=1)))
+        return float(max(self.cum[lo + i], self.progress))
+
+    def plan(self, observation: PolicyObservation) -> Plan:
+        pose = np.asarray(self.pose(), float)
+        self.progress = self._locate(pose[:2])
+        ahead = self._path_from(self.progress)
+        if self._blocked(ahead, self.clock()):
+            self.yields += 1
+            return Plan(waypoints=np.zeros((1, 2), np.float32))  # stay: the tracker holds
+        # Waypoints on the path itself, not from the robot: a plan anchored at the robot would
+        # hide the tracking error from the tracker's feedback at every replan.
+        waypoints = resample_arclength(ahead, self.spec.waypoints, self.spec.spacing)
+        return Plan(waypoints=to_robot_frame(pose, waypoints).astype(np.float32))
+
+    def plan_batch(self, observations):
+        return [self.plan(o) for o in observations]
+
+    def _path_from(self, s: float) -> np.ndarray:
+        i = int(np.searchsorted(self.cum, s, side="right"))
+        u = np.interp(s, self.cum, np.arange(len(self.cum)))
+        here = self.path[min(int(u), len(self.path) - 1)] + (u - int(u)) * (
+            self.path[min(int(u) + 1, len(self.path) - 1)] - self.path[min(int(u), len(self.path) - 1)])
+        return np.vstack([here, self.path[i:]])
+
+    def _blocked(self, ahead: np.ndarray, t: float) -> bool:
+        if self.tracks.count == 0:
+            return False
+        cfg = self.config
+        corridor = resample_arclength(ahead, 10, cfg.yield_ahead / 10, start=ahead[0])
+        for dt in np.linspace(0.0, cfg.yield_horizon, 6):
+            agents = self.tracks.poses(t + dt)[:, :2]
+            gap = np.linalg.norm(agents[:, None] - corridor[None], axis=2).min()
+            if gap < cfg.yield_distance:
+                return True
+        return False
