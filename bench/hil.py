@@ -1,0 +1,141 @@
+"""HIL latency budget: link round trip, camera transport, and camera frame -> setpoint on the wire.
+
+Starts `stepnav hil sim-vehicle` on free loopback ports, connects a MavlinkBase with the camera,
+and measures each stage; prints medians and 95th percentiles (ms).
+Usage: python bench/hil.py [--seconds 5] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[0] = str(ROOT)  # run from anywhere: import the repository, not this folder
+
+import numpy as np  # noqa: E402
+
+from bench._machine import describe  # noqa: E402
+from hil.bridge import BridgeConfig, MavlinkBase  # noqa: E402
+from hil.camera import CameraConfig, FrameSource, MjpegServer  # noqa: E402
+from hil.link import MODE_GUIDED  # noqa: E402
+from hil.link import mavlink as M  # noqa: E402
+
+BITS = 8  # frame index modulo 256, one 12x96 band per bit
+
+
+def stats(samples) -> dict:
+    a = np.asarray(samples) * 1e3
+    return {"median_ms": round(float(np.median(a)), 3), "p95_ms": round(float(np.percentile(a, 95)), 3),
+            "n": int(a.size)}
+
+
+def camera_transport(seconds: float, rate: float = 10.0) -> dict:
+    """Publish -> JPEG -> HTTP -> FFmpeg decode -> RGB, each frame identified by bands in its pixels."""
+    server = MjpegServer()
+    published: dict[int, float] = {}
+    done = threading.Event()
+
+    def publish():
+        i = 0
+        while not done.is_set():
+            img = np.zeros((96, 96, 3), np.uint8)
+            for b in range(BITS):
+                img[b * 12:(b + 1) * 12] = 255 if (i >> b) & 1 else 0
+            published[i % 256] = time.monotonic()
+            server.publish(img, time.time())
+            i += 1
+            time.sleep(1.0 / rate)
+
+    th = threading.Thread(target=publish, daemon=True)
+    th.start()
+    source = FrameSource(CameraConfig(server.url))
+    source.wait_first(10)
+    delays, last = [], None
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        frame, stamp = source.latest()
+        if stamp != last:
+            last = stamp
+            gray = frame.mean(axis=2)
+            index = sum(1 << b for b in range(BITS) if gray[b * 12 + 3:b * 12 + 9, 10:86].mean() > 127)
+            if index in published:
+                delays.append(stamp - published[index])
+        time.sleep(0.0005)
+    done.set()
+    th.join()
+    source.close()
+    server.close()
+    return stats(delays)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=5.0, help="per measurement (default: 5)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object last")
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.ERROR)
+    if not args.seconds > 0:
+        parser.error("--seconds must be positive")
+    proc = subprocess.Popen([sys.executable, "-m", "stepnav.cli", "hil", "sim-vehicle", "--world", "flat",
+                             "--listen", "udpin:127.0.0.1:0", "--camera-port", "0", "--camera-hz", "10"],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT)
+    rows = {}
+    try:
+        info = json.loads(proc.stdout.readline())
+        port = int(info["mavlink"].rsplit(":", 1)[1])
+        with MavlinkBase(BridgeConfig(f"udpout:127.0.0.1:{port}"), CameraConfig(info["camera"])) as base:
+            base.reset()
+            rtt = [base.round_trip() for _ in range(int(40 * args.seconds))]
+            rows["link_rtt_timesync"] = stats(rtt)
+            acks = []
+            for _ in range(int(10 * args.seconds)):
+                t = time.monotonic()
+                base.command_long(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ODOMETRY, 20000)
+                acks.append(time.monotonic() - t)
+            rows["link_rtt_command_ack"] = stats(acks)
+            base.set_mode(MODE_GUIDED)
+            base.arm()
+            base.latencies.clear()
+            last, t_end = None, time.monotonic() + args.seconds
+            while time.monotonic() < t_end:  # a caller that acts on each new frame at once
+                obs = base.observe()
+                if obs.image_stamp != last:  # 10 Hz frames keep commands inside the 0.5 s timeout
+                    last = obs.image_stamp
+                    base.command(0.0, 0.0)
+                time.sleep(0.0005)
+            lat = [(c - i, s - c, s - i) for i, c, s in base.latencies if np.isfinite(i)]
+            rows["frame_to_observe"] = stats([x[0] for x in lat])
+            rows["command_to_setpoint_sent"] = stats([x[1] for x in lat])
+            rows["frame_to_setpoint_sent"] = stats([x[2] for x in lat])
+            base.disarm()
+        rows["camera_transport"] = camera_transport(args.seconds)
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    one_way = rows["link_rtt_timesync"]["median_ms"] / 2
+    rows["budget_median_ms"] = {
+        "camera_transport": rows["camera_transport"]["median_ms"],
+        "frame_to_setpoint_sent (bridge, policy excluded)": rows["frame_to_setpoint_sent"]["median_ms"],
+        "link_one_way (rtt / 2)": round(one_way, 3),
+        "vehicle_tick_wait (half a 20 ms period, mean)": 10.0,
+    }
+    rows["budget_median_ms"]["total_excluding_policy"] = round(sum(rows["budget_median_ms"].values()), 3)
+    machine = describe()
+    print(f"machine: {machine}; loopback UDP; camera 96x96 MJPEG over HTTP")
+    for name, value in rows.items():
+        print(f"{name:>28}: {value}")
+    if args.json:
+        print(json.dumps({"rows": rows, "machine": machine}))
+
+
+if __name__ == "__main__":
+    main()
