@@ -210,10 +210,52 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_collect)
 
 
+def _csv(text: str, what: str) -> tuple[str, ...]:
+    items = tuple(x.strip() for x in text.split(",") if x.strip())
+    if not items:
+        raise ValueError(f"--{what} must list values separated by commas, got {text!r}")
+    return items
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from sim.evaluate import EvalSpec, run
+
+    try:
+        steps = tuple(int(s) for s in _csv(args.steps, "steps"))
+    except ValueError:
+        raise ValueError(f"--steps must list integers like 1,2,5,10, got {args.steps!r}") from None
+    spec = EvalSpec(methods=_csv(args.methods, "methods"), tasks=_csv(args.tasks, "tasks"),
+                    kinds=_csv(args.kinds, "kinds"), episodes=args.episodes, groups=args.groups,
+                    steps=steps, latency=args.latency, checkpoints=args.checkpoints,
+                    device=args.device)
+    run(spec, Path(args.out), workers=args.workers, progress=not args.no_progress,
+        rerun=args.rerun)
+    print((Path(args.out) / "table.md").read_text())
+    return 0
+
+
+def _add_eval(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval", help="closed-loop evaluation with SR, SPL, collision and snap")
+    p.add_argument("--methods", default="stepnav,flownav", help="(default: stepnav,flownav)")
+    p.add_argument("--tasks", default="basic,adaptation", help="(default: basic,adaptation)")
+    p.add_argument("--kinds", default="indoor,urban", help="(default: indoor,urban)")
+    p.add_argument("--episodes", type=int, default=3, help="test seeds per cell (default: 3)")
+    p.add_argument("--groups", type=int, default=3, help="disjoint seed groups (default: 3)")
+    p.add_argument("--steps", default="5", help="refinement steps, e.g. 1,2,3,5,10 (default: 5)")
+    p.add_argument("--latency", default="fixed", help="fixed or measured (default: fixed)")
+    p.add_argument("--checkpoints", default="checkpoints", help="(default: checkpoints)")
+    p.add_argument("--device", default="cpu", help="auto, cpu or cuda (default: cpu)")
+    p.add_argument("--workers", type=int, default=1, help="processes (default: 1)")
+    p.add_argument("--out", default="results", help="(default: results)")
+    p.add_argument("--rerun", default=None, help="record the first episode run to this .rrd")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=_eval)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stepnav", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_demo, _add_hil, _add_scenes, _add_collect, _add_train):
+    for add in (_add_demo, _add_hil, _add_scenes, _add_collect, _add_train, _add_eval):
         add(sub)
     return parser
 

@@ -1,0 +1,188 @@
+"""Closed-loop evaluation: any registered method, in procedural scenes, with the paper's metrics.
+
+A cell is (method, steps, task, kind); each holds the same test seeds for every method, so the
+comparison is paired. Episode i of a cell belongs to seed group i mod ``groups``; a metric is
+reported as the mean +- std of its per-group means. Every finished episode is one line of
+``episodes.jsonl``; a rerun skips those, and since an episode depends on its seed alone, the
+results do not depend on the number of workers or on interruptions.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+TASKS = {"basic": "basic", "adaptation": "adaptation"}  # task -> randomisation
+KINDS = ("indoor", "urban")
+EPISODES = "episodes.jsonl"
+# Plan latency in sim time under ``latency="fixed"``: the medians of bench/policy.py on the
+# 2-core CPU, rounded up, so that a slow method pays for its slowness deterministically.
+FIXED_LATENCY_S = {"expert": 0.0}
+DEFAULT_LATENCY_S = 0.05
+
+
+@dataclass(frozen=True)
+class EvalSpec:
+    methods: tuple[str, ...] = ("stepnav", "flownav")
+    tasks: tuple[str, ...] = ("basic", "adaptation")
+    kinds: tuple[str, ...] = KINDS
+    episodes: int = 3  # per cell
+    groups: int = 3  # disjoint seed groups
+    steps: tuple[int, ...] = (5,)
+    latency: str = "fixed"
+    checkpoints: str = "checkpoints"
+    device: str = "cpu"
+    first_seed: int = 0
+
+    def __post_init__(self) -> None:
+        import scenarios
+
+        if not self.methods:
+            raise ValueError("methods must name at least one method")
+        for task in self.tasks:
+            if task not in TASKS:
+                raise ValueError(f"tasks must be among {sorted(TASKS)}, got {task!r}")
+        for kind in self.kinds:
+            scenarios.check_kind(kind)
+        for name in ("episodes", "groups"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if any(isinstance(s, bool) or not isinstance(s, int) or s < 1 for s in self.steps):
+            raise ValueError(f"steps must be positive integers, got {self.steps!r}")
+        if self.latency not in ("fixed", "measured"):
+            raise ValueError(f"latency must be fixed or measured, got {self.latency!r}")
+
+
+@dataclass(frozen=True)
+class Job:
+    method: str
+    steps: int
+    task: str
+    kind: str
+    seed: int
+    group: int
+    latency: str = "fixed"
+    checkpoints: str = "checkpoints"
+    device: str = "cpu"
+    rerun: str | None = None
+
+    @property
+    def key(self) -> str:
+        return f"{self.method}|{self.steps}|{self.task}|{self.kind}|{self.seed}"
+
+
+def jobs_of(spec: EvalSpec) -> list[Job]:
+    from scenarios.splits import seeds
+
+    test_seeds = seeds("test", spec.episodes, spec.first_seed)
+    return [Job(m, s, task, kind, seed, i % spec.groups, spec.latency, spec.checkpoints,
+                spec.device)
+            for m in spec.methods for s in spec.steps for task in spec.tasks
+            for kind in spec.kinds for i, seed in enumerate(test_seeds)]
+
+
+_POLICIES: dict = {}  # per worker process: a policy is loaded once per (method, steps)
+
+
+def _policy(job: Job, episode):
+    from sim.expert import ExpertPolicy
+    from stepnav.loading import load_policy
+
+    if job.method == "expert":
+        sim = episode.sim
+        return ExpertPolicy(episode.layout, pose=sim.pose, clock=lambda: sim.time)
+    key = (job.method, job.steps)
+    if key not in _POLICIES:
+        _POLICIES[key] = load_policy(job.method, Path(job.checkpoints), steps=job.steps,
+                                     device=job.device)
+    policy = _POLICIES[key]
+    if hasattr(policy, "reseed"):
+        policy.reseed(job.seed)  # the same episode plans the same, whatever ran before it
+    return policy
+
+
+def run_job(job: Job) -> dict:
+    from sim.episode import build
+    from sim.metrics import EpisodeRecord, evaluate
+    from stepnav.navigator import Navigator, NavigatorConfig
+
+    episode = build(job.kind, job.seed, TASKS[job.task])
+    policy = _policy(job, episode)
+    cfg = NavigatorConfig(latency=job.latency,
+                          fixed_latency=FIXED_LATENCY_S.get(job.method, DEFAULT_LATENCY_S))
+    recorder = None
+    if job.rerun:
+        from sim.record import EpisodeRecorder
+
+        recorder = EpisodeRecorder(job.rerun, episode)
+    trace = Navigator(episode.base, policy, cfg).run(
+        episode.route, on_tick=recorder.tick if recorder else None)
+    layout = episode.layout
+    record = EpisodeRecord(trace.positions, 1.0 / cfg.tracker.control_period,
+                           np.array(layout.goal.as_tuple()[:2]), layout.shortest_path_length,
+                           collided=trace.outcome == "collision",
+                           reached=trace.outcome == "success")
+    metrics = evaluate(record)
+    if recorder:
+        recorder.close(metrics)
+    episode.close()
+    out = {"key": job.key, **{k: v for k, v in asdict(job).items()
+                              if k in ("method", "steps", "task", "kind", "seed", "group")},
+           "outcome": trace.outcome, **metrics, "path_length": record.path_length,
+           "shortest_path_length": layout.shortest_path_length,
+           "sim_seconds": trace.stamps[-1], "plans": len(trace.compute_ms),
+           "plan_ms_median": float(np.median(trace.compute_ms)) if trace.compute_ms else None,
+           "rejected_plans": len(trace.rejected), "contacts": episode.sim.contacts[:2]}
+    return out
+
+
+def read_episodes(out: Path) -> dict[str, dict]:
+    path = Path(out) / EPISODES
+    records = {}
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # cut by a kill: that episode reruns
+            records[rec["key"]] = rec
+    return records
+
+
+def run(spec: EvalSpec, out: Path | str, workers: int = 1, progress: bool = True,
+        rerun: str | None = None) -> dict:
+    from tqdm import tqdm
+
+    from sim.report import write_reports
+
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = jobs_of(spec)
+    done = read_episodes(out)
+    todo = [j for j in jobs if j.key not in done]
+    if rerun and todo:  # the first episode still to run is the one recorded
+        todo[0] = Job(**{**asdict(todo[0]), "rerun": str(rerun)})
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="ep", desc="evaluate",
+               disable=not progress)
+    ctx = mp.get_context("spawn")  # each worker opens its own EGL context
+    pool = ctx.Pool(workers) if workers > 1 and len(todo) > 1 else None
+    results = pool.imap_unordered(run_job, todo) if pool else map(run_job, todo)
+    with open(out / EPISODES, "a") as f:
+        for rec in results:
+            f.write(json.dumps(rec) + "\n")
+            f.flush()
+            done[rec["key"]] = rec
+            bar.update(1)
+    if pool:
+        pool.close()
+        pool.join()
+    bar.close()
+    records = [done[j.key] for j in jobs]
+    return write_reports(records, spec, out)

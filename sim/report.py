@@ -1,0 +1,119 @@
+"""Results for machines and people: summary.json, table.md (the paper's layout), ablation
+tables, and steps.png (success and collision rate against refinement steps)."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from sim.metrics import aggregate
+from stepnav import atomic
+
+METRICS = (("success", "SR", 100.0), ("spl", "SPL", 100.0), ("collision", "Coll.", 100.0),
+           ("snap", "Snap", 1.0))
+# The paper's ablation tables: which methods each compares.
+ABLATIONS = {
+    "prior": ("stepnav", "stepnav-gaussian", "stepnav-peaks"),
+    "features": ("stepnav", "stepnav-nodifp"),
+    "field": ("stepnav", "stepnav-regress", "stepnav-depthfield"),
+    "refinement": ("stepnav", "stepnav-ddim", "stepnav-cfm", "stepnav-cfm-smooth",
+                   "stepnav-cfm-safe"),
+}
+STEP_METHODS = ("stepnav", "flownav", "navibridger", "nomad")
+
+
+def summarise(records: list[dict]) -> dict:
+    """{cell: {metric: [mean, std], "episodes": n, "groups": g}} with cell 'method|steps|task|kind'."""
+    cells = defaultdict(list)
+    for r in records:
+        cells[f"{r['method']}|{r['steps']}|{r['task']}|{r['kind']}"].append(r)
+    out = {}
+    for cell, rs in sorted(cells.items()):
+        groups = np.array([r["group"] for r in rs])
+        entry = {"episodes": len(rs), "groups": int(len(set(groups.tolist())))}
+        for name, _, _ in METRICS:
+            values = np.array([np.nan if r[name] is None else r[name] for r in rs], float)
+            entry[name] = list(aggregate(values, groups))
+        entry["outcomes"] = {o: sum(r["outcome"] == o for r in rs)
+                             for o in ("success", "collision", "timeout")}
+        out[cell] = entry
+    return out
+
+
+def _fmt(entry: dict | None, name: str, scale: float) -> str:
+    if entry is None:
+        return "-"
+    mean, std = entry[name]
+    if not np.isfinite(mean):
+        return "n/a"
+    if scale == 1.0:
+        return f"{mean:.3g} ± {std:.2g}"
+    return f"{scale * mean:.1f} ± {scale * std:.1f}"
+
+
+def main_table(summary: dict, methods, steps: int, tasks, kinds) -> str:
+    head = "| task | method | " + " | ".join(f"{k} {label}" for k in kinds
+                                             for _, label, _ in METRICS) + " |"
+    lines = [head, "|" + "---|" * (2 + len(kinds) * len(METRICS))]
+    for task in tasks:
+        for m in methods:
+            cells = [summary.get(f"{m}|{steps}|{task}|{k}") for k in kinds]
+            row = [_fmt(c, name, scale) for c in cells for name, _, scale in METRICS]
+            lines.append(f"| {task} | {m} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def write_reports(records: list[dict], spec, out: Path) -> dict:
+    summary = summarise(records)
+    steps = spec.steps[len(spec.steps) // 2] if 5 not in spec.steps else 5
+    n = {len({r["seed"] for r in records if r["method"] == m}) for m in spec.methods}
+    text = [f"# Closed-loop evaluation\n",
+            f"SR, SPL and collision rate in %, minimum snap in m²/s⁷; mean ± std over "
+            f"{spec.groups} disjoint seed groups; {max(n)} test seeds per cell; "
+            f"{steps} refinement steps; latency {spec.latency}.\n",
+            main_table(summary, spec.methods, steps, spec.tasks, spec.kinds), ""]
+    for name, members in ABLATIONS.items():
+        present = [m for m in members if m in spec.methods]
+        if len(present) >= 2:
+            text += [f"\n## Ablation: {name}\n",
+                     main_table(summary, present, steps, spec.tasks, spec.kinds), ""]
+    atomic.write_text(out / "table.md", "\n".join(text) + "\n")
+    payload = {"spec": {k: list(v) if isinstance(v, tuple) else v
+                        for k, v in spec.__dict__.items()}, "cells": summary}
+    atomic.write_text(out / "summary.json", json.dumps(payload, indent=2, sort_keys=True) + "\n")
+    if len(spec.steps) > 1:
+        steps_plot(summary, spec, out / "steps.png")
+    return payload
+
+
+def steps_plot(summary: dict, spec, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(spec.tasks), figsize=(5 * len(spec.tasks), 3.6), squeeze=False)
+    for ax, task in zip(axes[0], spec.tasks):
+        for i, m in enumerate(x for x in STEP_METHODS if x in spec.methods):
+            colour = f"C{i}"
+            for name, style in (("success", "--"), ("collision", "-")):
+                ys = []
+                for s in spec.steps:
+                    means = [summary[c][name][0] for c in
+                             (f"{m}|{s}|{task}|{k}" for k in spec.kinds) if c in summary]
+                    ys.append(100 * np.nanmean(means) if means else np.nan)
+                ax.plot(spec.steps, ys, style, color=colour, marker="o",
+                        label=f"{m} {'SR' if name == 'success' else 'collision'}")
+        ax.set_xlabel("refinement steps")
+        ax.set_ylabel("%")
+        ax.set_xticks(list(spec.steps))
+        ax.set_title(task)
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    with atomic.atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
