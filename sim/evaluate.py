@@ -37,6 +37,7 @@ class EvalSpec:
     checkpoints: str = "checkpoints"
     device: str = "cpu"
     first_seed: int = 0
+    max_plans: int = 500  # the paper's limit of planning steps per episode
 
     def __post_init__(self) -> None:
         import scenarios
@@ -48,7 +49,7 @@ class EvalSpec:
                 raise ValueError(f"tasks must be among {sorted(TASKS)}, got {task!r}")
         for kind in self.kinds:
             scenarios.check_kind(kind)
-        for name in ("episodes", "groups"):
+        for name in ("episodes", "groups", "max_plans"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
@@ -69,6 +70,7 @@ class Job:
     latency: str = "fixed"
     checkpoints: str = "checkpoints"
     device: str = "cpu"
+    max_plans: int = 500
     rerun: str | None = None
 
     @property
@@ -81,7 +83,7 @@ def jobs_of(spec: EvalSpec) -> list[Job]:
 
     test_seeds = seeds("test", spec.episodes, spec.first_seed)
     return [Job(m, s, task, kind, seed, i % spec.groups, spec.latency, spec.checkpoints,
-                spec.device)
+                spec.device, spec.max_plans)
             for m in spec.methods for s in spec.steps for task in spec.tasks
             for kind in spec.kinds for i, seed in enumerate(test_seeds)]
 
@@ -113,7 +115,7 @@ def run_job(job: Job) -> dict:
 
     episode = build(job.kind, job.seed, TASKS[job.task])
     policy = _policy(job, episode)
-    cfg = NavigatorConfig(latency=job.latency,
+    cfg = NavigatorConfig(latency=job.latency, max_plans=job.max_plans,
                           fixed_latency=FIXED_LATENCY_S.get(job.method, DEFAULT_LATENCY_S))
     recorder = None
     if job.rerun:

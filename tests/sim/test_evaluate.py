@@ -1,0 +1,85 @@
+"""The evaluation harness end to end, with the privileged expert (no checkpoint needed)."""
+
+import json
+
+import pytest
+
+from sim.evaluate import EvalSpec, jobs_of, read_episodes, run
+from sim.report import summarise
+
+SPEC = EvalSpec(methods=("expert",), tasks=("basic",), kinds=("indoor",), episodes=2, groups=2,
+                max_plans=40)
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    out = tmp_path_factory.mktemp("serial")
+    return out, run(SPEC, out, workers=1, progress=False)
+
+
+def test_outputs_and_metrics(serial):
+    out, payload = serial
+    records = list(read_episodes(out).values())
+    assert len(records) == 2
+    for r in records:
+        assert r["outcome"] in ("success", "collision", "timeout")
+        assert 0.0 <= r["spl"] <= r["success"]  # SPL is zero unless the episode succeeded
+        assert r["collision"] == float(r["outcome"] == "collision")
+        assert r["plans"] <= 40 and r["path_length"] > 0
+    cell = payload["cells"]["expert|5|basic|indoor"]
+    assert cell["episodes"] == 2 and cell["groups"] == 2
+    table = (out / "table.md").read_text()
+    assert "| basic | expert |" in table and "indoor SR" in table
+    assert json.loads((out / "summary.json").read_text())["cells"] == payload["cells"]
+
+
+def test_results_do_not_depend_on_the_number_of_workers(serial, tmp_path):
+    _, payload = serial
+    parallel = run(SPEC, tmp_path, workers=2, progress=False)
+    assert parallel["cells"] == payload["cells"]
+
+
+def test_resume_skips_finished_episodes(serial):
+    out, payload = serial
+    before = (out / "episodes.jsonl").read_text()
+    again = run(SPEC, out, workers=1, progress=False)
+    assert (out / "episodes.jsonl").read_text() == before  # nothing was rerun
+    assert again["cells"] == payload["cells"]
+
+
+def test_cells_use_the_same_test_seeds_for_every_method():
+    from scenarios.splits import split_of
+
+    jobs = jobs_of(EvalSpec(methods=("expert", "stepnav"), tasks=("basic", "adaptation"),
+                            episodes=4, groups=3))
+    seeds = {(j.method, j.task, j.kind): [x.seed for x in jobs if (x.method, x.task, x.kind)
+                                          == (j.method, j.task, j.kind)] for j in jobs}
+    assert len({tuple(v) for v in seeds.values()}) == 1
+    assert all(split_of(s) == "test" for v in seeds.values() for s in v)
+    assert {j.group for j in jobs} == {0, 1, 2}
+
+
+def test_summary_reports_mean_and_std_over_groups():
+    rows = [dict(method="m", steps=5, task="basic", kind="indoor", group=g, success=s, spl=s,
+                 collision=1 - s, snap=1.0, outcome="success" if s else "collision")
+            for g, s in ((0, 1.0), (0, 1.0), (1, 0.0), (1, 1.0), (2, 0.0), (2, 0.0))]
+    cell = summarise(rows)["m|5|basic|indoor"]
+    assert cell["success"][0] == pytest.approx(0.5)
+    assert cell["success"][1] == pytest.approx(0.5)  # std of group means 1, 0.5, 0
+    assert cell["outcomes"] == {"success": 3, "collision": 3, "timeout": 0}
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(tasks=("hard",)), "tasks"), (dict(kinds=("forest",)), "kind"),
+    (dict(episodes=0), "episodes"), (dict(steps=(0,)), "steps"), (dict(latency="x"), "latency"),
+    (dict(methods=()), "methods")])
+def test_bad_specs(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        EvalSpec(**kwargs)
+
+
+def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
+    spec = EvalSpec(methods=("stepnav",), tasks=("basic",), kinds=("indoor",), episodes=1,
+                    groups=1, checkpoints=str(tmp_path))
+    with pytest.raises(FileNotFoundError, match="stepnav-sim.pt"):
+        run(spec, tmp_path / "out", progress=False)
