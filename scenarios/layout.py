@@ -137,8 +137,8 @@ class AgentTracks:
             self._length[i] = max(float(seg.sum()), 1e-9)
             self._last[i] = len(pts) - 2
 
-    def poses(self, t: float) -> np.ndarray:
-        """(count, 3) array of x, y, yaw at time ``t``."""
+    def poses(self, t) -> np.ndarray:
+        """(count, 3) array of x, y, yaw at time ``t``: one time for all, or one per agent."""
         if self.count == 0:
             return np.zeros((0, 3))
         travelled = self._phase + self._speed * t

@@ -79,7 +79,7 @@ def run_job(job: CollectJob) -> dict:
         return {"name": job.name, "outcome": "exists"}
     episode = build(job.kind, job.seed, job.randomization, goal_images=False)
     sim = episode.sim
-    policy = ExpertPolicy(episode.layout, pose=sim.pose, clock=lambda: sim.time)
+    policy = ExpertPolicy(episode.layout, pose=sim.pose, agents=episode.agents.circles)
     frames: list[tuple[float, np.ndarray, np.ndarray]] = []
 
     def record(obs, trace):

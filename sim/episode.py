@@ -22,6 +22,7 @@ class EpisodeWorld:
     sim: SimBase  # the simulator itself, for privileged reads (pose, time, contacts)
     base: PerturbedBase  # what the navigator drives: latency and the image sensor applied
     route: list[Waypoint]
+    agents: scene.AgentDriver
 
     def close(self) -> None:
         self.sim.close()
@@ -44,4 +45,4 @@ def build(kind: str, seed: int, randomization: str = "basic",
     for pose in layout.route:
         image = sim.view_from(pose.as_tuple()) if goal_images else None
         route.append(Waypoint(np.array(pose.as_tuple()[:2]), image))
-    return EpisodeWorld(layout, sim, base, route)
+    return EpisodeWorld(layout, sim, base, route, agents)

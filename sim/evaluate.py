@@ -97,7 +97,7 @@ def _policy(job: Job, episode):
 
     if job.method == "expert":
         sim = episode.sim
-        return ExpertPolicy(episode.layout, pose=sim.pose, clock=lambda: sim.time)
+        return ExpertPolicy(episode.layout, pose=sim.pose, agents=episode.agents.circles)
     key = (job.method, job.steps)
     if key not in _POLICIES:
         _POLICIES[key] = load_policy(job.method, Path(job.checkpoints), steps=job.steps,

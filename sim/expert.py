@@ -11,8 +11,9 @@ a tracker follows better. Points are only accepted where the map is traversable.
 
 Local plans: every planning step the expert takes K waypoints at the plan's arc-length spacing
 along the global path ahead of the robot's progress, in the robot frame, so the same Navigator
-and tracker execute it as they execute a learned policy. It yields to moving agents: when an
-agent is predicted inside the swept corridor ahead, it plans to stay in place.
+and tracker execute it as they execute a learned policy. Moving agents, predicted at their
+current velocity, push the local plan sideways around them; where the push would leave free
+space, the expert plans to stay in place until the way clears.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from scenarios.layout import AgentTracks, SceneLayout
+from scenarios.layout import SceneLayout
 from stepnav.geometry import resample_arclength, to_robot_frame
 from stepnav.plan import Plan, PlanSpec, PolicyObservation
 
@@ -35,9 +36,9 @@ class ExpertConfig:
     iterations: int = 300
     step: float = 0.05
     search_window: float = 2.0  # m ahead of the last progress where the robot is looked for
-    yield_horizon: float = 2.5  # s of agent motion predicted
-    yield_distance: float = 0.9  # m: an agent this close to the corridor ahead stops the robot
-    yield_ahead: float = 2.5  # m of corridor ahead that is checked
+    robot_radius: float = 0.31  # m, the inflation radius of the scene's traversability map
+    agent_margin: float = 0.2  # m kept between the robot's disc and an agent's body
+    agent_horizon: tuple[float, ...] = (0.0, 0.5, 1.0)  # s ahead at which agents are predicted
 
 
 def clearance_map(layout: SceneLayout) -> np.ndarray:
@@ -82,15 +83,16 @@ def _sample(layer: np.ndarray, grid, xy: np.ndarray) -> np.ndarray:
 class ExpertPolicy:
     """A Policy with privileged access: ``pose`` and ``clock`` read the simulator."""
 
-    def __init__(self, layout: SceneLayout, pose, clock, plan_spec: PlanSpec = PlanSpec(),
+    def __init__(self, layout: SceneLayout, pose, agents=None, plan_spec: PlanSpec = PlanSpec(),
                  config: ExpertConfig = ExpertConfig()):
-        self.layout, self.pose, self.clock = layout, pose, clock
+        """``pose()`` is the robot's (x, y, yaw); ``agents(dt)`` the (M, 3) circles (x, y, r)
+        covering the moving agents ``dt`` s from now (sim.scene.AgentDriver.circles), or None."""
+        self.layout, self.pose, self.agents = layout, pose, agents
         self.spec, self.config = plan_spec, config
         self.path = relax_path(layout, config)
         seg = np.linalg.norm(np.diff(self.path, axis=0), axis=1)
         self.cum = np.concatenate([[0.0], np.cumsum(seg)])
         self.progress = 0.0
-        self.tracks = AgentTracks(layout.agents)
         self.yields = 0
 
     def _locate(self, xy: np.ndarray) -> float:
@@ -105,12 +107,13 @@ class ExpertPolicy:
         pose = np.asarray(self.pose(), float)
         self.progress = self._locate(pose[:2])
         ahead = self._path_from(self.progress)
-        if self._blocked(ahead, self.clock()):
-            self.yields += 1
-            return Plan(waypoints=np.zeros((1, 2), np.float32))  # stay: the tracker holds
         # Waypoints on the path itself, not from the robot: a plan anchored at the robot would
         # hide the tracking error from the tracker's feedback at every replan.
         waypoints = resample_arclength(ahead, self.spec.waypoints, self.spec.spacing)
+        waypoints = self._around_agents(waypoints, pose[:2])
+        if waypoints is None:
+            self.yields += 1
+            return Plan(waypoints=np.zeros((1, 2), np.float32))  # stay: the tracker holds
         return Plan(waypoints=to_robot_frame(pose, waypoints).astype(np.float32))
 
     def plan_batch(self, observations):
@@ -123,14 +126,28 @@ class ExpertPolicy:
             self.path[min(int(u) + 1, len(self.path) - 1)] - self.path[min(int(u), len(self.path) - 1)])
         return np.vstack([here, self.path[i:]])
 
-    def _blocked(self, ahead: np.ndarray, t: float) -> bool:
-        if self.tracks.count == 0:
-            return False
+    def _around_agents(self, waypoints: np.ndarray, here: np.ndarray) -> np.ndarray | None:
+        """Waypoints pushed sideways out of the agents' way, or None when that is not possible."""
+        if self.agents is None:
+            return waypoints
         cfg = self.config
-        corridor = resample_arclength(ahead, 10, cfg.yield_ahead / 10, start=ahead[0])
-        for dt in np.linspace(0.0, cfg.yield_horizon, 6):
-            agents = self.tracks.poses(t + dt)[:, :2]
-            gap = np.linalg.norm(agents[:, None] - corridor[None], axis=2).min()
-            if gap < cfg.yield_distance:
-                return True
-        return False
+        circles = np.vstack([self.agents(dt) for dt in cfg.agent_horizon])
+        if len(circles) == 0:
+            return waypoints
+        keep = circles[:, 2] + cfg.robot_radius + cfg.agent_margin
+        pts = waypoints.copy()
+        tangent = np.gradient(np.vstack([here, pts]), axis=0)[1:]
+        normal = np.c_[-tangent[:, 1], tangent[:, 0]]
+        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
+        for _ in range(3):  # a push away from one agent may meet another
+            gap = np.linalg.norm(pts[:, None] - circles[None, :, :2], axis=2) - keep[None]
+            if (gap >= 0).all():
+                break
+            i, j = np.nonzero(gap < 0)
+            for a, b in zip(i, j):
+                side = np.sign(np.dot(pts[a] - circles[b, :2], normal[a])) or 1.0
+                pts[a] += side * normal[a] * (-gap[a, b] + 0.05)
+        gap = np.linalg.norm(pts[:, None] - circles[None, :, :2], axis=2) - keep[None]
+        if (gap < -1e-6).any() or not self.layout.grid.is_traversable(pts).all():
+            return None
+        return pts

@@ -163,6 +163,18 @@ def degrade(rgb: np.ndarray, layout: SceneLayout, rng: np.random.Generator) -> n
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
+# How far ahead of itself, and how far to each side, an agent looks for the robot before it
+# waits: a walker keeps 1.2 m, a car (up to 4.8 m long) 3.5 m from its centre.
+PEDESTRIAN_STOP_REACH, PEDESTRIAN_STOP_HALF_WIDTH = 1.2, 0.65
+CAR_STOP_REACH, CAR_STOP_HALF_WIDTH = 3.5, 1.3
+# A walker kept waiting this long turns back (pedestrians walk back and forth): in a corridor
+# too narrow to pass, someone has to give way.
+GIVE_WAY_S = 3.0
+# Agent bodies as circles for planners: a walker one circle, a car three along its length.
+PEDESTRIAN_RADIUS = 0.3
+CAR_CIRCLES = ((-1.6, 1.05), (0.0, 1.05), (1.6, 1.05))  # (offset along heading, radius)
+
+
 class AgentDriver:
     """Moves the layout's mocap agents to their poses at sim time ``t``.
 
@@ -174,15 +186,83 @@ class AgentDriver:
         self.tracks = AgentTracks(layout.agents)
         self.mocap = np.array([w.model.body_mocapid[w.model.body(a.name).id]
                                for a in layout.agents], int)
+        self.robot = w.root_body
+        cars = np.array([a.kind == "car" for a in layout.agents], bool)
+        self._reach = np.where(cars, CAR_STOP_REACH, PEDESTRIAN_STOP_REACH)
+        self._half_width = np.where(cars, CAR_STOP_HALF_WIDTH, PEDESTRIAN_STOP_HALF_WIDTH)
+        self._speed = np.array([a.speed for a in layout.agents], float)
+        self._cars = cars
+        self._pingpong = np.array([a.mode == "pingpong" for a in layout.agents], bool)
+        self._length = np.array([np.linalg.norm(np.diff(np.asarray(a.path, float), axis=0),
+                                                axis=1).sum() for a in layout.agents])
+        self._phase = np.array([a.phase for a in layout.agents], float)
+        self.reset()
+
+    def reset(self) -> None:
+        self.clock = np.zeros(self.tracks.count)  # each agent's own time along its track
+        self.waiting = np.zeros(self.tracks.count, bool)
+        self.waited = np.zeros(self.tracks.count)
+        self.pose = self.tracks.poses(self.clock)
+        self._last = 0.0
 
     def update(self, t: float) -> None:
         if self.tracks.count == 0:
             return
-        pose = self.tracks.poses(t)
+        if t < self._last:  # the simulation was reset
+            self.reset()
+        # Agents yield: one whose way ahead holds the robot waits, so that a collision is
+        # always the robot's doing (people and cars stop for a robot in front of them).
+        dt = t - self._last
+        self.waiting = self._robot_ahead()
+        self.waited = np.where(self.waiting, self.waited + dt, 0.0)
+        self._turn_back(self.waiting & self._pingpong & (self.waited > GIVE_WAY_S))
+        self.clock += dt * ~self.waiting
+        self._last = t
+        pose = self.pose = self.tracks.poses(self.clock)
         self.data.mocap_pos[self.mocap, :2] = pose[:, :2]
         half = pose[:, 2] / 2
         q = np.zeros((len(pose), 4))
         q[:, 0], q[:, 3] = np.cos(half), np.sin(half)
         self.data.mocap_quat[self.mocap] = q
+
+    def _robot_ahead(self) -> np.ndarray:
+        rel = self.data.xpos[self.robot, :2] - self.pose[:, :2]
+        c, s = np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2])
+        ahead = rel[:, 0] * c + rel[:, 1] * s
+        side = -rel[:, 0] * s + rel[:, 1] * c
+        return (ahead > 0) & (ahead < self._reach) & (np.abs(side) < self._half_width)
+
+    def _turn_back(self, agents: np.ndarray) -> None:
+        """Mirror a back-and-forth walker's arc length: same place, opposite direction."""
+        if not agents.any():
+            return
+        i = np.flatnonzero(agents)
+        period = 2 * self._length[i]
+        s = np.mod(self._phase[i] + self._speed[i] * self.clock[i], period)
+        self.clock[i] = (np.mod(period - s, period) - self._phase[i]) / self._speed[i]
+        self.waited[i] = 0.0
+        self.waiting[i] = False
+        self.pose = self.tracks.poses(self.clock)
+
+    def circles(self, dt: float = 0.0) -> np.ndarray:
+        """(M, 3) x, y, radius covering every agent body ``dt`` seconds from now, each moving
+        on as it moves now."""
+        states = self.states()
+        out = []
+        for k, (x, y, vx, vy) in enumerate(states):
+            heading = self.pose[k, 2]
+            centre = np.array([x + dt * vx, y + dt * vy])
+            if self._cars[k]:
+                d = np.array([np.cos(heading), np.sin(heading)])
+                out += [(*(centre + off * d), r) for off, r in CAR_CIRCLES]
+            else:
+                out.append((*centre, PEDESTRIAN_RADIUS))
+        return np.array(out, float).reshape(-1, 3)
+
+    def states(self) -> np.ndarray:
+        """(count, 4): x, y and the velocity (vx, vy) of each agent now (zero while waiting)."""
+        moving = self._speed * ~self.waiting
+        v = np.c_[np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2])] * moving[:, None]
+        return np.c_[self.pose[:, :2], v]
 
     __call__ = update
