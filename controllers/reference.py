@@ -59,22 +59,42 @@ class SpeedPolicy:
     speed). The curvature limits keep the lateral acceleration v^2 kappa below
     ``max_lateral_accel`` and the feedforward yaw rate v kappa below ``yaw_rate_fraction`` of the
     yaw-rate limit, leaving the rest for feedback.
+
+    Where the curvature changes, the feedforward yaw acceleration v^2 dkappa/ds is held below
+    ``yaw_accel_fraction`` of the yaw-acceleration limit. An S-bend that flips from one 0.7 m
+    radius to the other within half a metre asks for 5 to 8 rad/s^2 at 1 m/s, two to three
+    times what the command smoother lets through: the robot's yaw rate then lags the path's by
+    a quarter of a second, the heading error that builds up makes the feedback ask for yet more
+    yaw acceleration, and the loop, clipped at the limit on every step, settles into a heading
+    oscillation of +-0.8 rad that carries the robot 0.4 m off the path and never decays. With
+    only 30 % of the limit spent on the feedforward, the feedback keeps enough to stay out of
+    that saturation; on bends of the usual 1.5 m radius and more the limit is above the cruise
+    speed and costs nothing.
     """
 
     cruise_speed: float = 1.0  # m/s
     max_lateral_accel: float = 1.0  # m/s^2
     yaw_rate_fraction: float = 0.5
+    yaw_accel_fraction: float = 0.3
 
     def __post_init__(self) -> None:
         positive("cruise_speed", self.cruise_speed)
         positive("max_lateral_accel", self.max_lateral_accel)
-        if not 0 < finite("yaw_rate_fraction", self.yaw_rate_fraction) <= 1:
-            raise ValueError(f"yaw_rate_fraction must be in (0, 1], got {self.yaw_rate_fraction!r}")
+        for name in ("yaw_rate_fraction", "yaw_accel_fraction"):
+            value = getattr(self, name)
+            if not 0 < finite(name, value) <= 1:
+                raise ValueError(f"{name} must be in (0, 1], got {value!r}")
 
-    def speed_limit(self, curvature: np.ndarray, max_yaw_rate: float) -> np.ndarray:
+    def speed_limit(self, curvature: np.ndarray, max_yaw_rate: float,
+                    curvature_rate: np.ndarray | None = None,
+                    max_yaw_accel: float | None = None) -> np.ndarray:
+        """The speed limit at each sample; the yaw-acceleration term needs both of the last two."""
         k = np.maximum(np.abs(np.asarray(curvature, dtype=float)), 1e-9)
         limit = np.minimum(np.sqrt(self.max_lateral_accel / k),
                            self.yaw_rate_fraction * max_yaw_rate / k)
+        if curvature_rate is not None and max_yaw_accel is not None:
+            dk = np.maximum(np.abs(np.asarray(curvature_rate, dtype=float)), 1e-9)
+            limit = np.minimum(limit, np.sqrt(self.yaw_accel_fraction * max_yaw_accel / dk))
         return np.clip(limit, MIN_SPEED_LIMIT, self.cruise_speed)
 
 
@@ -86,7 +106,8 @@ class ArcLengthReference:
         self.path, self.limits, self.policy = path, limits, policy
         self.s, self.v, self.a = finite("s", s), finite("v", v), finite("a", a)
         self.finished = False
-        self.speed_limits = policy.speed_limit(path.curvature, limits.max_yaw_rate)
+        self.speed_limits = policy.speed_limit(path.curvature, limits.max_yaw_rate,
+                                               path.curvature_rate, limits.max_yaw_accel)
         self.calculations = 0
         self._otg = ruckig.Ruckig(1)
         self._traj = ruckig.Trajectory(1)

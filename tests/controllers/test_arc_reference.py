@@ -85,3 +85,17 @@ def test_speed_policy_validation():
         SpeedPolicy(cruise_speed=0.0)
     with pytest.raises(ValueError, match="yaw_rate_fraction"):
         SpeedPolicy(yaw_rate_fraction=1.5)
+
+
+def test_curvature_rate_limits_the_speed():
+    policy = SpeedPolicy()
+    # A straight stretch where the curvature starts to change at 6 /m^2: v^2 dkappa/ds is held
+    # at yaw_accel_fraction of the yaw-acceleration limit.
+    limit = policy.speed_limit(np.array([0.0]), LIMITS.max_yaw_rate, np.array([6.0]),
+                               LIMITS.max_yaw_accel)
+    expected = np.sqrt(policy.yaw_accel_fraction * LIMITS.max_yaw_accel / 6.0)
+    assert limit[0] == pytest.approx(expected)
+    # Without a curvature rate only the curvature counts.
+    assert policy.speed_limit(np.array([0.0]), LIMITS.max_yaw_rate)[0] == policy.cruise_speed
+    with pytest.raises(ValueError):
+        SpeedPolicy(yaw_accel_fraction=0.0)

@@ -264,3 +264,47 @@ def test_final_plan_stops_on_the_goal(sim, goal):
     print(f"goal {goal}: stopped {error * 100:.2f} cm from it")
     assert tracker.mode is Mode.ARRIVED
     assert error <= 0.05
+
+
+def s_bend() -> np.ndarray:
+    """0.8 m straight, a jog whose curvature swings +-1.3 /m within 1.2 m (dkappa/ds up to
+    6.8 /m^2, as on the relaxed paths of the indoor scenes), then straight: 9 m."""
+    ds = 0.005
+    s = np.arange(0.0, 9.0, ds)
+    kappa = np.where((s > 0.8) & (s < 2.0), 1.3 * np.sin(2 * np.pi * (s - 0.8) / 1.2), 0.0)
+    heading = np.concatenate([[0.0], np.cumsum(kappa[:-1] * ds)])
+    step = np.column_stack([np.cos(heading[:-1]), np.sin(heading[:-1])]) * ds
+    return np.vstack([[0.0, 0.0], np.cumsum(step, axis=0)])
+
+
+@pytest.mark.parametrize("lateral, heading", [(0.4, 30.0), (0.3, -30.0)])
+def test_tracks_a_tight_s_bend_from_a_misaligned_start(sim, lateral, heading):
+    # The start is off the path by ``lateral`` m to the left and ``heading`` degrees, as the
+    # expert's first plan finds the robot; every plan is 8 x 0.25 m on the path ahead of the
+    # robot's nearest point. Feedforward yaw acceleration beyond what the smoother passes made
+    # the heading loop saturate and oscillate here, 0.5 to 0.7 m off the path, for ever.
+    xy = s_bend()
+    route = Route(xy)
+    x0, y0, h0 = route.start_pose
+    start = (x0 - lateral * np.sin(h0), y0 + lateral * np.cos(h0), h0 + np.radians(heading))
+    tracker = Tracker(CONFIG)
+    obs = sim.reset(start)
+    next_plan, travelled, worst = 0.0, 0.0, 0.0
+    previous = obs.pose[:2].copy()
+    for _ in range(int(20.0 / DT)):
+        obs = sim.observe()
+        if obs.stamp >= next_plan - 1e-9:
+            plan, final = route.plan(obs.pose)
+            tracker.set_plan(plan, obs.pose, obs.stamp, final)
+            next_plan += REPLAN_PERIOD
+        sim.command(*tracker.update(obs.pose, obs.velocity, obs.stamp))
+        sim.step()
+        travelled += float(np.linalg.norm(obs.pose[:2] - previous))
+        previous = obs.pose[:2].copy()
+        if travelled > 1.0:
+            worst = max(worst, route.cross_track(obs.pose[:2]))
+        if tracker.mode is Mode.ARRIVED:
+            break
+    print(f"s-bend from {lateral} m, {heading} deg: max cross-track {worst * 100:.1f} cm after 1 m")
+    assert tracker.mode is Mode.ARRIVED
+    assert worst <= 0.15
