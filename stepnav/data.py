@@ -241,6 +241,15 @@ class TrajectoryDataset:
         return np.stack([self.waypoints(i) for i in range(len(self))]) if len(self) else \
             np.zeros((0, self.cfg.plan.waypoints, 2), np.float32)
 
+    def occupancy(self, i: int) -> np.ndarray | None:
+        """(H, W) uint8 ground-truth occupancy on the grid at sample ``i``'s frame (1 occupied),
+        from the sidecar; None when the trajectory has none."""
+        ti, t, _ = self._index[i]
+        side = self.trajs[ti]["sidecar"]
+        if side is None or side.get("occupancy") is None:
+            return None
+        return side["occupancy"][t]
+
     def label(self, i: int) -> np.ndarray:
         ti, t, g = self._index[i]
         tr, cfg = self.trajs[ti], self.cfg

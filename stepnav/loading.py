@@ -1,7 +1,8 @@
 """Load a registered method's policy from its shipped checkpoint.
 
 A variant that differs from another method only at inference time reuses that method's
-checkpoint (``Method.checkpoint_of``); its own config then supplies the inference-time switches.
+checkpoint (``Method.checkpoint_of``); its ``Method.runtime`` options then supply the
+inference-time switches (the stored config is the base method's).
 """
 
 from __future__ import annotations
@@ -33,4 +34,5 @@ def load_policy(name: str, checkpoints: Path | str = "checkpoints", **runtime):
     config = from_dict(method.config_cls, ck["config"])
     model = method.build_model(config, from_dict(Normalisation, ck["normalisation"]))
     model.load_state_dict(ck["model"])
-    return method.build_policy(model, **runtime)
+    # the variant's inference switches (Method.runtime) apply on top of the reused checkpoint
+    return method.build_policy(model, **{**method.runtime, **runtime})

@@ -2,12 +2,22 @@
 
 A method is a config class, a default config, a model builder and a policy builder. Variants
 that differ from StepNav only by a config switch are registered as that switch, not as copies.
+
+Checkpoint reuse. ``checkpoint_of`` names the method whose trained checkpoint a method runs
+from (None: its own), and ``runtime`` holds the policy options applied on top of it. A variant
+that differs only at inference time (the prior type, DIFP off at test time, the field source)
+therefore ships no checkpoint: an evaluation loads ``checkpoint_path(name)``, i.e.
+``checkpoints/<checkpoint_of>-sim.pt``, through ``load_policy(name, path)``. Such variants keep
+a default config of their own where it is meaningful to train them too (``stepnav-nodifp``
+trained with ``difp=False``, ``stepnav-gaussian`` trained from noise); those with nothing of
+their own to train (``trainable=False``) are refused by ``stepnav train``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 _REGISTRY: dict[str, "Method"] = {}
@@ -21,6 +31,14 @@ class Method:
     build_model: Callable  # (config, normalisation) -> torch.nn.Module with .loss(batch, generator)
     build_policy: Callable  # (model, **runtime options) -> Policy
     description: str = ""
+    checkpoint_of: str | None = None  # the method whose checkpoint this one runs from
+    runtime: dict = field(default_factory=dict, hash=False)  # policy options on top of it
+    trainable: bool = True  # False: nothing to train that `checkpoint_of` does not already
+
+    @property
+    def base(self) -> str:
+        """The method whose checkpoint this one loads."""
+        return self.checkpoint_of or self.name
 
 
 def register(method: Method) -> Method:
@@ -42,6 +60,46 @@ def names() -> list[str]:
     return sorted(_REGISTRY)
 
 
+def shipped() -> list[str]:
+    """The methods that need a checkpoint of their own (every other one reuses one of these)."""
+    return [n for n in names() if get(n).checkpoint_of is None]
+
+
+def checkpoint_path(name: str, directory: Path | str = "checkpoints", suffix: str = "sim") -> Path:
+    """Where the checkpoint that ``name`` runs from lives: ``<directory>/<base>-<suffix>.pt``."""
+    return Path(directory) / f"{get(name).base}-{suffix}.pt"
+
+
+def load_policy(name: str, path: Path | str, device: str = "auto", **runtime):
+    """Policy ``name`` from a checkpoint of ``name`` itself or of the method it reuses; the
+    method's runtime options apply, then ``runtime`` overrides them."""
+    from stepnav import checkpoint
+    from stepnav.config import from_dict
+    from stepnav.normalisation import Normalisation
+
+    spec = get(name)
+    ck = checkpoint.load(path)
+    if ck.get("method") not in (spec.name, spec.base):
+        raise ValueError(f"checkpoint {str(path)!r} holds method {ck.get('method')!r}; "
+                         f"{name!r} runs from a checkpoint of {spec.base!r}")
+    trained = get(ck["method"])
+    model = trained.build_model(from_dict(trained.config_cls, ck["config"]),
+                                from_dict(Normalisation, ck["normalisation"]))
+    model.load_state_dict(ck["model"])
+    return spec.build_policy(model, device=device, **{**spec.runtime, **runtime})
+
+
+def untrained_policy(name: str, device: str = "auto", config=None, normalisation=None, seed: int = 0,
+                     **runtime):
+    """Policy ``name`` with freshly initialised weights (smoke tests, latency benchmarks)."""
+    from stepnav.normalisation import Normalisation
+
+    spec = get(name)
+    model = spec.build_model(config if config is not None else spec.default_config(),
+                             normalisation or Normalisation())
+    return spec.build_policy(model, device=device, seed=seed, **{**spec.runtime, **runtime})
+
+
 _BUILTIN = False
 
 
@@ -50,11 +108,15 @@ def _register_builtin() -> None:
     if _BUILTIN:
         return
     _BUILTIN = True
-    from stepnav.cfm import CFMConfig
+    from stepnav.baselines.flownav import FlowNavConfig, FlowNavModel
+    from stepnav.baselines.navibridger import NaviBridgerConfig, NaviBridgerModel
+    from stepnav.baselines.nomad import NoMaDConfig, NoMaDModel
+    from stepnav.baselines.policy import BaselinePolicy
+    from stepnav.baselines.vint import ViNTConfig, ViNTModel
     from stepnav.model import StepNavConfig, StepNavModel
     from stepnav.policy import StepNavPolicy
 
-    def variant(name, description, **changes):
+    def variant(name, description, checkpoint_of=None, runtime=None, trainable=True, **changes):
         def default():
             cfg = StepNavConfig()
             cfm = {k[4:]: v for k, v in changes.items() if k.startswith("cfm_")}
@@ -63,12 +125,33 @@ def _register_builtin() -> None:
                 top["cfm"] = dataclasses.replace(cfg.cfm, **cfm)
             return dataclasses.replace(cfg, **top)
 
-        register(Method(name, StepNavConfig, default, StepNavModel, StepNavPolicy, description))
+        register(Method(name, StepNavConfig, default, StepNavModel, StepNavPolicy, description,
+                        checkpoint_of, dict(runtime or {}), trainable))
 
     variant("stepnav", "StepNav: DIFP, success field, structured prior, Reg-CFM")
-    variant("stepnav-nodifp", "StepNav without DIFP", difp=False)
-    variant("stepnav-gaussian", "Reg-CFM from Gaussian noise", prior_kind="gaussian")
+    # inference-time variants: run from the stepnav checkpoint
+    variant("stepnav-nodifp", "StepNav without DIFP (off at test time)", checkpoint_of="stepnav",
+            runtime={"difp": False}, difp=False)
+    variant("stepnav-gaussian", "Reg-CFM from Gaussian noise", checkpoint_of="stepnav",
+            runtime={"prior_kind": "gaussian"}, prior_kind="gaussian")
+    variant("stepnav-peaks", "Reg-CFM from one plan through the field's peaks",
+            checkpoint_of="stepnav", runtime={"prior_kind": "peaks"}, trainable=False)
+    variant("stepnav-depthfield", "structured prior on a traversability field from the depth "
+            "camera (PolicyObservation.depth) instead of the learned field",
+            checkpoint_of="stepnav", runtime={"field_source": "depth"}, trainable=False)
+    # training-time variants: a checkpoint each
+    variant("stepnav-regress", "direct waypoint regression instead of a field, refined by "
+            "Reg-CFM", field_kind="regress")
+    variant("stepnav-ddim", "DDPM-trained refinement sampled by DDIM from the structured prior",
+            refinement="ddim")
     variant("stepnav-cfm", "CFM without regularisers", cfm_rho=0.0, cfm_kappa=0.0)
     variant("stepnav-cfm-smooth", "CFM with the smoothness term only", cfm_kappa=0.0)
     variant("stepnav-cfm-safe", "CFM with the safety barrier only", cfm_rho=0.0)
-    del CFMConfig
+
+    for name, cls, model, text in (
+            ("vint", ViNTConfig, ViNTModel, "ViNT-style deterministic transformer regression"),
+            ("nomad", NoMaDConfig, NoMaDModel, "NoMaD-style DDPM, cosine schedule, DDIM sampling"),
+            ("navibridger", NaviBridgerConfig, NaviBridgerModel,
+             "NaviBridger-style diffusion bridge from a CVAE or angle-class prior"),
+            ("flownav", FlowNavConfig, FlowNavModel, "FlowNav-style CFM from Gaussian noise")):
+        register(Method(name, cls, cls, model, BaselinePolicy, text))

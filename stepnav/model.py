@@ -9,6 +9,17 @@ feed the network identically:
     goal_position (B, 2) m, has_position (B,) bool, goal_heatmap (B, H, W), speed (B,) m/s
     and for training: waypoints (B, K, 2) m, field_label (B, 2, H, W), prior (B, M, K, 2) m,
     prior_weights (B, M), clearance (B, H, W)
+
+Two ablations are switches of this one model rather than copies of it:
+
+* ``field_kind="regress"``: no field; a head regresses the K waypoints from the conditioning
+  (MSE in network units) and that single regressed plan is the prior the refinement starts
+  from, in training (detached, plus ``prior_noise``) as at inference.
+* ``refinement="ddim"``: the U-Net is trained as a DDPM noise predictor on the expert plan
+  (``stepnav.diffusion``, no regularisers: vanilla diffusion) and sampled by DDIM from the
+  prior noised to ``diffusion.strength`` of the schedule, so that it starts from the same
+  structured prior as Reg-CFM. A CFM velocity cannot be sampled "by DDIM" without retraining:
+  deterministic DDIM on the linear path is exactly the Euler step already used.
 """
 
 from __future__ import annotations
@@ -20,6 +31,7 @@ from torch import nn
 import torch.nn.functional as F
 
 from stepnav.cfm import CFMConfig, VelocityNet, barrier, jerk_penalty
+from stepnav.diffusion import Diffusion, DiffusionConfig
 from stepnav.difp import DIFP
 from stepnav.encoders import EncoderConfig, build_encoder
 from stepnav.field import FieldDecoder, field_loss
@@ -47,8 +59,16 @@ class StepNavConfig:
     prior_selection: str = "best"  # "best" (highest weight) or "sample" (by the weights)
     cfm: CFMConfig = _default(default_factory=CFMConfig)
     goal_dropout: float = 0.25  # training: chance to hide the goal image, and the position
+    field_kind: str = "learned"  # or "regress": direct waypoint regression instead of a field
+    refinement: str = "cfm"  # or "ddim": diffusion refinement (DDPM training, DDIM sampling)
+    diffusion: DiffusionConfig = _default(default_factory=DiffusionConfig)  # read by "ddim" only
+    regress_hidden: int = 256  # width of the regression head (field_kind="regress")
 
     def __post_init__(self):
+        if self.field_kind not in ("learned", "regress"):
+            raise ValueError(f"field_kind must be 'learned' or 'regress', got {self.field_kind!r}")
+        if self.refinement not in ("cfm", "ddim"):
+            raise ValueError(f"refinement must be 'cfm' or 'ddim', got {self.refinement!r}")
         if self.prior_kind not in ("structured", "gaussian"):
             raise ValueError(f"prior_kind must be 'structured' or 'gaussian', got {self.prior_kind!r}")
         if self.prior_selection not in ("best", "sample"):
@@ -68,8 +88,14 @@ class StepNavModel(nn.Module):
         fused = cfg.context * d + d + (d + 1) + 32 + 1
         self.fuse = nn.Sequential(nn.Linear(fused, 2 * cfg.cond_dim), nn.SiLU(),
                                   nn.Linear(2 * cfg.cond_dim, cfg.cond_dim))
-        self.field = FieldDecoder(cfg.cond_dim, cfg.grid.shape)
-        self.velocity = VelocityNet(cfg.cond_dim, cfg.cfm)
+        if cfg.field_kind == "learned":
+            self.field = FieldDecoder(cfg.cond_dim, cfg.grid.shape)
+        else:
+            k = cfg.plan.waypoints
+            self.regress = nn.Sequential(nn.Linear(cfg.cond_dim, cfg.regress_hidden), nn.SiLU(),
+                                         nn.Linear(cfg.regress_hidden, 2 * k))
+        self.velocity = VelocityNet(cfg.cond_dim, cfg.cfm)  # the noise predictor under "ddim"
+        self.diffusion = Diffusion(cfg.diffusion) if cfg.refinement == "ddim" else None
 
     # -- stages ----------------------------------------------------------------------------
     def features(self, batch) -> torch.Tensor:
@@ -92,6 +118,10 @@ class StepNavModel(nn.Module):
         heat = batch["goal_heatmap"].to(cond.dtype) * batch["has_position"].to(cond.dtype)[:, None, None]
         return self.field(cond, heat)
 
+    def regressed(self, cond) -> torch.Tensor:
+        """(B, K, 2) network units, the regression head's plan (field_kind="regress")."""
+        return self.regress(cond).view(cond.shape[0], self.cfg.plan.waypoints, 2)
+
     # -- training ---------------------------------------------------------------------------
     def loss(self, batch, generator: torch.Generator | None = None) -> dict:
         cfg = self.cfg
@@ -99,21 +129,33 @@ class StepNavModel(nn.Module):
             batch = drop_goals(batch, cfg.goal_dropout, generator)
         feats = self.features(batch)
         cond, _ = self.condition(feats, batch)
-        logits = self.field_logits(cond, batch)
-        l_field = field_loss(logits, batch["field_label"][:, 0].to(logits.dtype), cfg.field_mu,
-                             cfg.field_nu)
         tau1 = self.norm.to_net(batch["waypoints"].to(cond.dtype))
         b = tau1.shape[0]
         dev = tau1.device
+        if cfg.field_kind == "learned":
+            logits = self.field_logits(cond, batch)
+            l_field = field_loss(logits, batch["field_label"][:, 0].to(logits.dtype), cfg.field_mu,
+                                 cfg.field_nu)
+        else:
+            reg = self.regressed(cond)
+            l_field = F.mse_loss(reg, tau1)
         if cfg.prior_kind == "gaussian":
             tau0 = torch.randn(tau1.shape, generator=generator, device=dev)
         else:
-            idx = torch.multinomial(batch["prior_weights"].to(cond.dtype) + 1e-12, 1,
-                                    generator=generator)[:, 0]
-            tau0_m = batch["prior"][torch.arange(b, device=dev), idx].to(cond.dtype)
+            if cfg.field_kind == "regress":
+                tau0_m = self.norm.to_metres(reg.detach())
+            else:
+                idx = torch.multinomial(batch["prior_weights"].to(cond.dtype) + 1e-12, 1,
+                                        generator=generator)[:, 0]
+                tau0_m = batch["prior"][torch.arange(b, device=dev), idx].to(cond.dtype)
             tau0_m = tau0_m + cfg.cfm.prior_noise * torch.randn(tau0_m.shape, generator=generator,
                                                                 device=dev)
             tau0 = self.norm.to_net(tau0_m)
+        if cfg.refinement == "ddim":
+            l_eps = self.diffusion.loss(self.velocity, tau1, cond, generator)
+            zero = l_eps.new_zeros(())
+            return {"loss": cfg.field_weight * l_field + l_eps, "field": l_field.detach(),
+                    "eps": l_eps.detach(), "smooth": zero, "safe": zero}
         t = torch.rand(b, generator=generator, device=dev)
         tau_t = (1 - t)[:, None, None] * tau0 + t[:, None, None] * tau1
         v = self.velocity(tau_t, t, cond)

@@ -63,12 +63,16 @@ class PolicyObservation:
     ``context``: (T, H, W, 3) uint8 RGB, oldest first, newest last (the current view).
     ``goal_image``: (H, W, 3) uint8 RGB, or None. ``goal_position``: (2,) metres in the robot
     frame, or None. At least one goal must be given. ``speed``: current forward speed, m/s.
+    ``depth``: optional (H, W) float metres along the optical axis from a depth camera aligned
+    with the newest frame (NaN or inf where there is no return); only depth-based methods
+    read it.
     """
 
     context: np.ndarray
     goal_image: np.ndarray | None = None
     goal_position: np.ndarray | None = None
     speed: float = 0.0
+    depth: np.ndarray | None = None
 
     def __post_init__(self):
         ctx = self.context
@@ -100,6 +104,13 @@ class PolicyObservation:
             if np.abs(gp).max() > 1e4:
                 raise ValueError(f"goal_position must be within 10 km, got {gp.tolist()} m "
                                  "(a unit mistake?)")
+        if self.depth is not None:
+            d = self.depth
+            if not isinstance(d, np.ndarray) or d.ndim != 2 or min(d.shape) < 2:
+                raise ValueError(f"depth must be an (H, W) numpy array in metres, got "
+                                 f"{getattr(d, 'shape', type(d).__name__)}")
+            if not np.issubdtype(d.dtype, np.floating):
+                raise ValueError(f"depth must be float metres, got dtype {d.dtype}")
         try:
             speed = float(self.speed)
         except (TypeError, ValueError):

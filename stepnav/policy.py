@@ -1,5 +1,13 @@
 """StepNav at inference: observation -> encoder -> DIFP -> field -> structured prior -> Reg-CFM.
 
+Inference-time switches (the ablations that reuse a trained StepNav checkpoint):
+``prior_kind`` "structured" (default), "gaussian" (N(0, I) in network units) or "peaks" (one
+plan through the field's peaks, ``stepnav.peaks``); ``field_source`` "learned" (the decoder) or
+"depth" (``stepnav.depth_field`` from ``PolicyObservation.depth``); ``difp=False`` passes the
+frame features unrefined (the policy owns its model and sets this on it). Models trained with
+``field_kind="regress"`` start from their regressed plan, those with ``refinement="ddim"``
+denoise by DDIM from the prior noised to ``diffusion.strength``.
+
 Deterministic for a given seed: the only random choices (sampling a prior by its weights, the
 Gaussian prior's noise) come from generators seeded at construction or by ``reseed``. The
 device is chosen at run time: ``auto`` takes CUDA when there is one.
@@ -15,10 +23,15 @@ import numpy as np
 import torch
 
 from stepnav.cfm import integrate
+from stepnav.depth_field import DepthFieldConfig, depth_field
 from stepnav.images import resize_frames
 from stepnav.model import StepNavConfig, StepNavModel
 from stepnav.plan import Plan, PolicyObservation
+from stepnav.peaks import PeaksConfig, peaks_prior
 from stepnav.prior import PriorExtractor
+
+PRIOR_KINDS = ("structured", "gaussian", "peaks")
+FIELD_SOURCES = ("learned", "depth")
 
 
 def resolve_device(device: str | torch.device = "auto") -> torch.device:
@@ -69,14 +82,31 @@ class StepNavPolicy:
     """``plan(observation) -> Plan``; ``plan_batch`` for several at once."""
 
     def __init__(self, model: StepNavModel, device: str = "auto", seed: int = 0,
-                 steps: int | None = None, prior_kind: str | None = None):
+                 steps: int | None = None, prior_kind: str | None = None,
+                 field_source: str | None = None, difp: bool | None = None,
+                 depth_config: DepthFieldConfig | None = None,
+                 peaks_config: PeaksConfig | None = None):
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.cfg: StepNavConfig = model.cfg
-        self.steps = self.cfg.cfm.steps if steps is None else _check_steps(steps)
+        default_steps = (self.cfg.diffusion.steps if self.cfg.refinement == "ddim"
+                         else self.cfg.cfm.steps)
+        self.steps = default_steps if steps is None else _check_steps(steps)
         self.prior_kind = prior_kind or self.cfg.prior_kind
-        if self.prior_kind not in ("structured", "gaussian"):
-            raise ValueError(f"prior_kind must be 'structured' or 'gaussian', got {self.prior_kind!r}")
+        if self.prior_kind not in PRIOR_KINDS:
+            raise ValueError(f"prior_kind must be one of {PRIOR_KINDS}, got {self.prior_kind!r}")
+        self.field_source = field_source or "learned"
+        if self.field_source not in FIELD_SOURCES:
+            raise ValueError(f"field_source must be one of {FIELD_SOURCES}, got "
+                             f"{self.field_source!r}")
+        if self.cfg.field_kind == "regress" and (self.field_source == "depth"
+                                                 or self.prior_kind == "peaks"):
+            raise ValueError("a model with field_kind='regress' has no field: field_source "
+                             "'depth' and prior_kind 'peaks' need one")
+        if difp is not None:
+            self.model.difp.enabled = bool(difp)
+        self.depth_config = depth_config or DepthFieldConfig()
+        self.peaks_config = peaks_config or PeaksConfig()
         self.extractor = PriorExtractor(self.cfg.grid, self.cfg.plan, self.cfg.prior)
         self.reseed(seed)
 
@@ -99,6 +129,22 @@ class StepNavPolicy:
     def plan(self, observation: PolicyObservation, steps: int | None = None) -> Plan:
         return self.plan_batch([observation], steps)[0]
 
+    def _depth_field(self, ob: PolicyObservation) -> np.ndarray:
+        if ob.depth is None:
+            raise ValueError("field_source 'depth' needs PolicyObservation.depth, an (H, W) depth "
+                             "image in metres (render it with the camera's depth=True); this "
+                             "observation has none")
+        return depth_field(ob.depth, self.cfg.grid, self.depth_config)
+
+    def _ddim(self, tau0, cond, steps):
+        diff = self.model.diffusion
+        if self.prior_kind == "gaussian":  # already pure noise: the whole schedule
+            return diff.ddim(self.model.velocity, tau0, cond, steps, generator=self.torch_gen)
+        start = diff.start_step(self.cfg.diffusion.strength)
+        xt = diff.noise_to(tau0, start, generator=self.torch_gen)
+        return diff.ddim(self.model.velocity, xt, cond, min(steps, start), start=start,
+                         generator=self.torch_gen)
+
     def _sync(self):
         if self.device.type == "cuda":
             torch.cuda.synchronize(self.device)
@@ -118,10 +164,27 @@ class StepNavPolicy:
             cond, _ = model.condition(feats, batch)
             self._sync()
             t3 = clock()
-            fields = torch.sigmoid(model.field_logits(cond, batch)).float().cpu().numpy()
-            t4 = clock()
             b, k = len(observations), cfg.plan.waypoints
-            if self.prior_kind == "structured":
+            if self.field_source == "depth":
+                fields = np.stack([self._depth_field(ob) for ob in observations])
+            elif cfg.field_kind == "learned":
+                fields = torch.sigmoid(model.field_logits(cond, batch)).float().cpu().numpy()
+            else:
+                fields = np.zeros((b, 0, 0), np.float32)
+            t4 = clock()
+            chosen = np.zeros(b, dtype=np.int64)
+            weights = np.ones((b, 1), np.float32)
+            if self.prior_kind == "gaussian":
+                tau0 = torch.randn((b, k, 2), generator=self.torch_gen, device=self.device)
+                priors = norm.to_metres(tau0).cpu().numpy()[:, None]
+            elif cfg.field_kind == "regress":
+                tau0 = model.regressed(cond)
+                priors = norm.to_metres(tau0).float().cpu().numpy()[:, None]
+            elif self.prior_kind == "peaks":
+                priors = np.stack([peaks_prior(fields[i], observations[i].goal_position, cfg.grid,
+                                               cfg.plan, self.peaks_config) for i in range(b)])[:, None]
+                tau0 = norm.to_net(torch.as_tensor(priors[:, 0], device=self.device))
+            else:
                 results = [self.extractor.extract(fields[i], observations[i].goal_position)
                            for i in range(b)]
                 priors = np.stack([r.priors for r in results])
@@ -131,13 +194,12 @@ class StepNavPolicy:
                 else:
                     chosen = np.array([self.rng.choice(len(w), p=w / w.sum()) for w in weights])
                 tau0 = norm.to_net(torch.as_tensor(priors[np.arange(b), chosen], device=self.device))
-            else:
-                tau0 = torch.randn((b, k, 2), generator=self.torch_gen, device=self.device)
-                priors = norm.to_metres(tau0).cpu().numpy()[:, None]
-                weights = np.ones((b, 1), np.float32)
-                chosen = np.zeros(b, dtype=np.int64)
             t5 = clock()
-            tau = integrate(model.velocity, tau0.to(cond.dtype), cond, steps)
+            tau0 = tau0.to(cond.dtype)
+            if cfg.refinement == "ddim":
+                tau = self._ddim(tau0, cond, steps)
+            else:
+                tau = integrate(model.velocity, tau0, cond, steps)
             plans = norm.to_metres(tau).float().cpu().numpy()
             t6 = clock()
         timings = {"input_ms": (t1 - t0) * 1e3, "encoder_ms": (t2 - t1) * 1e3,

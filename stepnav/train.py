@@ -84,6 +84,9 @@ def train(method: str, data_dir: Path | str, out: Path | str, cfg: TrainConfig =
     from stepnav.policy import resolve_device
 
     spec = methods.get(method)
+    if not spec.trainable:
+        raise ValueError(f"method {method!r} differs from {spec.base!r} only at inference and "
+                         f"runs from its checkpoint: train {spec.base!r} instead")
     model_cfg = model_config or spec.default_config()
     out = Path(out)
     threads = cfg.threads or _cores()
@@ -175,4 +178,4 @@ def load_policy(path: Path | str, device: str = "auto", method: str | None = Non
     cfg = from_dict(spec.config_cls, ck["config"])
     model = spec.build_model(cfg, from_dict(Normalisation, ck["normalisation"]))
     model.load_state_dict(ck["model"])
-    return spec.build_policy(model, device=device, **kw)
+    return spec.build_policy(model, device=device, **{**spec.runtime, **kw})

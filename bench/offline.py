@@ -1,0 +1,172 @@
+"""Offline comparison of methods on a dataset split: ADE, waypoint collisions, plan latency.
+
+    python bench/offline.py --data DIR [--split test] [--methods stepnav,vint,...]
+        [--checkpoints DIR | --checkpoint NAME=PATH ...] [--max-samples 64]
+        [--steps 1,2,5,10] [--repeats 5] [--threads 1] [--device cpu]
+
+For each method: ADE (mean distance in metres between the plan's K waypoints and the expert's,
+at the method's default number of steps, over the split's first ``--max-samples`` samples);
+the waypoint collision fraction (waypoints in an occupied cell of the sidecar's ground-truth
+occupancy at that frame; n/a without occupancy); and the median latency of one plan, batch 1,
+at each step count. A method's checkpoint is ``--checkpoint NAME=PATH``, else the one it runs
+from under ``--checkpoints`` (``checkpoints/<base>-sim.pt``), else it runs untrained (the
+table says so), which is what a smoke test uses. Without ``--data`` only latencies are
+measured, on a synthetic observation. Methods that need a depth image (stepnav-depthfield)
+get ADE n/a on datasets without depth and are timed on a synthetic one. Prints a Markdown
+table, then the same figures as one JSON line, last.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench._machine import describe  # noqa: E402
+
+
+def _synthetic(seed: int = 0, size: int = 96):
+    from stepnav.plan import PolicyObservation
+
+    rng = np.random.default_rng(seed)
+    return PolicyObservation(rng.integers(0, 255, (4, size, size, 3), dtype=np.uint8),
+                             goal_image=rng.integers(0, 255, (size, size, 3), dtype=np.uint8),
+                             goal_position=np.array([3.0, 0.5]), speed=0.3,
+                             depth=np.full((size, size), 3.0, np.float32))
+
+
+def _needs_depth(policy) -> bool:
+    return getattr(policy, "field_source", "learned") == "depth"
+
+
+def _policy(name, checkpoint, device, seed):
+    from stepnav import methods
+
+    if checkpoint is not None:
+        return methods.load_policy(name, checkpoint, device=device, seed=seed), str(checkpoint)
+    return methods.untrained_policy(name, device=device, seed=seed), "untrained"
+
+
+def _observations(ds, count):
+    from stepnav.plan import PolicyObservation
+
+    out = []
+    for i in range(min(count, len(ds))):
+        s = ds[i]
+        ob = PolicyObservation(np.asarray(s["context"]), goal_image=np.asarray(s["goal_image"]),
+                               goal_position=np.asarray(s["goal_position"], np.float64),
+                               speed=float(s["speed"]))
+        out.append((ob, np.asarray(s["waypoints"]), ds.occupancy(i)))
+    return out
+
+
+def collision_fraction(waypoints: np.ndarray, occupancy: np.ndarray, grid) -> float:
+    """Share of waypoints (K, 2) m in occupied cells; waypoints off the grid count as free."""
+    inside = grid.contains(waypoints)
+    if not inside.any():
+        return 0.0
+    cells = grid.to_cell(waypoints[inside])
+    return float(occupancy[cells[:, 0], cells[:, 1]].astype(bool).sum() / len(waypoints))
+
+
+def evaluate(name, policy, samples, steps_list, repeats):
+    row = {"method": name, "params": int(sum(p.numel() for p in policy.model.parameters()))}
+    if samples is None or (_needs_depth(policy) and samples):
+        row["ade_m"], row["collision"] = None, None
+        row["note"] = "no data" if samples is None else "needs depth, the data has none"
+    else:
+        ade, coll = [], []
+        for ob, expert, occ in samples:
+            wp = policy.plan(ob).waypoints
+            ade.append(float(np.linalg.norm(wp - expert, axis=1).mean()))
+            if occ is not None:
+                coll.append(collision_fraction(wp, occ, policy.cfg.grid))
+        row["ade_m"] = float(np.mean(ade)) if ade else None
+        row["collision"] = float(np.mean(coll)) if coll else None
+        row["samples"] = len(ade)
+    ob = samples[0][0] if samples and not _needs_depth(policy) else _synthetic()
+    policy.plan(ob)  # warm up
+    for n in steps_list:
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            policy.plan(ob, steps=n)
+            times.append((time.perf_counter() - t0) * 1e3)
+        row[f"ms_{n}"] = float(np.median(times))
+    return row
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", default=None, help="dataset folder in the GNM format")
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--methods", default="", help="comma-separated (default: all registered)")
+    ap.add_argument("--checkpoints", default=None, help="folder of <base>-sim.pt checkpoints")
+    ap.add_argument("--checkpoint", action="append", default=[], metavar="NAME=PATH")
+    ap.add_argument("--max-samples", type=int, default=64)
+    ap.add_argument("--steps", default="1,2,5,10")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+
+    import torch
+
+    from stepnav import methods
+    from stepnav.data import TrajectoryDataset
+    from stepnav.train import data_config_for
+
+    torch.set_num_threads(args.threads)
+    names = [n.strip() for n in args.methods.split(",") if n.strip()] or methods.names()
+    for n in names:
+        methods.get(n)
+    steps_list = [int(s) for s in args.steps.split(",") if s.strip()]
+    explicit = {}
+    for item in args.checkpoint:
+        if "=" not in item:
+            raise SystemExit(f"--checkpoint must be NAME=PATH, got {item!r}")
+        k, v = item.split("=", 1)
+        explicit[k] = Path(v)
+    datasets, rows = {}, []
+    for name in names:
+        ck = explicit.get(name)
+        if ck is None and args.checkpoints:
+            cand = methods.checkpoint_path(name, args.checkpoints)
+            ck = cand if cand.is_file() else None
+        policy, source = _policy(name, ck, args.device, args.seed)
+        samples = None
+        if args.data:
+            dcfg = data_config_for(policy.cfg)
+            if dcfg not in datasets:
+                ds = TrajectoryDataset(args.data, args.split, dcfg)
+                datasets[dcfg] = _observations(ds, args.max_samples)
+            samples = datasets[dcfg]
+        row = evaluate(name, policy, samples, steps_list, args.repeats)
+        row["checkpoint"] = source
+        rows.append(row)
+
+    fmt = lambda v, f: "n/a" if v is None else f.format(v)
+    head = "| method | checkpoint | params | ADE (m) | waypoint collisions | " + \
+        " | ".join(f"ms @ N={n}" for n in steps_list) + " |"
+    print(f"Machine: {describe()}; torch threads {args.threads}; device {args.device}; "
+          f"data {args.data or 'none'} ({args.split}); median of {args.repeats}\n")
+    print(head)
+    print("|" + "---|" * (5 + len(steps_list)))
+    for r in rows:
+        print(f"| {r['method']} | {Path(r['checkpoint']).name} | {r['params']:,} | "
+              f"{fmt(r['ade_m'], '{:.3f}')} | {fmt(r['collision'], '{:.1%}')} | "
+              + " | ".join(f"{r[f'ms_{n}']:.1f}" for n in steps_list) + " |")
+    print(json.dumps({"machine": describe(), "threads": args.threads, "device": args.device,
+                      "data": args.data, "split": args.split, "rows": rows}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,73 @@
+"""The inference wrapper every baseline uses: observation -> context encoder -> sampler -> Plan.
+
+Deterministic for a given seed (the sampler's noise comes from a generator seeded at
+construction or by ``reseed``). ``steps`` is the number of sampler steps, per call or as a
+default; methods without steps (ViNT) accept and ignore it. Runtime options (NoMaD's ``eta``,
+NaviBridger's ``prior``) are fixed at construction.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from stepnav.plan import Plan, PolicyObservation
+from stepnav.policy import _check_steps, observation_batch, resolve_device
+
+
+class BaselinePolicy:
+    def __init__(self, model, device: str = "auto", seed: int = 0, steps: int | None = None,
+                 **options):
+        self.device = resolve_device(device)
+        self.model = model.to(self.device).eval()
+        self.cfg = model.cfg
+        allowed = set(model.runtime_options())
+        unknown = sorted(set(options) - allowed)
+        if unknown:
+            raise ValueError(f"{type(model).__name__} takes no runtime options {unknown}; "
+                             f"it takes {sorted(allowed) or 'none'}")
+        self.options = {k: v for k, v in options.items() if v is not None}
+        default = model.default_steps or 1
+        self.steps = default if steps is None else _check_steps(steps)
+        self.reseed(seed)
+
+    def reseed(self, seed: int) -> None:
+        self.torch_gen = torch.Generator(device=self.device).manual_seed(int(seed))
+
+    def _sync(self):
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+
+    def plan(self, observation: PolicyObservation, steps: int | None = None) -> Plan:
+        return self.plan_batch([observation], steps)[0]
+
+    def plan_batch(self, observations: Sequence[PolicyObservation],
+                   steps: int | None = None) -> list[Plan]:
+        steps = self.steps if steps is None else _check_steps(steps)
+        model, norm, clock = self.model, self.model.norm, time.perf_counter
+        t0 = clock()
+        with torch.inference_mode():
+            batch = observation_batch(observations, self.cfg, self.device)
+            t1 = clock()
+            cond = model.condition(batch)
+            self._sync()
+            t2 = clock()
+            out = model.sample(batch, steps, self.torch_gen, cond=cond, **self.options)
+            plans = norm.to_metres(out["waypoints"]).float().cpu().numpy()
+            priors = out.get("priors")
+            priors = None if priors is None else norm.to_metres(priors).float().cpu().numpy()
+            t3 = clock()
+        timings = {"input_ms": (t1 - t0) * 1e3, "encoder_ms": (t2 - t1) * 1e3,
+                   "refine_ms": (t3 - t2) * 1e3, "total_ms": (t3 - t0) * 1e3,
+                   "batch": len(observations), "steps": steps if model.default_steps else 0}
+        result = []
+        for i in range(len(observations)):
+            kw = {}
+            if priors is not None:
+                kw = {"priors": priors[i], "weights": np.ones(len(priors[i]), np.float32),
+                      "chosen": 0}
+            result.append(Plan(waypoints=plans[i], timings=dict(timings), **kw))
+        return result

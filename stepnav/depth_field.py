@@ -1,0 +1,105 @@
+"""A geometric traversability field from a metric depth image (the "depth field" ablation).
+
+Source: the simulator's depth camera (``sim.camera.CameraConfig(depth=True)``; MuJoCo's depth
+rendering gives metres along the optical axis), passed as ``PolicyObservation.depth``. A learned
+monocular depth estimate (the paper uses Depth Anything) would plug in the same way, but no such
+model can be loaded here without a network, so the simulator's depth is the source and the field
+is therefore an upper bound on what an estimate would give.
+
+Each pixel is back-projected with a pinhole model (square pixels, horizontal field of view
+``fov_deg``, pitched down by ``pitch_deg``, mounted at ``camera_x``, ``camera_z`` in the robot
+frame; defaults from ``robots/jackal/jackal.xml`` and ``sim.camera.CameraConfig``). Points within
+``floor_tolerance`` of the ground are floor, points up to ``max_height`` above it are
+obstacles. Per bearing bin from the camera, space is free up to the nearest obstacle (or, when
+there is none, up to the farthest floor seen): free cells get F = 1, falling to 0 over
+``margin`` before the obstacle ("more distant open space scores higher", as in the paper).
+Cells out of view keep ``unknown``; the robot's own footprint is free.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from stepnav.field_grid import FieldGrid
+
+
+@dataclass(frozen=True)
+class DepthFieldConfig:
+    fov_deg: float = 90.0  # horizontal field of view of the depth image
+    pitch_deg: float = 10.0  # positive looks down
+    camera_x: float = 0.252  # m ahead of the robot origin
+    camera_z: float = 0.2665  # m above the ground (base_link 0.0635 + camera 0.203)
+    floor_tolerance: float = 0.05  # m
+    max_height: float = 1.0  # m; returns above this pass over the robot
+    max_range: float = 10.0  # m; farther returns (and no return) count as nothing seen
+    bins: int = 96  # bearing bins over the field of view (at most one per pixel column)
+    margin: float = 0.5  # m over which F falls to 0 before an obstacle
+    unknown: float = 0.2  # F of cells never seen
+    footprint: float = 0.35  # m, radius of the robot's own free disc
+    thickness: float = 0.25  # m behind the nearest return that count as the obstacle itself
+
+    def __post_init__(self):
+        if not 10 <= self.fov_deg <= 170:
+            raise ValueError(f"DepthFieldConfig.fov_deg must be in [10, 170], got {self.fov_deg}")
+        if not 0 <= self.unknown <= 1:
+            raise ValueError(f"DepthFieldConfig.unknown must be in [0, 1], got {self.unknown}")
+        if self.bins < 1 or not self.margin > 0:
+            raise ValueError("DepthFieldConfig.bins must be >= 1 and margin positive")
+
+
+def back_project(depth: np.ndarray, cfg: DepthFieldConfig = DepthFieldConfig()) -> np.ndarray:
+    """(H, W) metres along the optical axis -> (H, W, 3) points in the robot frame (NaN where
+    there is no usable return)."""
+    d = np.asarray(depth, dtype=np.float64)
+    h, w = d.shape
+    fx = (w / 2) / np.tan(np.radians(cfg.fov_deg) / 2)
+    u = (np.arange(w) + 0.5 - w / 2) / fx  # right, per metre of depth
+    v = (np.arange(h) + 0.5 - h / 2) / fx  # down
+    p = np.radians(cfg.pitch_deg)
+    fwd = np.array([np.cos(p), 0.0, -np.sin(p)])
+    right = np.array([0.0, -1.0, 0.0])
+    down = np.array([-np.sin(p), 0.0, -np.cos(p)])
+    ray = fwd + u[None, :, None] * right + v[:, None, None] * down  # (H, W, 3)
+    good = np.isfinite(d) & (d > 0) & (d < cfg.max_range)
+    pts = np.array([cfg.camera_x, 0.0, cfg.camera_z]) + np.where(good, d, np.nan)[..., None] * ray
+    return pts
+
+
+def depth_field(depth: np.ndarray, grid: FieldGrid = FieldGrid(),
+                cfg: DepthFieldConfig = DepthFieldConfig()) -> np.ndarray:
+    """(rows, cols) float32 traversability in [0, 1] from one depth image."""
+    d = np.asarray(depth)
+    if d.ndim != 2 or min(d.shape) < 2:
+        raise ValueError(f"depth must be an (H, W) image in metres, got shape {d.shape}")
+    bins = min(cfg.bins, d.shape[1])  # more bins than pixel columns would leave empty bins
+    pts = back_project(d, cfg).reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    half = np.radians(cfg.fov_deg) / 2
+    rel_x, rel_y, z = pts[:, 0] - cfg.camera_x, pts[:, 1], pts[:, 2]
+    rng = np.hypot(rel_x, rel_y)
+    b = np.floor((np.arctan2(rel_y, rel_x) + half) / (2 * half) * bins).astype(np.int64)
+    inside = (b >= 0) & (b < bins)
+    floor = inside & (np.abs(z) <= cfg.floor_tolerance)
+    obstacle = inside & (z > cfg.floor_tolerance) & (z <= cfg.max_height)
+    obst_range = np.full(bins, np.inf)
+    np.minimum.at(obst_range, b[obstacle], rng[obstacle])
+    floor_range = np.zeros(bins)
+    np.maximum.at(floor_range, b[floor], rng[floor])
+
+    c = grid.centres()
+    cx, cy = c[..., 0] - cfg.camera_x, c[..., 1]
+    cr = np.hypot(cx, cy)
+    cb = np.floor((np.arctan2(cy, cx) + half) / (2 * half) * bins).astype(np.int64)
+    in_view = (cb >= 0) & (cb < bins)
+    cb = np.clip(cb, 0, bins - 1)
+    blocked = np.isfinite(obst_range[cb])
+    near_obstacle = np.clip((obst_range[cb] - cr) / cfg.margin, 0.0, 1.0)
+    seen_floor = np.where(cr <= floor_range[cb], 1.0, cfg.unknown)
+    # behind an obstacle's own thickness nothing is known
+    f = np.where(blocked, np.where(cr <= obst_range[cb] + cfg.thickness, near_obstacle,
+                                   cfg.unknown), seen_floor)
+    f = np.where(in_view, f, cfg.unknown)
+    f = np.where(np.linalg.norm(c, axis=-1) <= cfg.footprint, 1.0, f)
+    return f.astype(np.float32)
