@@ -118,6 +118,7 @@ class MavlinkBase:
         self._estop = False
         self._mute = {"heartbeat": 0.0, "setpoints": 0.0}
         self._observed_image = math.nan
+        self._deadline = -math.inf
         self.reasons: tuple[str, ...] = ("starting",)
         self._camera = None
         self._running = True
@@ -193,10 +194,26 @@ class MavlinkBase:
         self._poke()
 
     def advance(self, seconds: float) -> None:
-        seconds = float(seconds)
+        """Wait until ``seconds`` after the previous deadline, so a loop that calls this once per
+        period keeps its rate whatever its own work costs. A caller more than one period late
+        (a slow plan, a pause between episodes) starts a fresh schedule from now rather than
+        rushing through the ticks it missed."""
+        try:
+            seconds = float(seconds)
+        except (TypeError, ValueError):
+            seconds = math.nan
         if not (math.isfinite(seconds) and seconds >= 0):
             raise ValueError(f"seconds must be a non-negative number, got {seconds!r}")
-        time.sleep(seconds)
+        now = time.monotonic()
+        deadline = self._deadline + seconds
+        if deadline < now - seconds:
+            if seconds > 0 and self._deadline > -math.inf:
+                self.counters["advance_overruns"] += 1
+            deadline = now + seconds
+        self._deadline = deadline
+        wait = deadline - now
+        if wait > 0:
+            time.sleep(wait)
 
     def stop(self) -> None:
         self.command(0.0, 0.0)

@@ -44,39 +44,127 @@ def sim_vehicle(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stopping.append(True))
     camera_port = None if args.camera_port < 0 else args.camera_port
     summary = serve(args.listen, camera_port, config, key, world=args.world, pose=args.pose,
-                    camera_hz=args.camera_hz, should_stop=lambda: bool(stopping))
+                    camera_hz=args.camera_hz, should_stop=lambda: bool(stopping), scene=args.scene,
+                    seed=args.seed, randomization=args.randomization)
     print(json.dumps({"summary": summary}), flush=True)
     return 0
 
 
-def run(args: argparse.Namespace) -> int:
-    checkpoint = Path(args.checkpoint)
-    if not checkpoint.exists():
-        raise FileNotFoundError(f"--checkpoint {str(checkpoint)!r} does not exist")
-    try:
-        from stepnav import navigator
-    except ImportError as exc:
-        raise ValueError(f"the navigator is unavailable: stepnav.navigator cannot be imported ({exc}); "
-                         "hil run drives the robot with it and has no substitute") from None
-    drive = getattr(navigator, "run_on_base", None)
-    if drive is None:
-        raise ValueError("the navigator is unavailable: stepnav.navigator has no run_on_base(base, "
-                         "checkpoint, goal) entry point")
-    _logging(args)
-    from hil.bridge import MavlinkBase, install_signal_stop
-    from hil.link import MODE_GUIDED
+def policy_from_checkpoint(method: str, path: Path, **runtime):
+    """The Policy of ``method`` with the weights in ``path`` (what ``stepnav.loading.load_policy``
+    does for the shipped checkpoint, for a file named explicitly)."""
+    from stepnav import checkpoint, methods
+    from stepnav.config import from_dict
+    from stepnav.normalisation import Normalisation
 
+    spec = methods.get(method)
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"--checkpoint {str(path)!r} does not exist (train one with: "
+                                f"stepnav train --method {method} --out {path})")
+    ck = checkpoint.load(path)
+    trained = getattr(spec, "checkpoint_of", None) or method
+    if ck.get("method") not in (method, trained):
+        raise ValueError(f"--checkpoint {str(path)!r} holds method {ck.get('method')!r}, not "
+                         f"{method!r}: pass --method {ck.get('method')}")
+    model = spec.build_model(from_dict(spec.config_cls, ck["config"]),
+                             from_dict(Normalisation, ck["normalisation"]))
+    model.load_state_dict(ck["model"])
+    return spec.build_policy(model, **runtime)
+
+
+def load_run_policy(args: argparse.Namespace):
+    from stepnav import loading, methods
+
+    methods.get(args.method)  # an unknown name fails before any file is looked for
+    runtime = {"device": args.device}
+    if args.steps is not None:
+        runtime["steps"] = args.steps
+    if args.checkpoint is not None:
+        return policy_from_checkpoint(args.method, Path(args.checkpoint), **runtime)
+    return loading.load_policy(args.method, Path(args.checkpoints), **runtime)
+
+
+def parse_goal(text: str) -> tuple[float, float]:
+    parts = str(text).split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 2 or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"--goal must be X,Y in metres, got {text!r}")
+    return values
+
+
+def goal_in_odometry(goal: tuple[float, float], start_pose, frame: str):
+    """The goal in the odometry frame (ENU): ``start`` goals are FLU offsets from ``start_pose``."""
+    import numpy as np
+
+    g = np.asarray(goal, float)
+    if frame == "odom":
+        return g
+    if frame != "start":
+        raise ValueError(f"--goal-frame must be 'start' or 'odom', got {frame!r}")
+    x, y, yaw = (float(v) for v in start_pose)
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([x + c * g[0] - s * g[1], y + s * g[0] + c * g[1]])
+
+
+def summarise(trace, goal, seconds: float) -> dict:
+    import numpy as np
+
+    final = trace.poses[-1] if trace.poses else np.full(3, math.nan)
+    return {"outcome": trace.outcome, "goal": [round(float(v), 4) for v in goal],
+            "final_pose": [round(float(v), 4) for v in final],
+            "final_distance_m": round(float(np.linalg.norm(np.asarray(goal) - final[:2])), 4),
+            "seconds": round(seconds, 3), "ticks": len(trace.stamps), "plans": len(trace.compute_ms),
+            "plan_ms_median": round(float(np.median(trace.compute_ms)), 3) if trace.compute_ms else None,
+            "rejected_plans": len(trace.rejected), "subgoals_passed": trace.subgoals_passed}
+
+
+def run(args: argparse.Namespace) -> int:
+    """The navigator over MAVLink: load the policy, connect, optionally arm, drive to the goal."""
+    goal = parse_goal(args.goal)
+    if not args.camera:
+        raise ValueError("--camera is required: the policy plans from camera frames")
+    if args.max_plans < 1:
+        raise ValueError(f"--max-plans must be a positive integer, got {args.max_plans}")
+    _logging(args)
+    policy = load_run_policy(args)  # before connecting: a missing checkpoint never arms the robot
+    from hil.bridge import CommandRejected, MavlinkBase, install_signal_stop
+    from hil.link import MODE_GUIDED
+    from stepnav.navigator import Navigator, NavigatorConfig, Waypoint
+
+    # On hardware a plan takes effect when it is ready, so its latency is the time it took.
+    config = NavigatorConfig(latency="measured", max_plans=args.max_plans)
     with MavlinkBase(bridge_config(args), camera_config(args)) as base:
         install_signal_stop(base)
+        start = base.reset()
+        target = goal_in_odometry(goal, start.pose, args.goal_frame)
         if args.arm:
             base.set_mode(MODE_GUIDED)
             base.arm()
-        base.reset()
+        t0 = time.monotonic()
         try:
-            drive(base, checkpoint, goal=(args.goal_x, args.goal_y))
+            trace = Navigator(base, policy, config).run([Waypoint(target)])
         finally:
             base.stop()
-    return 0
+            if args.arm:  # whatever ended the run, we armed it, so we disarm it
+                base.advance(0.3)  # let the zero land before the disarm
+                try:
+                    base.disarm()
+                except (TimeoutError, CommandRejected) as exc:
+                    logging.getLogger("hil.run").error("disarm not confirmed: %s", exc)
+        result = summarise(trace, target, time.monotonic() - t0)
+    text = json.dumps(result)
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(text + "\n")
+        tmp.replace(out)
+    print(text, flush=True)
+    return 0 if trace.outcome == "success" else 1
 
 
 def check(args: argparse.Namespace) -> int:

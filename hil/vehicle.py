@@ -405,36 +405,67 @@ class Vehicle:
     def summary(self) -> dict:
         out = asdict(self.counters)
         out.update(pose=[round(float(x), 4) for x in self.sim.pose()], armed=self.armed,
-                   mode=link.MODE_NAMES.get(self.mode, str(self.mode)))
+                   mode=link.MODE_NAMES.get(self.mode, str(self.mode)),
+                   collided=bool(self.sim.collided), contacts=[list(c) for c in self.sim.contacts[:4]],
+                   sim_time=round(self.sim.time, 3))
         return out
 
 
 def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: bytes | None,
-          world: str = "default", pose=(0.0, 0.0, 0.0), camera_hz: float | None = None,
-          should_stop=lambda: False, announce=print) -> dict:
-    """Build the simulator and serve it until ``should_stop()``; returns the counters."""
+          world: str = "default", pose=None, camera_hz: float | None = None,
+          should_stop=lambda: False, announce=print, scene: str | None = None, seed: int = 0,
+          randomization: str = "basic") -> dict:
+    """Build the simulator and serve it until ``should_stop()``; returns the counters.
+
+    ``scene`` ("indoor" or "urban") serves the procedural scene of ``seed`` under
+    ``randomization``, with its moving agents, from the scene's start pose unless ``pose`` is
+    given; otherwise ``world`` picks robots/jackal/scene.xml or an empty arena, from the origin.
+    """
     scheme, _, rest = listen.partition(":")
     host, _, port = rest.rpartition(":")
     if scheme != "udpin" or not host or not port.isdigit():
         raise ValueError(f"listen must look like udpin:HOST:PORT, got {listen!r}")
-    from sim import world as worlds
-    from sim.base import SimConfig
     from sim.camera import CameraConfig
 
     cam = CameraConfig() if camera_hz is None else CameraConfig(rate_hz=camera_hz)
-    sim_config = SimConfig(camera=cam)
-    if world == "flat":
-        w = worlds.compose(worlds.flat_arena(30), camera=cam)
-    elif world == "default":
-        w = worlds.from_xml(camera=cam)
+    info: dict = {}
+    if scene is not None:
+        from scenarios import KINDS
+        from scenarios.randomize import DISTRIBUTIONS
+        from sim.episode import build
+
+        if scene not in KINDS:
+            raise ValueError(f"scene must be one of {sorted(KINDS)}, got {scene!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        if randomization not in DISTRIBUTIONS:
+            raise ValueError(f"randomization must be one of {sorted(DISTRIBUTIONS)}, got {randomization!r}")
+        # Goal images are the navigator's to bring; a vehicle only knows where it stands.
+        episode = build(scene, seed, randomization, camera=cam, goal_images=False)
+        sim = episode.sim
+        layout = episode.layout
+        info = {"scene": scene, "seed": seed, "randomization": randomization,
+                "start": [round(v, 4) for v in layout.start.as_tuple()],
+                "goal": [round(v, 4) for v in layout.goal.as_tuple()]}
+        start = layout.start.as_tuple() if pose is None else tuple(pose)
     else:
-        raise ValueError(f"world must be 'default' or 'flat', got {world!r}")
-    sim = SimBase(w, sim_config)
-    sim.reset(tuple(pose))
+        from sim import world as worlds
+        from sim.base import SimConfig
+
+        if world == "flat":
+            w = worlds.compose(worlds.flat_arena(30), camera=cam)
+        elif world == "default":
+            w = worlds.from_xml(camera=cam)
+        else:
+            raise ValueError(f"world must be 'default' or 'flat', got {world!r}")
+        sim = SimBase(w, SimConfig(camera=cam))
+        start = (0.0, 0.0, 0.0) if pose is None else tuple(pose)
+    sim.reset(start)
     server = MjpegServer(host, camera_port) if camera_port is not None else None
     vehicle = Vehicle(sim, config, host=host, port=int(port), key=key, camera=server)
     announce(json.dumps({"mavlink": f"udpin:{vehicle.peers.address[0]}:{vehicle.peers.address[1]}",
-                         "camera": server.url if server else None, "signing": key is not None}))
+                         "camera": server.url if server else None, "signing": key is not None,
+                         **info}))
     sys.stdout.flush()
     try:
         vehicle.run(should_stop)

@@ -61,9 +61,13 @@ def _add_hil(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--camera-hz", type=float, default=None, help="camera rate (default: the simulator's, 4 Hz)")
     q.add_argument("--key", default=None, help="signing key file: with it, unsigned packets are rejected")
     q.add_argument("--world", choices=("default", "flat"), default="default",
-                   help="robots/jackal/scene.xml or an empty 30 m arena (default: default)")
-    q.add_argument("--pose", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "YAW"),
-                   help="start pose, ENU metres and radians")
+                   help="robots/jackal/scene.xml or an empty 30 m arena, when no --scene (default: default)")
+    q.add_argument("--scene", choices=("indoor", "urban"), default=None,
+                   help="serve a procedural scene instead, with its moving agents, from its start pose")
+    q.add_argument("--seed", type=int, default=0, help="scene seed (default: 0)")
+    q.add_argument("--randomization", default="basic", help="scene randomisation (default: basic)")
+    q.add_argument("--pose", type=float, nargs=3, default=None, metavar=("X", "Y", "YAW"),
+                   help="start pose, ENU metres and radians (default: the scene's start, else the origin)")
     q.add_argument("--system-id", type=int, default=1)
     q.add_argument("--gcs-system-id", type=int, default=255, help="the only system id obeyed (default: 255)")
     q.add_argument("--gcs-timeout", type=float, default=1.5, help="GCS heartbeat failsafe, s (default: 1.5)")
@@ -73,9 +77,20 @@ def _add_hil(sub: argparse._SubParsersAction) -> None:
 
     q = hil.add_parser("run", help="drive any MAVLink base with the navigator")
     link_args(q)
-    q.add_argument("--checkpoint", required=True, help="trained policy checkpoint")
-    q.add_argument("--goal-x", type=float, default=5.0, help="goal ahead of the start, m (default: 5)")
-    q.add_argument("--goal-y", type=float, default=0.0, help="goal to the left of the start, m (default: 0)")
+    q.add_argument("--method", default="stepnav", help="registered method (default: stepnav)")
+    q.add_argument("--checkpoint", default=None,
+                   help="policy checkpoint (default: CHECKPOINTS/<method>-sim.pt)")
+    q.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (default: checkpoints)")
+    q.add_argument("--steps", type=int, default=None, help="refinement steps (default: the method's)")
+    q.add_argument("--device", default="auto", help="auto, cpu or cuda[:N] (default: auto)")
+    q.add_argument("--goal", default="5,0", metavar="X,Y",
+                   help="goal in metres; in the start frame (x forward, y left) unless --goal-frame odom "
+                        "(default: 5,0)")
+    q.add_argument("--goal-frame", choices=("start", "odom"), default="start",
+                   help="start: relative to the robot's pose at start; odom: the odometry frame, ENU")
+    q.add_argument("--max-plans", type=int, default=500,
+                   help="give up after this many plans, 4 a second (default: 500, the paper's budget)")
+    q.add_argument("--out", default=None, help="write the run's summary here as JSON")
     q.add_argument("--arm", action="store_true", help="switch to GUIDED and arm (never done without it)")
 
     q = hil.add_parser("check", help="pre-field-trial validation suite; writes report.json and report.md")

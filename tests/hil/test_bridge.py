@@ -176,3 +176,25 @@ def test_bridge_requiring_signing_refuses_an_unsigned_vehicle(vehicle, key_file)
         MavlinkBase(BridgeConfig(signed.connect, connect_timeout=2.0))
     s = signed.finish()
     assert s["arms"] == 0 and s["rejected_unsigned"] >= 2 and s["messages"] == 0
+
+
+def test_advance_keeps_a_fixed_rate_and_does_not_rush_after_a_stall(vehicle):
+    veh = vehicle("--world", "flat")
+    with MavlinkBase(BridgeConfig(veh.connect)) as base:
+        base.advance(0.02)  # anchors the schedule
+        t0 = time.monotonic()
+        for _ in range(50):
+            time.sleep(0.008)  # a caller's own work each tick: a plain sleep would add it up
+            base.advance(0.02)
+        steady = time.monotonic() - t0
+        time.sleep(0.2)  # ten periods lost: the next tick starts a fresh schedule
+        t1 = time.monotonic()
+        for _ in range(5):
+            base.advance(0.02)
+        after_stall = time.monotonic() - t1
+        with pytest.raises(ValueError, match="seconds"):
+            base.advance(math.nan)
+    print(f"\n50 ticks of 20 ms with 8 ms of work each: {steady:.3f} s; 5 after a stall {after_stall:.3f} s")
+    assert abs(steady - 1.0) < 0.05
+    assert 0.095 < after_stall < 0.13
+    assert base.counters["advance_overruns"] == 1

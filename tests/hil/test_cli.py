@@ -15,16 +15,48 @@ def test_help_imports_nothing_heavy(cli):
         assert name in r.stdout
 
 
-def test_run_says_the_navigator_is_unavailable_and_checks_its_checkpoint(cli, tmp_path):
-    r = cli("hil", "run", "--connect", "udpout:127.0.0.1:9", "--checkpoint", str(tmp_path / "none.pt"))
-    assert r.returncode == 2 and "does not exist" in r.stderr
-    ckpt = tmp_path / "policy.pt"
-    ckpt.write_bytes(b"\0")
-    r = cli("hil", "run", "--connect", "udpout:127.0.0.1:9", "--checkpoint", str(ckpt))
-    try:
-        import stepnav.navigator  # noqa: F401
-    except ImportError:
-        assert r.returncode == 2 and "navigator is unavailable" in r.stderr
+def test_run_refuses_a_missing_checkpoint_method_goal_or_camera_before_connecting(cli, tmp_path):
+    link = ("hil", "run", "--connect", "udpout:127.0.0.1:9", "--camera", "http://127.0.0.1:9/x")
+    r = cli(*link, "--checkpoints", str(tmp_path))
+    assert r.returncode == 2 and "does not exist" in r.stderr and "stepnav-sim.pt" in r.stderr
+    r = cli(*link, "--checkpoint", str(tmp_path / "none.pt"))
+    assert r.returncode == 2 and "--checkpoint" in r.stderr and "does not exist" in r.stderr
+    r = cli(*link, "--method", "nope")
+    assert r.returncode == 2 and "method must be one of" in r.stderr
+    r = cli(*link, "--goal", "3")
+    assert r.returncode == 2 and "--goal must be X,Y" in r.stderr
+    r = cli("hil", "run", "--connect", "udpout:127.0.0.1:9")
+    assert r.returncode == 2 and "--camera is required" in r.stderr
+    bad = tmp_path / "policy.pt"
+    bad.write_bytes(b"\0")
+    r = cli(*link, "--checkpoint", str(bad))
+    assert r.returncode == 2 and "could not be read" in r.stderr
+
+
+def test_run_drives_the_navigator_with_a_checkpoint_over_mavlink(cli, vehicle, tmp_path):
+    """An untrained StepNav checkpoint (no trained one exists yet): this checks the wiring from
+    the command line through the policy and the Navigator to setpoints the vehicle obeys."""
+    from stepnav import checkpoint, methods
+    from stepnav.config import to_dict
+    from stepnav.normalisation import Normalisation
+
+    spec = methods.get("stepnav")
+    config, norm = spec.default_config(), Normalisation()
+    path = tmp_path / "untrained.pt"
+    checkpoint.save(path, {"method": "stepnav", "config": to_dict(config), "normalisation": to_dict(norm),
+                           "model": spec.build_model(config, norm).state_dict()})
+    veh = vehicle("--world", "flat")
+    out = tmp_path / "run.json"
+    r = cli("hil", "run", "--connect", veh.connect, "--camera", veh.camera, "--checkpoint", str(path),
+            "--device", "cpu", "--goal", "3,1", "--max-plans", "12", "--arm", "--out", str(out), timeout=120)
+    result = json.loads(out.read_text())
+    assert r.returncode == (0 if result["outcome"] == "success" else 1), r.stderr[-2000:]
+    assert result["outcome"] in ("success", "timeout") and result["plans"] <= 12
+    assert result["goal"] == [3.0, 1.0]  # the start is the origin, facing +x
+    assert result["plan_ms_median"] > 0 and result["ticks"] >= result["plans"]
+    s = veh.finish()
+    assert s["arms"] == 1 and s["disarms"] == 1 and not s["armed"]
+    assert s["setpoints_obeyed"] > 50 and s["gcs_failsafes"] == 0
 
 
 def test_keygen_writes_a_private_key_once(cli, tmp_path):
@@ -56,3 +88,11 @@ def test_check_suite_passes_against_the_simulated_vehicle_and_writes_its_report(
     print("\n" + md)
     s = veh.finish()
     assert s["setpoints_obeyed_unsigned"] == 0 and s["gcs_failsafes"] == 1 and not s["armed"]
+
+
+def test_sim_vehicle_refuses_a_bad_scene_request(cli):
+    base = ("hil", "sim-vehicle", "--listen", "udpin:127.0.0.1:0", "--camera-port", "-1", "--scene", "indoor")
+    r = cli(*base, "--randomization", "nope", timeout=60)
+    assert r.returncode == 2 and "randomization must be one of" in r.stderr
+    r = cli(*base, "--seed", "-1", timeout=60)
+    assert r.returncode == 2 and "seed must be a non-negative integer" in r.stderr

@@ -1,73 +1,101 @@
-"""Closed loop through the RobotBase protocol: a go-to-goal law in this process, the bridge, and
-the simulated vehicle in its own process, over a clean link and over one losing 20% each way."""
+"""The full loop over UDP loopback: the Navigator and MavlinkBase in this process, the simulated
+vehicle serving a procedural indoor scene in its own process, over a clean link and over one
+that loses 20% of the datagrams each way.
 
-import math
+No trained checkpoint exists yet, so the policy is the privileged expert planning on the scene's
+ground-truth map (built here from the same ``scenarios.generate`` layout the vehicle serves):
+a rehearsal such as a field team runs with a known map before it trusts a learned policy. The
+expert reads the robot's pose from the bridge's own odometry (``base.observe().pose``), never
+from the simulator. It is not told where the scene's walkers are, since a map holds no people;
+the walkers wait for a robot in their way.
+"""
+
 import time
 
 import numpy as np
 
+import scenarios
 from hil.bridge import BridgeConfig, MavlinkBase
 from hil.camera import CameraConfig
-from hil.frames import wrap
 from hil.link import MODE_GUIDED
+from sim.expert import ExpertPolicy
+from stepnav.navigator import Navigator, NavigatorConfig, Waypoint
 from stepnav.robot_base import RobotBase
 
-GOAL = np.array([2.5, -0.3])  # clear of the default scene's obstacles at (3, 0.8) and (4, -1.5)
+# In plain sim the expert reaches this scene's first route subgoal (5.0 m from the start, on the
+# way to a goal 17 m away) in 6-7 s of robot time at 0 to 150 ms of command latency.
+SCENE, SEED = "indoor", 9
 
 
-def go_to_goal(base: RobotBase, goal: np.ndarray, timeout: float = 20.0, tolerance: float = 0.15):
-    """Turn towards the goal and slow down near it; returns (final distance, observations)."""
-    seen = []
-    t_end = time.monotonic() + timeout
-    obs = base.reset()
-    while time.monotonic() < t_end:
-        obs = base.observe()
-        seen.append(obs)
-        offset = goal - obs.pose[:2]
-        dist = float(np.hypot(*offset))
-        if dist < tolerance:
-            break
-        err = wrap(math.atan2(offset[1], offset[0]) - obs.pose[2])
-        base.command(min(0.6, 0.8 * dist) * max(0.0, math.cos(err)), float(np.clip(2.0 * err, -1.5, 1.5)))
-        base.advance(0.05)
-    base.stop()
+def subgoal(layout) -> np.ndarray:
+    goal = np.array(layout.route[0].as_tuple()[:2])
+    assert 3.0 <= np.linalg.norm(goal - layout.start.as_tuple()[:2]) <= 6.0
+    return goal
+
+
+def rehearse(base: MavlinkBase, layout, goal: np.ndarray, seconds: float):
+    """Arm, run the Navigator with the expert to ``goal``, stop and disarm; returns the trace."""
+    policy = ExpertPolicy(layout, pose=lambda: base.observe().pose)
+    base.reset()
+    base.set_mode(MODE_GUIDED)
+    base.arm()
+    navigator = Navigator(base, policy, NavigatorConfig(latency="measured",
+                                                        max_plans=int(4 * seconds)))
+    t0 = time.monotonic()
+    try:
+        trace = navigator.run([Waypoint(goal)])
+    finally:
+        base.stop()
+    wall = time.monotonic() - t0
     base.advance(0.5)
-    obs = base.observe()
-    return float(np.hypot(*(goal - obs.pose[:2]))), seen
+    base.disarm()
+    return trace, wall
 
 
-def test_the_loop_drives_the_jackal_to_the_goal(vehicle):
-    veh = vehicle()  # the default scene
+def check_arrival(trace, wall: float, summary: dict, goal: np.ndarray) -> float:
+    assert trace.outcome == "success", (trace.outcome, trace.poses[-1], goal)
+    truth = float(np.hypot(*(np.array(summary["pose"][:2]) - goal)))  # the simulator's, after the stop
+    assert truth < 0.2
+    assert not summary["collided"], summary["contacts"]
+    assert summary["gcs_failsafes"] == 0 and summary["setpoint_timeouts"] <= 1  # the one after the disarm
+    # advance() keeps the 50 Hz schedule whatever each tick costs.
+    assert abs(len(trace.stamps) / wall - 50.0) < 3.0
+    assert len(trace.plans) >= 0.9 * 4 * wall
+    return truth
+
+
+def test_the_navigator_drives_the_jackal_to_a_subgoal_of_an_indoor_scene(vehicle):
+    layout = scenarios.generate(SCENE, SEED)
+    goal = subgoal(layout)
+    veh = vehicle("--scene", SCENE, "--seed", str(SEED))
     with MavlinkBase(BridgeConfig(veh.connect), CameraConfig(veh.camera)) as base:
         assert isinstance(base, RobotBase)
-        base.set_mode(MODE_GUIDED)
-        base.arm()
-        dist, seen = go_to_goal(base, GOAL)
-        base.disarm()
-    assert dist < 0.2
-    stamps = sorted({o.image_stamp for o in seen})
-    assert len(stamps) >= 4 * 0.5 * (seen[-1].stamp - seen[0].stamp)  # frames kept coming (4 Hz)
-    first, last = seen[0].image.astype(int), seen[-1].image.astype(int)
-    assert np.abs(first - last).mean() > 2  # and showed the robot moving
-    assert max(o.stamp - o.image_stamp for o in seen) < 0.5
-    s = veh.finish()
-    assert s["gcs_failsafes"] == 0 and s["frames_published"] > 10
+        start = base.reset().pose
+        assert np.allclose(start, layout.start.as_tuple(), atol=1e-3)  # odometry in the scene's frame
+        trace, wall = rehearse(base, layout, goal, seconds=20)
+        events = [e for _, e in base.events() if "stale" in e and "command stale" not in e]
+    summary = veh.finish()
+    truth = check_arrival(trace, wall, summary, goal)
+    assert not events  # odometry and camera stayed fresh the whole way
+    path = float(np.linalg.norm(np.diff(trace.positions, axis=0), axis=1).sum())
+    print(f"\nclean link: {SCENE} seed {SEED}, subgoal {np.linalg.norm(goal - start[:2]):.2f} m away, "
+          f"reached in {wall:.1f} s over {path:.2f} m, final error {truth:.3f} m, "
+          f"{len(trace.plans)} plans, frames published {summary['frames_published']}")
 
 
-def test_the_loop_reaches_the_goal_with_20_percent_loss_each_way(vehicle, proxy):
+def test_the_navigator_reaches_the_subgoal_with_20_percent_loss_each_way(vehicle, proxy):
     # At 20% loss a 1.5 s failsafe on 1 Hz heartbeats trips whenever a single heartbeat is lost,
     # so this link needs a longer GCS timeout: 4 s tolerates three losses in a row.
-    veh = vehicle("--gcs-timeout", "4")
+    layout = scenarios.generate(SCENE, SEED)
+    goal = subgoal(layout)
+    veh = vehicle("--scene", SCENE, "--seed", str(SEED), "--gcs-timeout", "4")
     relay = proxy(veh.port, loss=0.2, seed=7)
-    with MavlinkBase(BridgeConfig(f"udpout:127.0.0.1:{relay.port}")) as base:
-        base.set_mode(MODE_GUIDED)
-        base.arm()
-        dist, _ = go_to_goal(base, GOAL, timeout=30.0)
-        base.disarm()
-    assert dist < 0.2
+    with MavlinkBase(BridgeConfig(f"udpout:127.0.0.1:{relay.port}"), CameraConfig(veh.camera)) as base:
+        trace, wall = rehearse(base, layout, goal, seconds=25)
+    summary = veh.finish()
+    truth = check_arrival(trace, wall, summary, goal)
     for way in ("up", "down"):
         frac = relay.dropped[way] / (relay.dropped[way] + relay.passed[way])
         assert 0.17 < frac < 0.23
-    s = veh.finish()
-    assert s["gcs_failsafes"] == 0
-    print(f"\n20% loss: final distance {dist:.3f} m, dropped {relay.dropped}")
+    print(f"\n20% loss: reached in {wall:.1f} s, final error {truth:.3f} m, dropped {relay.dropped}, "
+          f"passed {relay.passed}")
