@@ -127,7 +127,8 @@ class ExpertPolicy:
         return np.vstack([here, self.path[i:]])
 
     def _around_agents(self, waypoints: np.ndarray, here: np.ndarray) -> np.ndarray | None:
-        """Waypoints pushed sideways out of the agents' way, or None when that is not possible."""
+        """Waypoints shifted sideways to pass the agents on the side where there is room, or
+        None when neither side is free."""
         if self.agents is None:
             return waypoints
         cfg = self.config
@@ -135,19 +136,29 @@ class ExpertPolicy:
         if len(circles) == 0:
             return waypoints
         keep = circles[:, 2] + cfg.robot_radius + cfg.agent_margin
-        pts = waypoints.copy()
-        tangent = np.gradient(np.vstack([here, pts]), axis=0)[1:]
+        tangent = np.gradient(np.vstack([here, waypoints]), axis=0)[1:]
         normal = np.c_[-tangent[:, 1], tangent[:, 0]]
         normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
-        for _ in range(3):  # a push away from one agent may meet another
-            gap = np.linalg.norm(pts[:, None] - circles[None, :, :2], axis=2) - keep[None]
-            if (gap >= 0).all():
-                break
-            i, j = np.nonzero(gap < 0)
-            for a, b in zip(i, j):
-                side = np.sign(np.dot(pts[a] - circles[b, :2], normal[a])) or 1.0
-                pts[a] += side * normal[a] * (-gap[a, b] + 0.05)
-        gap = np.linalg.norm(pts[:, None] - circles[None, :, :2], axis=2) - keep[None]
-        if (gap < -1e-6).any() or not self.layout.grid.is_traversable(pts).all():
-            return None
-        return pts
+        rel = waypoints[:, None] - circles[None, :, :2]  # (K, M, 2)
+        along_normal = np.einsum("kmd,kd->km", rel, normal)
+        across = np.linalg.norm(rel - along_normal[..., None] * normal[:, None], axis=2)
+        clear = np.sqrt(np.clip(keep[None] ** 2 - across**2, 0.0, None))
+        conflict = across < keep[None]
+        if not (conflict & (np.abs(along_normal) < clear)).any():
+            return waypoints
+        best = None
+        for side in (1.0, -1.0):
+            # The shift that puts each waypoint just outside every circle on this side.
+            need = np.where(conflict, clear - side * along_normal, 0.0).max(axis=1)
+            need = np.clip(need, 0.0, None) + 0.05 * (need > 0)
+            # Ease in and out: a waypoint is shifted at least as much as its neighbours less
+            # one spacing's worth, so the plan bends instead of stepping.
+            for i in range(1, len(need)):
+                need[i] = max(need[i], need[i - 1] - 0.5 * self.spec.spacing)
+            for i in range(len(need) - 2, -1, -1):
+                need[i] = max(need[i], need[i + 1] - 0.5 * self.spec.spacing)
+            pts = waypoints + side * need[:, None] * normal
+            if self.layout.grid.is_traversable(pts).all() and (best is None or
+                                                                 need.max() < best[0]):
+                best = (need.max(), pts)
+        return None if best is None else best[1]

@@ -22,6 +22,7 @@ from stepnav.plan import Plan, Policy, PolicyObservation
 from stepnav.robot_base import Observation, RobotBase
 
 LATENCY_MODES = ("fixed", "measured")
+SNAP_DISTANCE = 0.5  # m: a plan passing this close to the final goal is ended on it
 
 
 @dataclass(frozen=True)
@@ -109,15 +110,18 @@ class Navigator:
                 frames.append((obs.image_stamp, obs.image))
             trace.stamps.append(now)
             trace.poses.append(np.asarray(obs.pose, dtype=float).copy())
-            while target < len(route) - 1 and \
-                    np.linalg.norm(route[target].position - obs.pose[:2]) < cfg.subgoal_radius:
-                target += 1
-                trace.subgoals_passed += 1
+            # A subgoal counts as passed when the robot comes near it or near any later one:
+            # going round an obstacle may skirt a subgoal by more than the radius.
+            near = [i for i in range(target, len(route) - 1)
+                    if np.linalg.norm(route[i].position - obs.pose[:2]) < cfg.subgoal_radius]
+            if near:
+                trace.subgoals_passed += near[-1] + 1 - target
+                target = near[-1] + 1
             goal = route[target]
             final = target == len(route) - 1
             if obs.collided:
                 trace.outcome = "collision"
-            elif final and np.linalg.norm(goal.position - obs.pose[:2]) < cfg.goal_radius:
+            elif np.linalg.norm(route[-1].position - obs.pose[:2]) < cfg.goal_radius:
                 trace.outcome = "success"
             elif next_plan is None or now >= next_plan - 1e-9:
                 if len(trace.compute_ms) >= cfg.max_plans:
@@ -179,5 +183,10 @@ def _end_at_goal(waypoints: np.ndarray, goal: np.ndarray, final: bool) -> tuple[
     reach = polyline_length(np.vstack([[0.0, 0.0], waypoints]))
     if np.linalg.norm(goal) > reach:
         return waypoints, False
-    closest = int(np.argmin(np.linalg.norm(waypoints - goal, axis=1)))
+    gaps = np.linalg.norm(waypoints - goal, axis=1)
+    closest = int(np.argmin(gaps))
+    # Only a plan that itself arrives near the goal ends on it: a goal within reach as the
+    # crow flies may lie behind a wall, with the plan going round.
+    if gaps[closest] > SNAP_DISTANCE:
+        return waypoints, False
     return np.vstack([waypoints[:closest], goal[None]]), True

@@ -111,6 +111,11 @@ def test_plans_end_on_a_goal_within_reach():
     assert not final and same is waypoints
     _, final = _end_at_goal(waypoints, np.array([1.0, 0.0]), final=False)
     assert not final
+    # A goal behind a wall, 1.2 m away, while the plan goes round: the plan is kept.
+    detour = np.array([[0.25, 0], [0.5, 0], [0.75, 0.2], [0.8, 0.5], [0.75, 0.8], [0.5, 1.0],
+                       [0.3, 1.2], [0.1, 1.3]])
+    kept, final = _end_at_goal(detour, np.array([0.0, -1.2]), final=True)
+    assert not final and kept is detour
 
 
 def test_bad_configuration():
