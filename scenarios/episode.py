@@ -6,8 +6,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scipy import ndimage
+
 from scenarios.layout import Pose, frozen_array
 from scenarios.occupancy import OccupancyGrid, Planner
+
+# Start and goal keep this far from any obstacle (the traversable map alone keeps the robot's
+# circumscribed radius, 0.31 m): a skid-steer base turning in place on its first or last
+# metre sweeps a few centimetres beyond that circle.
+END_CLEARANCE = 0.5  # m
 
 
 @dataclass(frozen=True, eq=False)
@@ -34,7 +41,11 @@ def choose(grid: OccupancyGrid, rng: np.random.Generator, min_distance: float,
     if sizes.max(initial=0) == 0:
         raise ValueError("the scene has no traversable space")
     main = labels == int(np.argmax(sizes))
-    cy, cx = np.nonzero(main)
+    clearance = ndimage.distance_transform_edt(~grid.occupied) * grid.resolution
+    h, w = main.shape  # coarse cell (cy, cx): starts sit on fine cell (2cy, 2cx), goals on +1
+    roomy = (np.minimum(clearance[0:2 * h:2, 0:2 * w:2], clearance[1:2 * h:2, 1:2 * w:2])
+             >= END_CLEARANCE)
+    cy, cx = np.nonzero(main & roomy)
     fine_region = None
     if regions is not None:
         fine_region = regions[2 * cy, 2 * cx]
@@ -47,7 +58,7 @@ def choose(grid: OccupancyGrid, rng: np.random.Generator, min_distance: float,
         cells, _ = search.reachable_cells()
         goal_xy = grid.center_of(2 * cells[:, 0] + 1, 2 * cells[:, 1] + 1)
         far = np.linalg.norm(goal_xy - start_xy, axis=1)
-        ok = far >= min_distance
+        ok = (far >= min_distance) & roomy[cells[:, 0], cells[:, 1]]
         if regions is not None:
             reg = regions[2 * cells[:, 0] + 1, 2 * cells[:, 1] + 1]
             ok &= (reg >= 0) & (reg != fine_region[k])

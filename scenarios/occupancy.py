@@ -250,11 +250,26 @@ class Planner:
         return Search(self, np.asarray(start_xy, float), dist, pred)
 
     def visible(self, a, b) -> bool:
-        """Every point of segment a-b (sampled at a quarter cell) is in a traversable cell."""
+        """Every cell that segment a-b passes through is traversable.
+
+        The cells are found exactly, from the parameters where the segment crosses cell
+        boundaries (one probe between consecutive crossings), so a piece of a visible segment
+        is visible too, which the shortening relies on.
+        """
         a, b = np.asarray(a, float), np.asarray(b, float)
-        n = max(int(np.ceil(np.linalg.norm(b - a) / (self.grid.resolution / 4))), 1)
-        s = np.linspace(0.0, 1.0, n + 1)[:, None]
-        return bool(self.grid.is_traversable(a + s * (b - a)).all())
+        g = self.grid
+        d = b - a
+        ts = [np.array([0.0, 1.0])]
+        for axis in (0, 1):
+            if abs(d[axis]) > 1e-12:
+                lo, hi = sorted(((a[axis], b[axis])))
+                k0 = np.ceil((lo - g.origin[axis]) / g.resolution)
+                k1 = np.floor((hi - g.origin[axis]) / g.resolution)
+                lines = g.origin[axis] + np.arange(k0, k1 + 1) * g.resolution
+                ts.append((lines - a[axis]) / d[axis])
+        t = np.unique(np.clip(np.concatenate(ts), 0.0, 1.0))
+        probes = np.concatenate([[0.0, 1.0], 0.5 * (t[:-1] + t[1:])])
+        return bool(g.is_traversable(a + probes[:, None] * d).all())
 
     def shorten(self, pts: np.ndarray, passes: int = 1) -> np.ndarray:
         """Pull the polyline taut: keep the farthest visible vertex, then resample the result

@@ -123,19 +123,25 @@ class Navigator:
                 trace.outcome = "collision"
             elif np.linalg.norm(route[-1].position - obs.pose[:2]) < cfg.goal_radius:
                 trace.outcome = "success"
-            elif next_plan is None or now >= next_plan - 1e-9:
+            while pending and pending[0][0] <= now + 1e-9:
+                self._apply(pending.popleft(), trace)
+            if trace.outcome == "running" and (next_plan is None or now >= next_plan - 1e-9):
                 if len(trace.compute_ms) >= cfg.max_plans:
                     trace.outcome = "timeout"
                 else:
-                    next_plan = (next_plan or now) + self.plan_period
+                    # A planner slower than the planning period skips slots instead of
+                    # planning on every tick and starving the control loop.
+                    next_plan = (now if next_plan is None else next_plan) + self.plan_period
+                    if next_plan <= now:
+                        next_plan = now + self.plan_period
                     pending.append(self._plan(obs, frames, goal, final, trace))
+                    if pending[-1][0] <= now + 1e-9:  # zero latency: in force this tick
+                        self._apply(pending.pop(), trace)
             if on_tick is not None:
                 on_tick(obs, trace)
             if trace.outcome != "running":
                 self.base.stop()
                 return trace
-            while pending and pending[0][0] <= now + 1e-9:
-                self._apply(pending.popleft(), trace)
             v, omega = self.tracker.update(obs.pose, obs.velocity, now)
             trace.commands.append((v, omega))
             self.base.command(v, omega)
