@@ -15,7 +15,6 @@ expert's executed future path. The loader and the offline metrics read these sam
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
 import pickle
 import shutil
@@ -27,6 +26,7 @@ import numpy as np
 from scipy import ndimage
 
 from controllers.plan import to_world
+from sim.jobs import read_jsonl, run_logged
 from stepnav import atomic
 from stepnav.field_grid import FieldGrid
 from stepnav.geometry import to_robot_frame
@@ -116,17 +116,7 @@ def run_job(job: CollectJob) -> dict:
 
 
 def _read_log(out: Path) -> dict[str, dict]:
-    path = out / LOG
-    if not path.is_file():
-        return {}
-    records = {}
-    for line in path.read_text().splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            continue  # a line cut by a kill: that episode reruns
-        records[rec["name"]] = rec
-    return records
+    return read_jsonl(out / LOG, "name")
 
 
 def collect(kinds: list[str], split: str, episodes: int, out: Path | str, workers: int = 1,
@@ -134,37 +124,21 @@ def collect(kinds: list[str], split: str, episodes: int, out: Path | str, worker
     """Collect ``episodes`` seeds of ``split`` per kind (seeds in order, from ``start``)."""
     import scenarios
     from scenarios.splits import check_split, seeds
-    from tqdm import tqdm
 
     for kind in kinds:
         scenarios.check_kind(kind)
     check_split(split)
     if split == "test":
         raise ValueError("split must be train or val: test seeds are for evaluation only")
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be a positive integer, got {workers!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     log = _read_log(out)
     jobs = [CollectJob(kind, seed, str(out), randomization)
             for kind in kinds for seed in seeds(split, episodes, start)]
     todo = [j for j in jobs if j.name not in log and not (out / j.name).is_dir()]
-    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=f"collect {split}",
-               unit="traj", disable=not progress)
-    # spawn: every worker opens its own EGL context; none is inherited through fork.
-    ctx = mp.get_context("spawn")
-    pool = ctx.Pool(workers) if workers > 1 and len(todo) > 1 else None
-    results = pool.imap_unordered(run_job, todo) if pool else map(run_job, todo)
-    with open(out / LOG, "a") as f:
-        for rec in results:
-            f.write(json.dumps(rec) + "\n")
-            f.flush()
-            log[rec["name"]] = rec
-            bar.update(1)
-    if pool:
-        pool.close()
-        pool.join()
-    bar.close()
+    for rec in run_logged(run_job, todo, out / LOG, workers, len(jobs), f"collect {split}",
+                          progress):
+        log[rec["name"]] = rec
     _write_index(out, split, [j.name for j in jobs])
     done = [log[j.name] for j in jobs if j.name in log]
     ok = [r for r in done if r.get("outcome") == "success" or (out / r["name"]).is_dir()]

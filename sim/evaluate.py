@@ -9,12 +9,12 @@ results do not depend on the number of workers or on interruptions.
 
 from __future__ import annotations
 
-import json
-import multiprocessing as mp
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+
+from sim.jobs import read_jsonl, run_logged
 
 TASKS = {"basic": "basic", "adaptation": "adaptation"}  # task -> randomisation
 KINDS = ("indoor", "urban")
@@ -144,26 +144,13 @@ def run_job(job: Job) -> dict:
 
 
 def read_episodes(out: Path) -> dict[str, dict]:
-    path = Path(out) / EPISODES
-    records = {}
-    if path.is_file():
-        for line in path.read_text().splitlines():
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # cut by a kill: that episode reruns
-            records[rec["key"]] = rec
-    return records
+    return read_jsonl(Path(out) / EPISODES, "key")
 
 
 def run(spec: EvalSpec, out: Path | str, workers: int = 1, progress: bool = True,
         rerun: str | None = None) -> dict:
-    from tqdm import tqdm
-
     from sim.report import write_reports
 
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be a positive integer, got {workers!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = jobs_of(spec)
@@ -171,20 +158,8 @@ def run(spec: EvalSpec, out: Path | str, workers: int = 1, progress: bool = True
     todo = [j for j in jobs if j.key not in done]
     if rerun and todo:  # the first episode still to run is the one recorded
         todo[0] = Job(**{**asdict(todo[0]), "rerun": str(rerun)})
-    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="ep", desc="evaluate",
-               disable=not progress)
-    ctx = mp.get_context("spawn")  # each worker opens its own EGL context
-    pool = ctx.Pool(workers) if workers > 1 and len(todo) > 1 else None
-    results = pool.imap_unordered(run_job, todo) if pool else map(run_job, todo)
-    with open(out / EPISODES, "a") as f:
-        for rec in results:
-            f.write(json.dumps(rec) + "\n")
-            f.flush()
-            done[rec["key"]] = rec
-            bar.update(1)
-    if pool:
-        pool.close()
-        pool.join()
-    bar.close()
+    for rec in run_logged(run_job, todo, out / EPISODES, workers, len(jobs), "evaluate",
+                          progress):
+        done[rec["key"]] = rec
     records = [done[j.key] for j in jobs]
     return write_reports(records, spec, out)

@@ -1,0 +1,110 @@
+"""Expert demonstrations in the GNM format: layout, labels, resumption, worker independence,
+and the loader reading them back."""
+
+import hashlib
+import json
+import pickle
+
+import cv2
+import numpy as np
+import pytest
+
+from sim.collect import collect, field_labels
+from stepnav.field_grid import FieldGrid
+
+# Train seeds 8 and 41 of the indoor kind: short expert episodes (about 15 s of robot time).
+SEEDS = dict(kinds=["indoor"], split="train", episodes=1, start=8)
+
+
+def _digest(folder):
+    h = hashlib.sha256()
+    for f in sorted(folder.rglob("*")):
+        if f.is_file():
+            h.update(f.name.encode() + f.read_bytes())
+    return h.hexdigest()
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim")
+    summary = collect(out=out, workers=1, progress=False, **SEEDS)
+    return out, summary
+
+
+def test_trajectory_layout(dataset):
+    out, summary = dataset
+    assert summary == {"episodes": 1, "trajectories": 1, "failed": {}}
+    traj = out / "indoor_000008"
+    data = pickle.loads((traj / "traj_data.pkl").read_bytes())
+    n = len(data["position"])
+    assert data["position"].shape == (n, 2) and data["yaw"].shape == (n,) and n > 40
+    frames = sorted(traj.glob("*.jpg"), key=lambda p: int(p.stem))
+    assert [int(p.stem) for p in frames] == list(range(n))
+    image = cv2.imread(str(frames[n // 2]))
+    assert image.shape == (96, 96, 3) and image.std() > 5
+    # Frames at 4 Hz of a robot driving at up to 1 m/s.
+    step = np.linalg.norm(np.diff(data["position"], axis=0), axis=1)
+    assert step.max() < 0.35 and 0.1 < step.mean() < 0.3
+    names = (out / "data_splits/sim/train/traj_names.txt").read_text().split()
+    assert names == ["indoor_000008"]
+    info = json.loads((out / "dataset.json").read_text())
+    assert info["metric_waypoint_spacing"] == pytest.approx(step.mean(), rel=1e-3)
+
+
+def test_sidecar_labels(dataset):
+    out, _ = dataset
+    side = np.load(out / "indoor_000008" / "sidecar.npz")
+    n = len(pickle.loads((out / "indoor_000008" / "traj_data.pkl").read_bytes())["position"])
+    grid = FieldGrid()
+    labels, occupancy = side["field_labels"], side["occupancy"]
+    assert labels.shape == (n, 2) + grid.shape and labels.dtype == np.uint8
+    assert occupancy.shape == (n,) + grid.shape
+    r, c = grid.robot_cell()
+    assert labels[:, 0, r, c].all() and labels[:, 1, r, c].all()  # the robot's cell is free
+    assert not (labels[:, 0] & occupancy).any()  # free space never covers an obstacle
+    assert not (labels[:, 1] & ~labels[:, 0] & occupancy).any()
+    assert labels[-1, 1].sum() <= 2  # at the goal there is no future left
+    assert int(side["scene_seed"]) == 8 and side["goal_poses"].shape == (n, 3)
+
+
+def test_labels_follow_the_connected_free_space():
+    import scenarios
+
+    layout = scenarios.generate("indoor", 8)
+    pose = np.array([[*layout.start.as_tuple()]])
+    labels, occupancy = field_labels(layout, pose)
+    from scipy import ndimage
+
+    comps, count = ndimage.label(labels[0, 0], structure=np.ones((3, 3)))
+    assert count == 1  # one component: the robot's
+
+
+def test_resume_and_worker_independence(dataset, tmp_path):
+    out, _ = dataset
+    before = _digest(out / "indoor_000008")
+    again = collect(out=out, workers=1, progress=False, **SEEDS)
+    assert again["trajectories"] == 1 and _digest(out / "indoor_000008") == before
+    two = collect(out=tmp_path, workers=2, progress=False, kinds=["indoor"], split="train",
+                  episodes=2, start=8)
+    assert two["trajectories"] == 2
+    assert _digest(tmp_path / "indoor_000008") == before
+    assert not list(tmp_path.glob(".*tmp*"))  # no temporary folder is left behind
+
+
+def test_the_loader_reads_the_collection(dataset):
+    from stepnav.data import TrajectoryDataset
+
+    out, _ = dataset
+    ds = TrajectoryDataset(out, "train")
+    assert len(ds) > 10 and not ds.skipped
+    sample = ds[0]
+    assert sample["field_label"].shape == (2, 64, 64) and sample["waypoints"].shape == (8, 2)
+
+
+def test_bad_requests(tmp_path):
+    with pytest.raises(ValueError, match="test seeds are for evaluation only"):
+        collect(["indoor"], "test", 1, tmp_path, progress=False)
+    with pytest.raises(ValueError, match="kind"):
+        collect(["forest"], "train", 1, tmp_path, progress=False)
+    with pytest.raises(ValueError, match="workers"):
+        collect(["indoor"], "train", 1, tmp_path, workers=0, progress=False)
