@@ -50,29 +50,6 @@ def sim_vehicle(args: argparse.Namespace) -> int:
     return 0
 
 
-def policy_from_checkpoint(method: str, path: Path, **runtime):
-    """The Policy of ``method`` with the weights in ``path`` (what ``stepnav.loading.load_policy``
-    does for the shipped checkpoint, for a file named explicitly)."""
-    from stepnav import checkpoint, methods
-    from stepnav.config import from_dict
-    from stepnav.normalisation import Normalisation
-
-    spec = methods.get(method)
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"--checkpoint {str(path)!r} does not exist (train one with: "
-                                f"stepnav train --method {method} --out {path})")
-    ck = checkpoint.load(path)
-    trained = getattr(spec, "checkpoint_of", None) or method
-    if ck.get("method") not in (method, trained):
-        raise ValueError(f"--checkpoint {str(path)!r} holds method {ck.get('method')!r}, not "
-                         f"{method!r}: pass --method {ck.get('method')}")
-    model = spec.build_model(from_dict(spec.config_cls, ck["config"]),
-                             from_dict(Normalisation, ck["normalisation"]))
-    model.load_state_dict(ck["model"])
-    return spec.build_policy(model, **runtime)
-
-
 def load_run_policy(args: argparse.Namespace):
     from stepnav import loading, methods
 
@@ -81,7 +58,11 @@ def load_run_policy(args: argparse.Namespace):
     if args.steps is not None:
         runtime["steps"] = args.steps
     if args.checkpoint is not None:
-        return policy_from_checkpoint(args.method, Path(args.checkpoint), **runtime)
+        path = Path(args.checkpoint)
+        if not path.is_file():
+            raise FileNotFoundError(f"--checkpoint {str(path)!r} does not exist (train one with: "
+                                    f"stepnav train --method {args.method} --out {path})")
+        return methods.load_policy(args.method, path, **runtime)
     return loading.load_policy(args.method, Path(args.checkpoints), **runtime)
 
 

@@ -78,6 +78,10 @@ def load_policy(name: str, path: Path | str, device: str = "auto", **runtime):
     from stepnav.normalisation import Normalisation
 
     spec = get(name)
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"method {name!r} needs the checkpoint {str(path)!r}, which does "
+                                f"not exist (train it with: stepnav train --method {spec.base} "
+                                f"--out {path})")
     ck = checkpoint.load(path)
     if ck.get("method") not in (spec.name, spec.base):
         raise ValueError(f"checkpoint {str(path)!r} holds method {ck.get('method')!r}; "

@@ -174,8 +174,4 @@ def load_policy(path: Path | str, device: str = "auto", method: str | None = Non
     """A ready policy from a checkpoint of any registered method; a given ``config`` must
     match the stored one."""
     ck = checkpoint.load(path, method=method, config=None if config is None else to_dict(config))
-    spec = methods.get(ck["method"])
-    cfg = from_dict(spec.config_cls, ck["config"])
-    model = spec.build_model(cfg, from_dict(Normalisation, ck["normalisation"]))
-    model.load_state_dict(ck["model"])
-    return spec.build_policy(model, device=device, **{**spec.runtime, **kw})
+    return methods.load_policy(ck["method"], path, device=device, **kw)
