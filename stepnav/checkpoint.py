@@ -59,3 +59,43 @@ def load(path: Path | str, method: str | None = None, config: dict | None = None
             raise ValueError(f"checkpoint {str(path)!r} was trained with a different config: "
                              + "; ".join(diff))
     return ck
+
+
+def ship(src: Path | str, dst: Path | str, notes: str = "") -> dict:
+    """A training checkpoint as a shipped model: the optimiser state dropped, and a model card
+    (``dst`` with ``.md``) written beside it from what the checkpoint records."""
+    ck = load(src)
+    shipped = {k: v for k, v in ck.items() if k != "optimizer"}
+    shipped.pop("format", None)
+    save(dst, shipped)
+    dst = Path(dst)
+    params = sum(t.numel() for t in ck["model"].values())
+    history = ck.get("history", [])
+    rows = "\n".join(f"| {h['epoch']} | {h['train_loss']:.4f} | {h['val_loss']:.4f} | "
+                     f"{h['wall_s'] / 60:.1f} |" for h in history)
+    card = f"""# {dst.name}
+
+Method: `{ck['method']}`, trained by `stepnav train` on data from `stepnav collect` (train
+seeds only; validation on val seeds, which the loader reads as the format's `test` split).
+
+| field | value |
+|---|---|
+| data | `{ck.get('data', '?')}` |
+| data fingerprint | `{ck.get('data_fingerprint', '?')}` |
+| git commit | `{ck.get('git_commit', '?')}` |
+| epochs | {ck.get('epoch', '?')} |
+| parameters | {params:,} |
+| torch threads | {ck.get('threads', '?')} |
+| file size | {dst.stat().st_size / 1e6:.1f} MB |
+
+## Losses
+
+| epoch | train loss | val loss | wall time (min, cumulative) |
+|---|---|---|---|
+{rows}
+{notes}
+"""
+    from stepnav.atomic import write_text
+
+    write_text(dst.with_suffix(".md"), card)
+    return {"path": str(dst), "parameters": params, "bytes": dst.stat().st_size}

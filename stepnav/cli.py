@@ -1,5 +1,8 @@
-"""The `stepnav` command. Each subcommand imports what it needs inside its handler, so that
-`stepnav --help` stays instant and the robot never loads the simulator."""
+"""The StepNav stack: simulate, collect, train, evaluate and drive the Jackal.
+
+Each subcommand imports what it needs inside its handler, so that `stepnav --help` stays instant
+and the robot never loads the simulator.
+"""
 
 from __future__ import annotations
 
@@ -249,6 +252,24 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _ship(args: argparse.Namespace) -> int:
+    from stepnav.checkpoint import ship
+
+    notes = Path(args.notes).read_text() if args.notes else ""
+    info = ship(Path(args.checkpoint), Path(args.out), notes)
+    print(f"wrote {info['path']} ({info['bytes'] / 1e6:.1f} MB, {info['parameters']:,} "
+          f"parameters) and its model card")
+    return 0
+
+
+def _add_ship(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("ship", help="a training checkpoint as a shipped model with its card")
+    p.add_argument("--checkpoint", required=True, help="checkpoint written by stepnav train")
+    p.add_argument("--out", required=True, help="e.g. checkpoints/stepnav-sim.pt")
+    p.add_argument("--notes", default=None, help="Markdown file appended to the model card")
+    p.set_defaults(handler=_ship)
+
+
 def _add_eval(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="closed-loop evaluation with SR, SPL, collision and snap")
     p.add_argument("--methods", default="stepnav,flownav", help="(default: stepnav,flownav)")
@@ -270,7 +291,7 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stepnav", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_demo, _add_hil, _add_scenes, _add_collect, _add_train, _add_eval):
+    for add in (_add_demo, _add_hil, _add_scenes, _add_collect, _add_train, _add_ship, _add_eval):
         add(sub)
     return parser
 
