@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.limits import finite
+
 
 @dataclass(frozen=True)
 class SkidSteer:
@@ -40,7 +42,7 @@ class SkidSteer:
         Saturation first clips v and omega to the body limits, then scales both wheels by one
         factor, so the commanded curvature omega / v survives a wheel-speed limit.
         """
-        v, omega = _finite("v", v), _finite("omega", omega)
+        v, omega = finite("v", v), finite("omega", omega)
         v = float(np.clip(v, -self.max_speed, self.max_speed))
         omega = float(np.clip(omega, -self.max_yaw_rate, self.max_yaw_rate))
         half = 0.5 * self.effective_track * omega
@@ -57,16 +59,9 @@ class SkidSteer:
 
     def twist(self, left: float, right: float) -> tuple[float, float]:
         """(left, right) wheel speeds in rad/s -> (v, omega), the inverse of ``wheel_speeds``."""
-        left, right = _finite("left", left), _finite("right", right)
+        left, right = finite("left", left), finite("right", right)
         r = self.wheel_radius
         return 0.5 * r * (left + right), r * (right - left) / self.effective_track
-
-
-def _finite(name: str, value: float) -> float:
-    value = float(value)
-    if not np.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return value
 
 
 # Clearpath Jackal (jackal_description). Wheel-speed limit: what 2.0 m/s needs at r = 0.098 m.

@@ -8,7 +8,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from controllers.skid_steer import JACKAL, SkidSteer, _finite
+from controllers.limits import finite
+from controllers.skid_steer import JACKAL, SkidSteer
 from sim import world as worlds
 from sim.camera import Camera, CameraConfig
 from stepnav.robot_base import Observation
@@ -23,7 +24,7 @@ class SimConfig:
     drive: SkidSteer = JACKAL
 
     def __post_init__(self) -> None:
-        if _finite("control_hz", self.control_hz) <= 0:
+        if finite("control_hz", self.control_hz) <= 0:
             raise ValueError(f"control_hz must be positive, got {self.control_hz!r}")
 
 
@@ -81,14 +82,14 @@ class SimBase:
         return self.observe()
 
     def command(self, v: float, omega: float) -> None:
-        left, right = self.config.drive.wheel_speeds(_finite("v", v), _finite("omega", omega))
+        left, right = self.config.drive.wheel_speeds(finite("v", v), finite("omega", omega))
         self.world.data.ctrl[self._actuators] = [left, right, left, right]
 
     def stop(self) -> None:
         self.world.data.ctrl[self._actuators] = 0.0
 
     def advance(self, seconds: float) -> None:
-        seconds = _finite("seconds", seconds)
+        seconds = finite("seconds", seconds)
         if seconds < 0:
             raise ValueError(f"seconds must be non-negative, got {seconds!r}")
         m, d = self.world.model, self.world.data
@@ -124,7 +125,7 @@ class SimBase:
 
     def _place(self, pose) -> None:
         """Put the base at (x, y, yaw) on the floor."""
-        x, y, yaw = (_finite(name, v) for name, v in zip(("x", "y", "yaw"), pose))
+        x, y, yaw = (finite(name, v) for name, v in zip(("x", "y", "yaw"), pose))
         self.world.data.qpos[self._qpos:self._qpos + 7] = [
             x, y, worlds.BASE_HEIGHT, np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from controllers.skid_steer import _finite
+from controllers.limits import finite
 
 
 @dataclass(frozen=True)
@@ -32,11 +32,11 @@ class CameraConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or not 8 <= value <= 4096:
                 raise ValueError(f"{name} must be an integer pixel count in [8, 4096], got {value!r}")
-        if not 10.0 <= _finite("fov_deg", self.fov_deg) <= 170.0:
+        if not 10.0 <= finite("fov_deg", self.fov_deg) <= 170.0:
             raise ValueError(f"fov_deg must be in [10, 170] degrees, got {self.fov_deg!r}")
-        if not -90.0 <= _finite("pitch_deg", self.pitch_deg) <= 90.0:
+        if not -90.0 <= finite("pitch_deg", self.pitch_deg) <= 90.0:
             raise ValueError(f"pitch_deg must be in [-90, 90] degrees, got {self.pitch_deg!r}")
-        if _finite("rate_hz", self.rate_hz) <= 0:
+        if finite("rate_hz", self.rate_hz) <= 0:
             raise ValueError(f"rate_hz must be positive, got {self.rate_hz!r}")
 
     @property

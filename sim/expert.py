@@ -120,11 +120,10 @@ class ExpertPolicy:
         return [self.plan(o) for o in observations]
 
     def _path_from(self, s: float) -> np.ndarray:
-        i = int(np.searchsorted(self.cum, s, side="right"))
-        u = np.interp(s, self.cum, np.arange(len(self.cum)))
-        here = self.path[min(int(u), len(self.path) - 1)] + (u - int(u)) * (
-            self.path[min(int(u) + 1, len(self.path) - 1)] - self.path[min(int(u), len(self.path) - 1)])
-        return np.vstack([here, self.path[i:]])
+        """The global path from arc length ``s`` to its end."""
+        here = np.array([np.interp(s, self.cum, self.path[:, 0]),
+                         np.interp(s, self.cum, self.path[:, 1])])
+        return np.vstack([here, self.path[np.searchsorted(self.cum, s, side="right"):]])
 
     def _around_agents(self, waypoints: np.ndarray, here: np.ndarray) -> np.ndarray | None:
         """Waypoints shifted sideways to pass the agents on the side where there is room, or

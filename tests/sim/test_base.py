@@ -111,9 +111,9 @@ def test_composed_world_matches_the_scene_file():
 
 @pytest.mark.parametrize("value", [float("nan"), float("inf"), -float("inf")])
 def test_non_finite_commands_are_rejected(base, value):
-    with pytest.raises(ValueError, match="v must be finite"):
+    with pytest.raises(ValueError, match="v must be a finite number"):
         base.command(value, 0.0)
-    with pytest.raises(ValueError, match="omega must be finite"):
+    with pytest.raises(ValueError, match="omega must be a finite number"):
         base.command(0.0, value)
 
 

@@ -1,0 +1,99 @@
+"""The privileged expert's global path, its way round agents, and the agents' manners."""
+
+import numpy as np
+import pytest
+
+import scenarios
+from sim import scene
+from sim.expert import ExpertConfig, ExpertPolicy, clearance_map, relax_path, _sample
+from stepnav.plan import PolicyObservation
+
+
+@pytest.fixture(scope="module")
+def layout():
+    return scenarios.generate("indoor", 8)
+
+
+def test_relaxed_path_keeps_its_ends_stays_free_and_gains_clearance(layout):
+    path = relax_path(layout)
+    np.testing.assert_allclose(path[0], layout.start.as_tuple()[:2])
+    np.testing.assert_allclose(path[-1], layout.path[-1])
+    assert layout.grid.is_traversable(path).all()
+    dist = clearance_map(layout)
+    shortest = np.linspace(0, 1, 400)[:, None]
+    taut = np.vstack([np.interp(shortest[:, 0], np.linspace(0, 1, len(layout.path)), layout.path[:, i])
+                      for i in range(2)]).T
+    assert np.median(_sample(dist, layout.grid, path)) > np.median(_sample(dist, layout.grid, taut))
+    length = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
+    assert layout.shortest_path_length <= length + 0.05 <= 1.25 * layout.shortest_path_length + 0.05
+
+
+def _observation():
+    return PolicyObservation(np.zeros((4, 8, 8, 3), np.uint8), goal_position=np.array([1.0, 0.0]))
+
+
+def _expert_at(layout, s, agents):
+    expert = ExpertPolicy(layout, pose=lambda: pose, agents=agents)
+    i = int(np.searchsorted(expert.cum, s))
+    d = expert.path[i + 1] - expert.path[i]
+    pose = np.array([*expert.path[i], np.arctan2(d[1], d[0])])
+    return expert, pose
+
+
+def test_plans_follow_the_path_without_agents(layout):
+    expert, pose = _expert_at(layout, 2.0, agents=None)
+    plan = expert.plan(_observation())
+    assert plan.waypoints.shape == (8, 2)
+    assert np.all(np.diff(plan.waypoints[:, 0]) > 0)  # ahead of the robot, moving away
+    assert np.linalg.norm(plan.waypoints[0]) == pytest.approx(0.25, abs=0.05)
+
+
+def test_plans_pass_an_agent_with_room_to_spare():
+    cfg = ExpertConfig()
+    sidewalk = scenarios.generate("urban", 3)  # 2 m along its path there is room to pass
+    expert, pose = _expert_at(sidewalk, 2.0, agents=None)
+    ahead = expert._path_from(expert._locate(pose[:2]) + 1.0)[0]
+    walker = np.array([[*ahead, 0.3]])
+    expert.agents = lambda dt: walker
+    plan = expert.plan(_observation())
+    assert plan.waypoints.shape == (8, 2)
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    world = plan.waypoints @ np.array([[c, s], [-s, c]]) + pose[:2]
+    gap = np.linalg.norm(world - walker[0, :2], axis=1).min()
+    assert gap >= 0.3 + cfg.robot_radius + cfg.agent_margin - 1e-6
+    assert sidewalk.grid.is_traversable(world).all()
+    # It bends round the walker rather than stepping: neighbouring waypoints stay a spacing apart.
+    steps = np.linalg.norm(np.diff(world, axis=0), axis=1)
+    assert steps.max() < 0.5
+
+
+def test_a_blocked_way_holds_the_robot(layout):
+    expert, pose = _expert_at(layout, 2.0, agents=None)
+    # A wall of agents across the corridor ahead: no side is free.
+    ahead = expert._path_from(expert._locate(pose[:2]) + 0.8)[0]
+    normal = np.array([-np.sin(pose[2]), np.cos(pose[2])])
+    wall = np.array([[*(ahead + k * 0.3 * normal), 0.3] for k in range(-10, 11)])
+    expert.agents = lambda dt: wall
+    plan = expert.plan(_observation())
+    assert plan.waypoints.shape == (1, 2) and np.allclose(plan.waypoints, 0)
+    assert expert.yields == 1
+
+
+def test_walkers_wait_for_the_robot_then_give_way():
+    lay = scenarios.generate("indoor", 0)
+    world = scene.world(lay)
+    driver = scene.AgentDriver(world, lay)
+    driver.update(0.0)
+    x, y, yaw = driver.pose[0]
+    # The robot stands 0.8 m in front of walker 0.
+    root = world.root_body
+    world.data.xpos[root, :2] = [x + 0.8 * np.cos(yaw), y + 0.8 * np.sin(yaw)]
+    driver.update(0.5)
+    assert driver.waiting[0] and np.allclose(driver.pose[0, :2], [x, y])
+    assert np.allclose(driver.states()[0, 2:], 0.0)
+    for t in np.arange(0.6, 3.7, 0.1):
+        driver.update(t)
+    # After 3 s it turned back: it walks away from the robot.
+    assert not driver.waiting[0]
+    heading = np.array([np.cos(driver.pose[0, 2]), np.sin(driver.pose[0, 2])])
+    assert heading @ np.array([np.cos(yaw), np.sin(yaw)]) < -0.9
