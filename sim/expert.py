@@ -33,11 +33,11 @@ class ExpertConfig:
     spacing: float = 0.1  # m between points of the relaxed global path
     safe_distance: float = 0.75  # m of clearance the relaxation aims for
     clearance_weight: float = 40.0
-    iterations: int = 300
-    step: float = 0.05
+    iterations: int = 800
+    step: float = 0.1
     search_window: float = 2.0  # m ahead of the last progress where the robot is looked for
     robot_radius: float = 0.31  # m, the inflation radius of the scene's traversability map
-    agent_margin: float = 0.2  # m kept between the robot's disc and an agent's body
+    agent_margin: float = 0.35  # m kept between the robot's disc and an agent's body
     agent_horizon: tuple[float, ...] = (0.0, 0.5, 1.0)  # s ahead at which agents are predicted
 
 
@@ -160,4 +160,16 @@ class ExpertPolicy:
             if self.layout.grid.is_traversable(pts).all() and (best is None or
                                                                  need.max() < best[0]):
                 best = (need.max(), pts)
-        return None if best is None else best[1]
+        if best is None or not self._clear_of(best[1], here, circles, keep):
+            return None
+        return best[1]
+
+    def _clear_of(self, pts, here, circles, keep) -> bool:
+        """The whole way from the robot through ``pts`` (sampled every 5 cm) keeps clear of the
+        agents, the robot's own first stretch by the margin less: it may be closer already."""
+        line = resample_arclength(pts, max(int(np.ceil(20 * (np.linalg.norm(pts[0] - here)
+                                                              + self.spec.horizon))), 2),
+                                  0.05, start=here)
+        line = np.vstack([here, line])
+        gap = np.linalg.norm(line[:, None] - circles[None, :, :2], axis=2) - keep[None]
+        return bool((gap >= -self.config.agent_margin).all())
