@@ -22,8 +22,12 @@ from scenarios.layout import Primitive, frozen_array
 RESOLUTION = 0.05
 # Circumscribed radius of the Jackal's collision footprint in robots/jackal/jackal.xml: the wheel
 # hulls reach x = 0.131 + 0.098 and y = 0.1878 + 0.02, so sqrt(0.229^2 + 0.2078^2) = 0.309 m.
-# A disc that covers the robot at every heading, because the robot turns in place.
-ROBOT_RADIUS = 0.31
+# A disc that covers the robot at every heading, because the robot turns in place. The map is
+# inflated by that plus TURN_MARGIN: a skid-steer base does not turn about its origin (in MuJoCo
+# the origin circles by about 6 cm when it turns in place), so its corners sweep wider.
+FOOTPRINT_RADIUS = 0.31
+TURN_MARGIN = 0.06
+ROBOT_RADIUS = FOOTPRINT_RADIUS + TURN_MARGIN
 # Geoms whose bottom is below this height can touch the robot (top plate 0.26 m above the floor);
 # table tops and tree canopies above it do not block the floor under them.
 BAND_TOP = 0.35

@@ -24,6 +24,7 @@ import numpy as np
 from scipy import ndimage
 
 from scenarios.layout import SceneLayout
+from scenarios.occupancy import ROBOT_RADIUS
 from stepnav.geometry import resample_arclength, to_robot_frame
 from stepnav.plan import Plan, PlanSpec, PolicyObservation
 
@@ -36,8 +37,8 @@ class ExpertConfig:
     iterations: int = 800
     step: float = 0.1
     search_window: float = 2.0  # m ahead of the last progress where the robot is looked for
-    robot_radius: float = 0.31  # m, the inflation radius of the scene's traversability map
-    agent_margin: float = 0.35  # m kept between the robot's disc and an agent's body
+    robot_radius: float = ROBOT_RADIUS  # m, the inflation of the scene's traversability map
+    agent_margin: float = 0.3  # m kept between the robot's disc and an agent's body
     agent_horizon: tuple[float, ...] = (0.0, 0.5, 1.0)  # s ahead at which agents are predicted
 
 

@@ -17,11 +17,11 @@ def test_snapped_box_rasterises_exactly_and_inflates_by_the_robot_radius():
     # Cell centres beside the +x face: blocked up to the radius, traversable beyond.
     y = 1.775
     inside = [x for x in np.arange(4.025, 5.0, 0.05) if not g.is_traversable((x, y))]
-    assert max(inside) == pytest.approx(4.275)  # 0.275 < 0.31 < 0.325
+    assert max(inside) == pytest.approx(4.325)  # 0.325 < 0.37 < 0.375
     assert g.is_traversable((4.0 + ROBOT_RADIUS + 0.02, y))
     # Corners inflate round (Minkowski sum), not square.
-    assert g.is_traversable((4.225, 2.725))  # 0.318 m from the corner
-    assert not g.is_traversable((4.175, 2.675))  # 0.247 m
+    assert g.is_traversable((4.275, 2.775))  # 0.389 m from the corner, inside the square
+    assert not g.is_traversable((4.225, 2.725))  # 0.318 m
 
 
 def test_cylinder_rotated_box_and_height_band():
@@ -71,7 +71,7 @@ def test_path_around_a_wall_is_close_to_the_geodesic():
         return np.sqrt(d * d - r * r) + r * abs(np.angle(np.exp(1j * (phi - np.pi / 2))))
 
     geodesic = wrap(a, np.array([4.0, 4.5]), -1) + 0.2 + wrap(b, np.array([4.2, 4.5]), 1)
-    assert geodesic == pytest.approx(7.04, abs=0.01)
+    assert geodesic == pytest.approx(7.16, abs=0.01)
     # Cell-centre clearance and line-of-sight shortening on grid vertices: an upper bound
     # within a few per cent.
     assert geodesic < length < geodesic * 1.04
