@@ -4,7 +4,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: run test bench venv clean
+.PHONY: run demo test bench venv clean
 
 venv: $(STAMP)
 
@@ -15,7 +15,14 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test]'
 	touch $(STAMP)
 
+# The main job: the shipped StepNav and FlowNav checkpoints in closed loop, basic and
+# adaptation, indoor and urban, 3 test seeds a cell; results/default/ and one rerun recording.
 run: $(STAMP)
+	$(BIN)/stepnav eval --methods stepnav,flownav --tasks basic,adaptation --kinds indoor,urban \
+		--episodes 3 --groups 3 --workers 2 --out results/default \
+		--rerun results/default/episode.rrd --no-progress
+
+demo: $(STAMP)
 	$(BIN)/stepnav demo --out runs/demo
 
 test: $(STAMP)
@@ -23,6 +30,9 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/sim.py
+	$(BIN)/python bench/scenes.py
+	$(BIN)/python bench/controllers.py
+	$(BIN)/python bench/hil.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
