@@ -62,8 +62,18 @@ def _observations(ds, count):
         ob = PolicyObservation(np.asarray(s["context"]), goal_image=np.asarray(s["goal_image"]),
                                goal_position=np.asarray(s["goal_position"], np.float64),
                                speed=float(s["speed"]))
-        out.append((ob, np.asarray(s["waypoints"]), ds.occupancy(i)))
+        out.append((ob, np.asarray(s["waypoints"]), ds.occupancy(i),
+                    np.asarray(s["field_label"])[0].astype(bool)))
     return out
+
+
+def field_iou(field: np.ndarray, free: np.ndarray, threshold: float = 0.5) -> float | None:
+    """IoU of the field's confident cells (F > threshold) with the ground-truth free space."""
+    if field.size == 0:
+        return None
+    pred = field > threshold
+    union = (pred | free).sum()
+    return float((pred & free).sum() / union) if union else 1.0
 
 
 def collision_fraction(waypoints: np.ndarray, occupancy: np.ndarray, grid) -> float:
@@ -78,18 +88,29 @@ def collision_fraction(waypoints: np.ndarray, occupancy: np.ndarray, grid) -> fl
 def evaluate(name, policy, samples, steps_list, repeats):
     row = {"method": name, "params": int(sum(p.numel() for p in policy.model.parameters()))}
     if samples is None or (_needs_depth(policy) and samples):
-        row["ade_m"], row["collision"] = None, None
+        row["ade_m"], row["collision"], row["field_iou"] = None, None, None
         row["note"] = "no data" if samples is None else "needs depth, the data has none"
     else:
-        ade, coll = [], []
-        for ob, expert, occ in samples:
-            wp = policy.plan(ob).waypoints
-            ade.append(float(np.linalg.norm(wp - expert, axis=1).mean()))
-            if occ is not None:
-                coll.append(collision_fraction(wp, occ, policy.cfg.grid))
-        row["ade_m"] = float(np.mean(ade)) if ade else None
-        row["collision"] = float(np.mean(coll)) if coll else None
-        row["samples"] = len(ade)
+        # Quality at every step count: refinement is where the methods differ.
+        ious = []
+        for n in steps_list:
+            ade, coll = [], []
+            for ob, expert, occ, free in samples:
+                plan = policy.plan(ob, steps=n)
+                wp = plan.waypoints
+                ade.append(float(np.linalg.norm(wp - expert, axis=1).mean()))
+                if occ is not None:
+                    coll.append(collision_fraction(wp, occ, policy.cfg.grid))
+                if n == steps_list[0]:
+                    iou = field_iou(np.asarray(plan.field), free)
+                    if iou is not None:
+                        ious.append(iou)
+            row[f"ade_{n}"] = float(np.mean(ade)) if ade else None
+            row[f"collision_{n}"] = float(np.mean(coll)) if coll else None
+        row["ade_m"] = row[f"ade_{steps_list[-1]}"]
+        row["collision"] = row[f"collision_{steps_list[-1]}"]
+        row["field_iou"] = float(np.mean(ious)) if ious else None
+        row["samples"] = len(samples)
     ob = samples[0][0] if samples and not _needs_depth(policy) else _synthetic()
     policy.plan(ob)  # warm up
     for n in steps_list:
@@ -153,15 +174,17 @@ def main(argv=None) -> int:
         rows.append(row)
 
     fmt = lambda v, f: "n/a" if v is None else f.format(v)
-    head = "| method | checkpoint | params | ADE (m) | waypoint collisions | " + \
-        " | ".join(f"ms @ N={n}" for n in steps_list) + " |"
     print(f"Machine: {describe()}; torch threads {args.threads}; device {args.device}; "
           f"data {args.data or 'none'} ({args.split}); median of {args.repeats}\n")
-    print(head)
-    print("|" + "---|" * (5 + len(steps_list)))
+    print("| method | checkpoint | params | field IoU | " + " | ".join(
+        f"ADE @ N={n} (m) | coll. @ N={n}" for n in steps_list) + " | " +
+        " | ".join(f"ms @ N={n}" for n in steps_list) + " |")
+    print("|" + "---|" * (4 + 3 * len(steps_list)))
     for r in rows:
+        quality = " | ".join(f"{fmt(r.get(f'ade_{n}'), '{:.3f}')} | "
+                             f"{fmt(r.get(f'collision_{n}'), '{:.1%}')}" for n in steps_list)
         print(f"| {r['method']} | {Path(r['checkpoint']).name} | {r['params']:,} | "
-              f"{fmt(r['ade_m'], '{:.3f}')} | {fmt(r['collision'], '{:.1%}')} | "
+              f"{fmt(r.get('field_iou'), '{:.3f}')} | {quality} | "
               + " | ".join(f"{r[f'ms_{n}']:.1f}" for n in steps_list) + " |")
     print(json.dumps({"machine": describe(), "threads": args.threads, "device": args.device,
                       "data": args.data, "split": args.split, "rows": rows}))

@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from stepnav.field_grid import FieldGrid
 
@@ -34,3 +35,21 @@ def test_offline_table_with_untrained_models(tmp_path, capsys):
     rows = {r["method"]: r for r in json.loads(out[-1])["rows"]}
     assert rows["vint"]["ade_m"] > 0 and rows["vint"]["checkpoint"] == "untrained"
     assert rows["stepnav-depthfield"]["ade_m"] is None and rows["stepnav-depthfield"]["ms_2"] > 0
+
+
+def test_field_iou():
+    free = np.zeros((4, 4), bool)
+    free[:, :2] = True
+    field = np.zeros((4, 4), np.float32)
+    field[:, 1:3] = 0.9  # half right, half wrong
+    assert offline.field_iou(field, free) == pytest.approx(4 / 12)
+    assert offline.field_iou(np.zeros((0, 0)), free) is None
+
+
+def test_quality_is_reported_at_every_step_count(tmp_path, capsys):
+    write_dataset(tmp_path, n_traj=3, frames=12, test_names=1)
+    assert offline.main(["--data", str(tmp_path), "--methods", "stepnav",
+                         "--max-samples", "2", "--steps", "1,2", "--repeats", "1"]) == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["rows"][0]
+    assert row["ade_1"] > 0 and row["ade_2"] > 0 and row["ade_m"] == row["ade_2"]
+    assert 0.0 <= row["field_iou"] <= 1.0
