@@ -38,6 +38,7 @@ class ExpertConfig:
     step: float = 0.1
     search_window: float = 2.0  # m ahead of the last progress where the robot is looked for
     robot_radius: float = ROBOT_RADIUS  # m, the inflation of the scene's traversability map
+    static_margin: float = 0.1  # m beyond the inflation kept by a plan shifted round an agent
     agent_margin: float = 0.3  # m kept between the robot's disc and an agent's body
     agent_horizon: tuple[float, ...] = (0.0, 0.5, 1.0)  # s ahead at which agents are predicted
 
@@ -91,6 +92,7 @@ class ExpertPolicy:
         self.layout, self.pose, self.agents = layout, pose, agents
         self.spec, self.config = plan_spec, config
         self.path = relax_path(layout, config)
+        self.clearance = clearance_map(layout)
         seg = np.linalg.norm(np.diff(self.path, axis=0), axis=1)
         self.cum = np.concatenate([[0.0], np.cumsum(seg)])
         self.progress = 0.0
@@ -158,8 +160,12 @@ class ExpertPolicy:
             for i in range(len(need) - 2, -1, -1):
                 need[i] = max(need[i], need[i + 1] - 0.5 * self.spec.spacing)
             pts = waypoints + side * need[:, None] * normal
-            if self.layout.grid.is_traversable(pts).all() and (best is None or
-                                                                 need.max() < best[0]):
+            # A shifted waypoint keeps a margin from walls and kerbs too: squeezing between an
+            # agent and a kerb leaves the tracker no room for error.
+            roomy = (need == 0) | (_sample(self.clearance, self.layout.grid, pts)
+                                   >= cfg.robot_radius + cfg.static_margin)
+            if roomy.all() and self.layout.grid.is_traversable(pts).all() and (
+                    best is None or need.max() < best[0]):
                 best = (need.max(), pts)
         if best is None or not self._clear_of(best[1], here, circles, keep):
             return None
