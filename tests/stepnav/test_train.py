@@ -120,13 +120,14 @@ def test_shipping_drops_the_optimiser_and_writes_a_model_card(trained, tmp_path)
     from stepnav.checkpoint import load, ship
 
     _, out, _, summary, _ = trained
+    epochs = load(out)["epoch"]  # other tests of this module may have resumed the run
     info = ship(out, tmp_path / "stepnav-sim.pt", notes="\n## Offline figures\n\nnone yet\n")
     shipped = load(tmp_path / "stepnav-sim.pt")
-    assert "optimizer" not in shipped and shipped["epoch"] == 3
+    assert "optimizer" not in shipped and shipped["epoch"] == epochs
     assert info["bytes"] < out.stat().st_size  # the optimiser's moments are gone
     card = (tmp_path / "stepnav-sim.md").read_text()
     assert "`stepnav`" in card and "## Offline figures" in card
-    assert card.count("\n| 3 |") == 1  # one row per epoch, the last one included
+    assert card.count(f"\n| {epochs} |") == 1  # one row per epoch, the last one included
     rng = np.random.default_rng(0)
     obs = _obs(rng)
     a = methods.load_policy("stepnav", tmp_path / "stepnav-sim.pt", device="cpu", seed=1).plan(obs)
