@@ -105,7 +105,7 @@ def test_policy_refuses_bad_input_and_devices():
         StepNavPolicy(model, device="tpu")
     if not torch.cuda.is_available():
         with pytest.raises(ValueError, match="CUDA"):
-            StepNavPolicy(model, device="cuda")
+            StepNavPolicy(model, device="cuda:0")
 
 
 def test_registry_variants_are_config_switches():
