@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from controllers.frames import to_world
 from controllers.limits import finite
 
 # Waypoints closer than this are one waypoint: a spline cannot pass twice through a point.
@@ -59,12 +60,6 @@ def validate_twist(name: str, twist) -> np.ndarray:
     if t.shape != (2,) or not np.isfinite(t).all():
         raise ValueError(f"{name} must be two finite numbers (v, omega), got {twist!r}")
     return t
-
-
-def to_world(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """Robot-frame waypoints -> world frame, for the robot at ``pose`` (x, y, yaw)."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    return points @ np.array([[c, s], [-s, c]]) + pose[:2]
 
 
 def distinct(points: np.ndarray, tolerance: float = DUPLICATE_TOLERANCE) -> np.ndarray:

@@ -4,13 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def to_robot_frame(pose, points) -> np.ndarray:
-    """World points (..., 2) into the frame of ``pose`` = (x, y, yaw): x forward, y left."""
-    x, y, yaw = (float(v) for v in np.asarray(pose, dtype=np.float64).reshape(3))
-    d = np.asarray(points, dtype=np.float64) - np.array([x, y])
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+from controllers.frames import to_robot_frame  # noqa: F401 (the one frame change)
 
 
 def resample_arclength(points, count: int, spacing: float, start=None) -> np.ndarray:
