@@ -42,10 +42,13 @@ class CollectJob:
     seed: int
     out: str
     randomization: str = "basic"
+    replica: int = 0  # 0: the clean demonstration; r > 0: a replay with command noise
+    noise: float = 0.0  # rad/s, std of the turn-rate noise of replicas (sim.perturb.CommandNoise)
 
     @property
     def name(self) -> str:
-        return f"{self.kind}_{self.seed:06d}"
+        base = f"{self.kind}_{self.seed:06d}"
+        return base if self.replica == 0 else f"{base}_n{self.replica}"
 
 
 def field_labels(layout, poses: np.ndarray, grid: FieldGrid = FieldGrid()) -> tuple[np.ndarray, np.ndarray]:
@@ -86,7 +89,12 @@ def run_job(job: CollectJob) -> dict:
         if not frames or frames[-1][0] != obs.image_stamp:
             frames.append((obs.image_stamp, obs.image, sim.pose()))
 
-    trace = Navigator(episode.base, policy).run(episode.route, on_tick=record)
+    base = episode.base
+    if job.replica > 0 and job.noise > 0:
+        from sim.perturb import CommandNoise
+
+        base = CommandNoise(base, job.noise, seed=job.seed * 1000 + job.replica)
+    trace = Navigator(base, policy).run(episode.route, on_tick=record)
     episode.close()
     record_ = {"name": job.name, "kind": job.kind, "seed": job.seed, "outcome": trace.outcome,
                "frames": len(frames), "sim_seconds": round(trace.stamps[-1], 3)}
@@ -120,8 +128,10 @@ def _read_log(out: Path) -> dict[str, dict]:
 
 
 def collect(kinds: list[str], split: str, episodes: int, out: Path | str, workers: int = 1,
-            randomization: str = "basic", start: int = 0, progress: bool = True) -> dict:
-    """Collect ``episodes`` seeds of ``split`` per kind (seeds in order, from ``start``)."""
+            randomization: str = "basic", start: int = 0, progress: bool = True,
+            replicas: int = 0, noise: float = 0.3) -> dict:
+    """Collect ``episodes`` seeds of ``split`` per kind (seeds in order, from ``start``), and
+    ``replicas`` more drives of each seed with ``noise`` rad/s of turn-rate noise."""
     import scenarios
     from scenarios.splits import check_split, seeds
 
@@ -130,11 +140,16 @@ def collect(kinds: list[str], split: str, episodes: int, out: Path | str, worker
     check_split(split)
     if split == "test":
         raise ValueError("split must be train or val: test seeds are for evaluation only")
+    if isinstance(replicas, bool) or not isinstance(replicas, int) or replicas < 0:
+        raise ValueError(f"replicas must be a non-negative integer, got {replicas!r}")
+    if replicas and not (np.isfinite(noise) and noise > 0):
+        raise ValueError(f"noise must be a positive turn rate in rad/s, got {noise!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     log = _read_log(out)
-    jobs = [CollectJob(kind, seed, str(out), randomization)
-            for kind in kinds for seed in seeds(split, episodes, start)]
+    jobs = [CollectJob(kind, seed, str(out), randomization, r, noise if r else 0.0)
+            for kind in kinds for seed in seeds(split, episodes, start)
+            for r in range(replicas + 1)]
     todo = [j for j in jobs if j.name not in log and not (out / j.name).is_dir()]
     for rec in run_logged(run_job, todo, out / LOG, workers, len(jobs), f"collect {split}",
                           progress):

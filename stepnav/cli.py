@@ -209,7 +209,7 @@ def _collect(args: argparse.Namespace) -> int:
         raise ValueError(f"--kinds must list kinds separated by commas, got {args.kinds!r}")
     summary = collect(kinds, args.split, args.episodes, Path(args.out), workers=args.workers,
                       randomization=args.randomization, start=args.start,
-                      progress=not args.no_progress)
+                      progress=not args.no_progress, replicas=args.replicas, noise=args.noise)
     print(f"{summary['trajectories']} of {summary['episodes']} episodes are trajectories in "
           f"{args.out}; failed: {summary['failed'] or 'none'}")
     return 0
@@ -224,6 +224,10 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="data/sim", help="dataset folder (default: data/sim)")
     p.add_argument("--randomization", default="basic", help="(default: basic)")
     p.add_argument("--start", type=int, default=0, help="first seed to consider (default: 0)")
+    p.add_argument("--replicas", type=int, default=0,
+                   help="extra drives of each seed with turn-rate noise, for recoveries (default: 0)")
+    p.add_argument("--noise", type=float, default=0.3,
+                   help="std of the replicas' turn-rate noise, rad/s (default: 0.3)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=_collect)
 

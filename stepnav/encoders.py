@@ -22,9 +22,15 @@ class EncoderConfig:
     dim: int = 128  # D, the feature size every later stage sees
     image_size: int = 96  # frames are resized to image_size x image_size
     channels: tuple = (16, 32, 64, 128)  # CNN widths, each stage halves the resolution
+    # "flatten": the last feature map is flattened before the projection, so the feature keeps
+    # where in the image things are (a wall on the left vs the right), which the success field
+    # needs; "mean" pools it away.
+    pool: str = "mean"
     vjepa2_path: str = ""  # local directory of a VJEPA2 checkpoint (config.json + weights)
 
     def __post_init__(self):
+        if self.pool not in ("flatten", "mean"):
+            raise ValueError(f"EncoderConfig.pool must be 'flatten' or 'mean', got {self.pool!r}")
         if self.kind not in ("cnn", "vjepa2"):
             raise ValueError(f"EncoderConfig.kind must be 'cnn' or 'vjepa2', got {self.kind!r}")
         if self.dim < 1 or self.image_size < 16:
@@ -47,13 +53,18 @@ class CNNEncoder(Encoder):
                        nn.ReLU(inplace=True)]
             c_in = c
         self.body = nn.Sequential(*layers)
-        self.head = nn.Linear(c_in, cfg.dim)
+        side = cfg.image_size
+        for _ in cfg.channels:
+            side = (side + 1) // 2  # stride 2, padding 1, kernel 3
+        self.pool = cfg.pool
+        self.head = nn.Linear(c_in * (side * side if cfg.pool == "flatten" else 1), cfg.dim)
         self.dim = cfg.dim
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         b, t = frames.shape[:2]
         x = self.body((frames.flatten(0, 1) - 0.5) * 2.0)  # all frames in one pass
-        return self.head(x.mean(dim=(2, 3))).view(b, t, self.dim)
+        x = x.flatten(1) if self.pool == "flatten" else x.mean(dim=(2, 3))
+        return self.head(x).view(b, t, self.dim)
 
 
 class VJEPA2Encoder(Encoder):

@@ -91,6 +91,19 @@ def test_resume_and_worker_independence(dataset, tmp_path):
     assert not list(tmp_path.glob(".*tmp*"))  # no temporary folder is left behind
 
 
+def test_noisy_replicas_are_extra_trajectories_beside_the_clean_one(dataset, tmp_path):
+    out, _ = dataset
+    summary = collect(out=tmp_path, workers=1, progress=False, replicas=1, noise=0.3, **SEEDS)
+    assert summary["episodes"] == 2 and summary["trajectories"] == 2
+    assert _digest(tmp_path / "indoor_000008") == _digest(out / "indoor_000008")
+    names = (tmp_path / "data_splits/sim/train/traj_names.txt").read_text().split()
+    assert names == ["indoor_000008", "indoor_000008_n1"]
+    clean, noisy = (pickle.loads((tmp_path / n / "traj_data.pkl").read_bytes())["position"]
+                    for n in names)
+    gap = np.min(np.linalg.norm(noisy[:, None] - clean[None], axis=2), axis=1)
+    assert 0.01 < np.median(gap) < 0.3  # a different drive along the same route
+
+
 def test_the_loader_reads_the_collection(dataset):
     from stepnav.data import TrajectoryDataset
 
@@ -108,3 +121,7 @@ def test_bad_requests(tmp_path):
         collect(["forest"], "train", 1, tmp_path, progress=False)
     with pytest.raises(ValueError, match="workers"):
         collect(["indoor"], "train", 1, tmp_path, workers=0, progress=False)
+    with pytest.raises(ValueError, match="replicas"):
+        collect(["indoor"], "train", 1, tmp_path, replicas=-1, progress=False)
+    with pytest.raises(ValueError, match="noise"):
+        collect(["indoor"], "train", 1, tmp_path, replicas=1, noise=0.0, progress=False)

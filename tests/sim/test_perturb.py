@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sim.base import SimBase, SimConfig
-from sim.perturb import PerturbedBase
+from sim.perturb import CommandNoise, PerturbedBase
 from sim.world import compose, flat_arena
 
 
@@ -77,3 +77,42 @@ def test_image_filter_runs_once_per_frame_and_is_seeded(sim):
 def test_bad_latency(sim):
     with pytest.raises(ValueError, match="latency"):
         PerturbedBase(sim, -0.1)
+
+
+def _drive(noisy, sim, v, seconds):
+    noisy.reset((0.0, 0.0, 0.0))
+    offsets = []
+    for _ in range(int(round(seconds / 0.02))):
+        noisy.command(v, 0.0)
+        noisy.advance(0.02)
+        offsets.append(noisy.offset)
+    return np.array(offsets), sim.pose()
+
+
+def test_command_noise_is_an_ou_process_of_the_given_std(sim):
+    offsets, _ = _drive(CommandNoise(sim, sigma=0.3, tau=0.5, seed=3), sim, 0.5, 100.0)
+    assert offsets.std() == pytest.approx(0.3, rel=0.25)
+    lag = int(round(0.5 / 0.02))  # one correlation time: autocorrelation exp(-1)
+    rho = np.corrcoef(offsets[:-lag], offsets[lag:])[0, 1]
+    assert rho == pytest.approx(np.exp(-1.0), abs=0.15)
+
+
+def test_command_noise_turns_the_robot_and_is_seeded(sim):
+    a, pose_a = _drive(CommandNoise(sim, sigma=0.3, seed=1), sim, 0.5, 6.0)
+    b, pose_b = _drive(CommandNoise(sim, sigma=0.3, seed=1), sim, 0.5, 6.0)
+    _, clean = _drive(CommandNoise(sim, sigma=0.0, seed=1), sim, 0.5, 6.0)
+    assert np.array_equal(a, b) and np.allclose(pose_a, pose_b)
+    assert abs(clean[1]) < 0.02 and abs(clean[2]) < 0.01
+    assert abs(pose_a[2]) > 0.05  # the drift shows in the heading
+
+
+def test_command_noise_does_not_turn_a_stopped_robot(sim):
+    noisy = CommandNoise(sim, sigma=0.5, seed=2)
+    _, pose = _drive(noisy, sim, 0.0, 3.0)
+    assert abs(noisy.offset) > 0 and abs(pose[2]) < 1e-3
+
+
+@pytest.mark.parametrize("kw", [dict(sigma=-0.1), dict(sigma=float("nan")), dict(sigma=0.1, tau=0.0)])
+def test_bad_command_noise(sim, kw):
+    with pytest.raises(ValueError, match="sigma|tau"):
+        CommandNoise(sim, **kw)
