@@ -74,7 +74,7 @@ class DataConfig:
     image_size: int = 96
     frame_rate: float = 4.0  # Hz, for the speed estimate
     goal_min_m: float = 0.5  # m of expected travel to the sampled goal frame
-    goal_max_m: float = 5.0
+    goal_max_m: float = 8.0  # covers the subgoal spacing of evaluation routes (urban: 8 m)
     goal_sigma: float = 0.5  # m, goal heatmap width
     label_radius: float = 0.3  # m, inflation of the path for labels without a sidecar
     seed: int = 0  # the goal-frame draw
@@ -160,7 +160,7 @@ class TrajectoryDataset:
         if not (np.isfinite(pos).all() and np.isfinite(yaw).all()):
             return None, "NaN or infinite poses"
         n = len(pos)
-        need = (self.cfg.context - 1) * self.cfg.context_spacing + 2
+        need = 2
         if n < need:
             return None, f"only {n} frames, at least {need} needed"
         frames = []
@@ -217,7 +217,9 @@ class TrajectoryDataset:
         rows = []
         for ti, tr in enumerate(self.trajs):
             n = len(tr["position"])
-            for t in range((cfg.context - 1) * cfg.context_spacing, n - 1):
+            # From the first frame on: the context before it repeats the first frame, as the
+            # Navigator pads it at the start of an episode.
+            for t in range(0, n - 1):
                 g = min(n - 1, t + int(rng.integers(lo, hi + 1)))
                 rows.append((ti, t, g))
         idx = np.asarray(rows, dtype=np.int64).reshape(-1, 3)
@@ -275,7 +277,7 @@ class TrajectoryDataset:
             raise IndexError(i)
         ti, t, g = (int(v) for v in self._index[i])
         tr, cfg = self.trajs[ti], self.cfg
-        ctx_idx = t - cfg.context_spacing * np.arange(cfg.context - 1, -1, -1)
+        ctx_idx = np.maximum(t - cfg.context_spacing * np.arange(cfg.context - 1, -1, -1), 0)
         pose = (*tr["position"][t], tr["yaw"][t])
         goal = to_robot_frame(pose, tr["position"][g]).astype(np.float32)
         speed = (np.linalg.norm(tr["position"][t] - tr["position"][t - 1]) * cfg.frame_rate

@@ -16,13 +16,16 @@ CFG = DataConfig(image_size=32)
 def test_samples_have_the_documented_shapes_and_frames(tmp_path):
     write_dataset(tmp_path, n_traj=3, frames=20, test_names=1)
     ds = TrajectoryDataset(tmp_path, "train", CFG)
-    assert len(ds.trajs) == 2 and len(ds) == 2 * (20 - 1 - 3) and not ds.skipped
+    assert len(ds.trajs) == 2 and len(ds) == 2 * (20 - 1) and not ds.skipped
     s = ds[0]
     assert s["context"].shape == (4, 32, 32, 3) and s["context"].dtype == np.uint8
     assert s["goal_image"].shape == (32, 32, 3)
     assert s["waypoints"].shape == (8, 2) and s["prior"].shape == (5, 8, 2)
     assert s["field_label"].shape == (2, 64, 64) and s["clearance"].shape == (64, 64)
     assert np.isclose(s["prior_weights"].sum(), 1)
+    # the first frames' context repeats the first frame, as the Navigator pads it
+    frames = ds.trajs[0]["frames"]
+    assert (s["context"] == frames[0]).all() and (ds[2]["context"][1:] == frames[:3]).all()
     # waypoints: robot frame, metres, 0.25 m of arc apart, starting ahead of the robot
     steps = np.linalg.norm(np.diff(np.vstack([[0, 0], s["waypoints"]]), axis=0), axis=1)
     assert np.allclose(steps, 0.25, atol=0.02) and s["waypoints"][0, 0] > 0.2
@@ -35,7 +38,7 @@ def test_samples_have_the_documented_shapes_and_frames(tmp_path):
     assert (lab[0] >= lab[1]).all()
     # the goal is in the robot frame: the goal's frame lies at goal_position from the robot
     ti, t, g = ds._index[0]
-    assert 0.5 <= np.linalg.norm(s["goal_position"]) <= 5.01
+    assert 0.5 <= np.linalg.norm(s["goal_position"]) <= 8.01
     assert (s["goal_image"] == ds.trajs[ti]["frames"][g]).all()
     assert ds.fingerprint == TrajectoryDataset(tmp_path, "train", CFG).fingerprint
 
