@@ -24,6 +24,7 @@ import torch
 
 from stepnav.cfm import integrate
 from stepnav.depth_field import DepthFieldConfig, depth_field
+from stepnav.frame_cache import FrameEncoder
 from stepnav.images import resize_frames
 from stepnav.model import StepNavConfig, StepNavModel
 from stepnav.plan import Plan, PolicyObservation
@@ -47,8 +48,11 @@ def resolve_device(device: str | torch.device = "auto") -> torch.device:
 
 
 def observation_batch(observations: Sequence[PolicyObservation], cfg: StepNavConfig,
-                      device: torch.device) -> dict:
-    """The network's input dict (see ``stepnav.model``) for a list of observations."""
+                      device: torch.device, images: bool = True) -> dict:
+    """The network's input dict (see ``stepnav.model``) for a list of observations.
+
+    ``images=False`` leaves out ``context`` and ``goal_image`` (a ``FrameEncoder`` encodes
+    those frame by frame)."""
     if len(observations) == 0:
         raise ValueError("observations is empty")
     size, grid = cfg.encoder.image_size, cfg.grid
@@ -58,11 +62,10 @@ def observation_batch(observations: Sequence[PolicyObservation], cfg: StepNavCon
             raise ValueError(f"observations[{i}] must be a PolicyObservation, got {type(ob).__name__}")
         if ob.context.shape[0] != cfg.context:
             raise ValueError(f"context must hold {cfg.context} frames, got {ob.context.shape[0]}")
-        ctx.append(resize_frames(ob.context, size))
-        if ob.goal_image is not None:
-            goal_img.append(resize_frames(ob.goal_image, size))
-        else:
-            goal_img.append(np.zeros((size, size, 3), np.uint8))
+        if images:
+            ctx.append(resize_frames(ob.context, size))
+            goal_img.append(resize_frames(ob.goal_image, size) if ob.goal_image is not None
+                            else np.zeros((size, size, 3), np.uint8))
         has_img.append(ob.goal_image is not None)
         gp = np.zeros(2) if ob.goal_position is None else np.asarray(ob.goal_position, np.float64)
         goal_pos.append(gp)
@@ -72,10 +75,12 @@ def observation_batch(observations: Sequence[PolicyObservation], cfg: StepNavCon
         speed.append(float(ob.speed))
     t = lambda a, dt=None: torch.as_tensor(np.stack(a) if dt is None else np.asarray(a, dt),
                                            device=device)
-    return {"context": t(ctx), "goal_image": t(goal_img),
-            "has_image": t(has_img, bool), "has_position": t(has_pos, bool),
-            "goal_position": t(goal_pos, np.float32), "goal_heatmap": t(heat),
-            "speed": t(speed, np.float32)}
+    batch = {"has_image": t(has_img, bool), "has_position": t(has_pos, bool),
+             "goal_position": t(goal_pos, np.float32), "goal_heatmap": t(heat),
+             "speed": t(speed, np.float32)}
+    if images:
+        batch["context"], batch["goal_image"] = t(ctx), t(goal_img)
+    return batch
 
 
 class StepNavPolicy:
@@ -85,10 +90,13 @@ class StepNavPolicy:
                  steps: int | None = None, prior_kind: str | None = None,
                  field_source: str | None = None, difp: bool | None = None,
                  depth_config: DepthFieldConfig | None = None,
-                 peaks_config: PeaksConfig | None = None):
+                 peaks_config: PeaksConfig | None = None, frame_cache: bool = True):
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.cfg: StepNavConfig = model.cfg
+        # per-frame features, kept across replans (exact: see stepnav.frame_cache)
+        self.frames = FrameEncoder(self.model.encoder, self.cfg.encoder.image_size, self.device,
+                                   cache=frame_cache)
         default_steps = (self.cfg.diffusion.steps if self.cfg.refinement == "ddim"
                          else self.cfg.cfm.steps)
         self.steps = default_steps if steps is None else _check_steps(steps)
@@ -156,9 +164,9 @@ class StepNavPolicy:
         clock = time.perf_counter
         t0 = clock()
         with torch.inference_mode():
-            batch = observation_batch(observations, cfg, self.device)
+            batch = observation_batch(observations, cfg, self.device, images=False)
             t1 = clock()
-            feats = model.features(batch)
+            feats = self.frames.features(observations)
             self._sync()
             t2 = clock()
             cond, _ = model.condition(feats, batch)

@@ -66,9 +66,11 @@ class ContextEncoder(nn.Module):
         self.transformer = nn.TransformerEncoder(layer, cfg.layers, enable_nested_tensor=False)
         self.speed = nn.Linear(1, d)
 
-    def forward(self, batch) -> torch.Tensor:
-        frames = torch.cat([batch["context"], batch["goal_image"][:, None]], dim=1)
-        feats = self.encoder(to_tensor(frames) if frames.dtype == torch.uint8 else frames)
+    def forward(self, batch, feats: torch.Tensor | None = None) -> torch.Tensor:
+        """``feats`` (B, T+1, D): frame features already encoded (a policy's FrameEncoder)."""
+        if feats is None:
+            frames = torch.cat([batch["context"], batch["goal_image"][:, None]], dim=1)
+            feats = self.encoder(to_tensor(frames) if frames.dtype == torch.uint8 else frames)
         tok = self.proj(feats)  # (B, T+1, d)
         pos = batch["has_position"].to(tok.dtype)[:, None]
         gp = self.norm.to_net(batch["goal_position"].to(tok.dtype)) * pos
@@ -96,8 +98,8 @@ class BaselineModel(nn.Module):
         self.cfg, self.norm = cfg, norm
         self.context_encoder = ContextEncoder(cfg, norm)
 
-    def condition(self, batch) -> torch.Tensor:
-        return self.context_encoder(batch)
+    def condition(self, batch, feats: torch.Tensor | None = None) -> torch.Tensor:
+        return self.context_encoder(batch, feats)
 
     def training_batch(self, batch, generator):
         if self.training and self.cfg.goal_dropout > 0:

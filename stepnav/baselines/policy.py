@@ -14,16 +14,20 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from stepnav.frame_cache import FrameEncoder
 from stepnav.plan import Plan, PolicyObservation
 from stepnav.policy import _check_steps, observation_batch, resolve_device
 
 
 class BaselinePolicy:
     def __init__(self, model, device: str = "auto", seed: int = 0, steps: int | None = None,
-                 **options):
+                 frame_cache: bool = True, **options):
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.cfg = model.cfg
+        # the shared frame encoder, per frame and cached across replans as in StepNavPolicy
+        self.frames = FrameEncoder(model.context_encoder.encoder, self.cfg.encoder.image_size,
+                                   self.device, cache=frame_cache)
         allowed = set(model.runtime_options())
         unknown = sorted(set(options) - allowed)
         if unknown:
@@ -50,9 +54,9 @@ class BaselinePolicy:
         model, norm, clock = self.model, self.model.norm, time.perf_counter
         t0 = clock()
         with torch.inference_mode():
-            batch = observation_batch(observations, self.cfg, self.device)
+            batch = observation_batch(observations, self.cfg, self.device, images=False)
             t1 = clock()
-            cond = model.condition(batch)
+            cond = model.condition(batch, self.frames.features(observations))
             self._sync()
             t2 = clock()
             out = model.sample(batch, steps, self.torch_gen, cond=cond, **self.options)

@@ -1,0 +1,81 @@
+"""Per-frame encoder features for a policy, memoised by frame content across replans.
+
+The navigator replans every 0.25 s with the last T camera frames and the goal image; from one
+plan to the next only the newest frame is new. ``FrameEncoder`` keeps the features of the
+frames it has seen (keyed on a hash of their bytes, since the navigator stacks a fresh context
+array for every plan) and encodes only the others.
+
+Frames are encoded one at a time, batch 1, with the cache on or off. A convolution's result
+in its last bits depends on how many frames share the batch (oneDNN and MKL choose kernels by
+shape), so encoding one frame at a time is what makes a frame's feature a function of that
+frame alone, and the cache exact: plans are bit-identical with and without it (tested). This
+is also the natural form on the robot: encode each frame once, when it arrives.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import OrderedDict
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from stepnav.images import resize_frames, to_tensor
+
+
+def frame_key(frame: np.ndarray) -> bytes:
+    """A digest of the frame's shape and bytes (128 bits: collisions are not a concern)."""
+    f = np.ascontiguousarray(frame)
+    h = hashlib.blake2b(digest_size=16)
+    h.update(repr((f.shape, f.dtype.str)).encode())
+    h.update(memoryview(f).cast("B"))
+    return h.digest()
+
+
+class FrameEncoder:
+    """``features(observations) -> (B, T+1, D)``: the context frames, oldest first, then the
+    goal image (a black frame when there is none; the model masks its feature out)."""
+
+    def __init__(self, encoder: torch.nn.Module, image_size: int, device: torch.device,
+                 cache: bool = True, capacity: int = 32):
+        if capacity < 1:
+            raise ValueError(f"capacity must be >= 1 frame, got {capacity}")
+        self.encoder, self.size, self.device = encoder, int(image_size), device
+        self.cache, self.capacity = bool(cache), int(capacity)
+        self._store: OrderedDict[bytes, torch.Tensor] = OrderedDict()
+        self._blank = np.zeros((self.size, self.size, 3), np.uint8)
+        self.hits = self.misses = 0
+
+    def clear(self) -> None:
+        """Forget every stored feature (needed only if the encoder's weights change)."""
+        self._store.clear()
+
+    def _encode(self, frame: np.ndarray) -> torch.Tensor:
+        x = to_tensor(resize_frames(frame, self.size)[None, None], self.device)
+        return self.encoder(x)[0, 0]
+
+    def _feature(self, frame: np.ndarray) -> torch.Tensor:
+        if not self.cache:
+            self.misses += 1
+            return self._encode(frame)
+        key = frame_key(frame)
+        feat = self._store.get(key)
+        if feat is not None:
+            self._store.move_to_end(key)
+            self.hits += 1
+            return feat
+        self.misses += 1
+        feat = self._encode(frame)
+        self._store[key] = feat
+        if len(self._store) > self.capacity:
+            self._store.popitem(last=False)
+        return feat
+
+    def features(self, observations: Sequence) -> torch.Tensor:
+        rows = []
+        for ob in observations:
+            goal = ob.goal_image if ob.goal_image is not None else self._blank
+            rows.append(torch.stack([self._feature(f) for f in ob.context]
+                                    + [self._feature(goal)]))
+        return torch.stack(rows)
