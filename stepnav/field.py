@@ -69,15 +69,23 @@ class FieldDecoder(nn.Module):
         self.out = nn.Conv2d(widths[-1], 1, 1)
         ii, jj = torch.meshgrid(torch.linspace(-1, 1, h), torch.linspace(-1, 1, w), indexing="ij")
         self.register_buffer("coords", torch.stack([ii, jj])[None])
+        # The coordinates at each stage's resolution never change: pooled once, not per call
+        # (pooling is per channel, so the numbers are those of pooling them with the heatmap).
+        # Not persistent: checkpoints hold the same tensors as before.
+        for i in range(self.stages):
+            k = 2 ** (self.stages - 1 - i)
+            self.register_buffer(f"coords_{i}", F.avg_pool2d(self.coords, k) if k > 1
+                                 else self.coords.clone(), persistent=False)
         self.widths = widths
 
     def forward(self, cond: torch.Tensor, goal_heatmap: torch.Tensor) -> torch.Tensor:
         b = cond.shape[0]
         x = F.relu(self.stem(cond)).view(b, self.widths[0], self.h0, self.w0)
-        aux_full = torch.cat([self.coords.expand(b, -1, -1, -1), goal_heatmap[:, None]], dim=1)
+        heat = goal_heatmap[:, None]
         for i, conv in enumerate(self.blocks):
             x = F.interpolate(x, scale_factor=2, mode="nearest")
             k = 2 ** (self.stages - 1 - i)
-            aux = F.avg_pool2d(aux_full, k) if k > 1 else aux_full
-            x = F.relu(conv(torch.cat([x, aux], dim=1)))
+            coords = getattr(self, f"coords_{i}").expand(b, -1, -1, -1)
+            x = F.relu(conv(torch.cat([x, coords, F.avg_pool2d(heat, k) if k > 1 else heat],
+                                      dim=1)))
         return self.out(x)[:, 0]

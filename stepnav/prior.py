@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial.distance import cdist
 
 from stepnav.field_grid import FieldGrid
 from stepnav.plan import PlanSpec
@@ -106,24 +107,37 @@ class GridGraph:
         src = np.repeat(np.arange(self.n), 8)[ok.ravel()]
         dst = self.nbr.ravel()[ok.ravel()]
         slot = np.tile(np.arange(8), self.n)[ok.ravel()]
-        # CSR in row-major order of (src, slot): the data array can be filled without sorting
+        # CSR in row-major order of (src, slot): the data array can be filled without sorting;
+        # it is the (n, 8) slot weights with the off-grid slots left out (``edge_slots``)
         self.src, self.dst, self.edge_len = src, dst, self.nbr_len[slot]
+        self.edge_slots = np.flatnonzero(ok.ravel())
         self.indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))])
         self.levels = int(np.ceil(np.log2(self.n))) + 1
+        self._pad = np.full((h + 2, w + 2), np.inf)  # node costs with an off-grid border
 
     def node_cost(self, field: np.ndarray, cfg: PriorConfig) -> np.ndarray:
         f = np.clip(np.asarray(field, dtype=np.float64).ravel(), 0.0, 1.0)
         return -np.log((f + cfg.delta) / (1.0 + cfg.delta)) + cfg.length_cost
 
-    def matrix(self, cost: np.ndarray, removed: np.ndarray | None = None) -> sp.csr_matrix:
-        data = 0.5 * (cost[self.src] + cost[self.dst]) * self.edge_len
+    def matrix(self, cost: np.ndarray, removed: np.ndarray | None = None,
+               w_slot: np.ndarray | None = None) -> sp.csr_matrix:
+        """The weighted adjacency; ``w_slot`` (from ``slot_weights(cost)``) saves recomputing
+        the weights (the same numbers either way)."""
+        if w_slot is None:
+            w_slot = self.slot_weights(cost)
+        data = w_slot.ravel()[self.edge_slots]
         if removed is not None:
             data = np.where(removed[self.src] | removed[self.dst], _BLOCKED, data)
         return sp.csr_matrix((data, self.dst, self.indptr), shape=(self.n, self.n))
 
     def slot_weights(self, cost: np.ndarray) -> np.ndarray:
         """(n, 8) edge weight from each node to each neighbour slot, inf where off the grid."""
-        cn = np.where(self.nbr >= 0, cost[np.maximum(self.nbr, 0)], np.inf)
+        h, w = self.grid.shape
+        pad = self._pad.copy()
+        pad[1:-1, 1:-1] = cost.reshape(h, w)
+        # the neighbour's cost through shifted views of the padded grid, not a gather
+        cn = np.stack([pad[1 + di:1 + di + h, 1 + dj:1 + dj + w] for di, dj in self._OFFSETS],
+                      axis=-1).reshape(self.n, 8)
         return 0.5 * (cost[:, None] + cn) * self.nbr_len[None, :]
 
 
@@ -137,18 +151,24 @@ def _trace(pred: np.ndarray, v: int, stop: int) -> list[int]:
 
 
 def k_shortest_paths(graph: GridGraph, cost: np.ndarray, source: int, target: int, k: int,
-                     matrix: sp.csr_matrix | None = None):
+                     matrix: sp.csr_matrix | None = None, w_slot: np.ndarray | None = None,
+                     tree: tuple[np.ndarray, np.ndarray] | None = None):
     """Yen's K shortest loopless paths from ``source`` to ``target`` (node indices).
 
     Returns ``(paths, costs)``: lists of node lists and their energies, in non-decreasing cost.
+    ``matrix``, ``w_slot`` and ``tree`` (distances and predecessors of a Dijkstra search from
+    the target) may be passed when the caller has them already.
     """
-    m = graph.matrix(cost) if matrix is None else matrix
+    if w_slot is None:
+        w_slot = graph.slot_weights(cost)
     if source == target:
         return [[source]], [0.0]
-    d_t, pred_t = dijkstra(m, indices=target, return_predecessors=True)
+    if tree is None:
+        m = graph.matrix(cost, w_slot=w_slot) if matrix is None else matrix
+        tree = dijkstra(m, indices=target, return_predecessors=True)
+    d_t, pred_t = tree
     if not d_t[source] < _REACH:
         return [], []
-    w_slot = graph.slot_weights(cost)
     # binary lifting over the tree towards the target: jumps[l][v] is v's 2^l-th ancestor
     parent = np.where(pred_t >= 0, pred_t, np.arange(graph.n))
     jumps = [parent]
@@ -233,7 +253,8 @@ def _resolve(graph, cost, w_slot, root, i, blocked, target):
     removed = np.zeros(graph.n, dtype=bool)
     r = np.asarray(root[: i + 1])
     removed[r] = True
-    d, pred = dijkstra(graph.matrix(cost, removed), indices=target, return_predecessors=True)
+    d, pred = dijkstra(graph.matrix(cost, removed, w_slot), indices=target,
+                       return_predecessors=True)
     s = int(r[-1])
     nb = graph.nbr[s]
     ok = (nb >= 0) & ~removed[np.maximum(nb, 0)] & ~np.isin(nb, blocked)
@@ -263,6 +284,9 @@ class PriorExtractor:
         self._dist = dist
         self._peak_ratio = (-np.log((config.peak_threshold + config.delta) / (1 + config.delta))
                             + config.length_cost)
+        far_cells = [c for c in self._sector_cells if len(c)]
+        reach = max((dist[c].max() for c in far_cells), default=0.0)
+        self._peak_limit = self._peak_ratio * reach * (1 + 1e-9) + 1e-9
 
     def goal_cell(self, goal) -> int:
         g = self.grid.project_to_border(np.asarray(goal, dtype=np.float64))
@@ -275,12 +299,16 @@ class PriorExtractor:
         if field.shape != self.grid.shape:
             raise ValueError(f"field must have shape {self.grid.shape}, got {field.shape}")
         cost = self.graph.node_cost(field, cfg)
-        m = self.graph.matrix(cost)
-        d_s, pred_s = dijkstra(m, indices=self.source, return_predecessors=True)
+        w_slot = self.graph.slot_weights(cost)
+        m = self.graph.matrix(cost, w_slot=w_slot)
         fflat = field.ravel()
 
         peaks = []
         if cfg.peak_sectors > 0:
+            # A peak needs d_s <= ratio * distance, so the search from the robot can stop at
+            # the largest such bound: the distances below it are exact, the rest unused.
+            d_s, pred_s = dijkstra(m, indices=self.source, return_predecessors=True,
+                                   limit=self._peak_limit)
             good = (fflat >= cfg.peak_threshold) & (d_s <= self._peak_ratio * self._dist)
             for cells in self._sector_cells:
                 c = cells[good[cells]]
@@ -297,7 +325,8 @@ class PriorExtractor:
             ahead = self.grid.project_to_border(np.array([1e3, 0.0]))
             target = int(self.grid.flat_index(self.grid.to_cell(ahead)))
 
-        node_paths, costs = k_shortest_paths(self.graph, cost, self.source, target, cfg.k_paths, m)
+        node_paths, costs = k_shortest_paths(self.graph, cost, self.source, target, cfg.k_paths,
+                                             m, w_slot)
         polylines = []
         for nodes in node_paths:
             pts = self.centres[nodes]
@@ -330,18 +359,20 @@ class PriorExtractor:
             end = dense[:, -1] - goal_pt
             score = score - cfg.w_goal * np.sqrt((end ** 2).sum(axis=1))
 
-        def hausdorff_row(a: int) -> np.ndarray:  # symmetric Hausdorff from candidate a to all
-            d = ((dense[a][None, :, None, :] - dense[:, None, :, :]) ** 2).sum(axis=-1)
-            return np.sqrt(np.maximum(d.min(axis=2).max(axis=1), d.min(axis=1).max(axis=1)))
+        # symmetric Hausdorff distances between all candidates, from one distance matrix over
+        # all their points: h[a, b] = max over a's points of the distance to b's nearest
+        pd = cdist(dense.reshape(n * q, 2), dense.reshape(n * q, 2)).reshape(n, q, n, q)
+        h = pd.min(axis=3).max(axis=1)
+        hausdorff = np.maximum(h, h.T)
 
         chosen = [int(np.argmax(score))]
-        mind = hausdorff_row(chosen[0])
+        mind = hausdorff[chosen[0]]
         while len(chosen) < min(cfg.modes, n):
             nxt = int(np.argmax(mind))
             if mind[nxt] <= 0:  # only duplicates left
                 break
             chosen.append(nxt)
-            mind = np.minimum(mind, hausdorff_row(nxt))
+            mind = np.minimum(mind, hausdorff[nxt])
         s = score[chosen]
         w = np.exp((s - s.max()) / cfg.temperature)
         w = w / w.sum()
