@@ -1,9 +1,12 @@
 """NoMaD-style baseline: DDPM with a 1-D conv U-Net noise predictor, squared-cosine schedule,
 10 denoising steps by default, DDIM sampling with any N <= T (``stepnav.diffusion``).
 
-The noise predictor is the same 1-D conv U-Net with FiLM as StepNav's velocity net (the time
-input is ``t / T``), conditioned on the context transformer. Sampling starts from N(0, I) in
-network units. ``eta`` (0: deterministic DDIM) can be changed at run time.
+The noise predictor has NoMaD's public U-Net size (``stepnav.baselines.unet1d``: down_dims 64,
+128, 256, kernel 5, a 256-d step embedding; 5.04M parameters at cond_dim 128, 5.27M at the
+public 256-d conditioning), so that a latency comparison with NoMaD is one with NoMaD's
+network. The time input is ``t / T``. It is conditioned on the shared context transformer.
+Sampling starts from N(0, I) in network units. ``eta`` (0: deterministic DDIM) can be changed
+at run time.
 """
 
 from __future__ import annotations
@@ -13,21 +16,21 @@ from dataclasses import dataclass, field as _default
 import torch
 
 from stepnav.baselines.common import BaselineConfig, BaselineModel
-from stepnav.cfm import CFMConfig, VelocityNet
+from stepnav.baselines.unet1d import UNet1D, UNet1DConfig
 from stepnav.diffusion import Diffusion, DiffusionConfig
 from stepnav.normalisation import Normalisation
 
 
 @dataclass(frozen=True)
 class NoMaDConfig(BaselineConfig):
-    unet: CFMConfig = _default(default_factory=CFMConfig)  # only width and time_dim are read
+    unet: UNet1DConfig = _default(default_factory=UNet1DConfig)
     diffusion: DiffusionConfig = _default(default_factory=DiffusionConfig)
 
 
 class NoMaDModel(BaselineModel):
     def __init__(self, cfg: NoMaDConfig = NoMaDConfig(), norm: Normalisation = Normalisation()):
         super().__init__(cfg, norm)
-        self.noise = VelocityNet(cfg.cond_dim, cfg.unet)
+        self.noise = UNet1D(cfg.cond_dim, cfg.unet)
         self.diffusion = Diffusion(cfg.diffusion)
         self.default_steps = cfg.diffusion.steps
 

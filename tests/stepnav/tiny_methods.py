@@ -3,6 +3,7 @@
 import dataclasses
 
 from stepnav import methods
+from stepnav.baselines.unet1d import UNet1DConfig
 from stepnav.encoders import EncoderConfig
 from stepnav.field_grid import FieldGrid
 from stepnav.model import StepNavConfig
@@ -18,7 +19,9 @@ def tiny_config(name: str):
                                    cfm=dataclasses.replace(cfg.cfm, width=16, time_dim=16))
     changes = {"encoder": ENCODER, "grid": GRID, "cond_dim": 32, "layers": 1}
     for f in ("cfm", "unet"):
-        if hasattr(cfg, f):
+        if isinstance(getattr(cfg, f, None), UNet1DConfig):  # NoMaD's public-size U-Net
+            changes[f] = UNet1DConfig(down_dims=(16, 16, 32), time_dim=16)
+        elif hasattr(cfg, f):
             changes[f] = dataclasses.replace(getattr(cfg, f), width=16, time_dim=16)
     if hasattr(cfg, "hidden"):
         changes["hidden"] = 32
