@@ -292,10 +292,29 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_eval)
 
 
+def _export(args: argparse.Namespace) -> int:
+    from stepnav.export import export
+
+    manifest = export(Path(args.checkpoint), args.format, Path(args.out))
+    print(f"wrote {', '.join(g['file'] for g in manifest['graphs'].values())} and manifest.json "
+          f"to {args.out} ({manifest['method']}, {args.format})")
+    return 0
+
+
+def _add_export(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("export", help="a checkpoint's networks as ONNX (TensorRT) or TorchScript")
+    p.add_argument("--checkpoint", required=True, help="e.g. checkpoints/stepnav-sim.pt")
+    p.add_argument("--format", choices=("onnx", "torchscript"), default="onnx",
+                   help="(default: onnx)")
+    p.add_argument("--out", required=True, help="output folder (graphs and manifest.json)")
+    p.set_defaults(handler=_export)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stepnav", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_demo, _add_hil, _add_scenes, _add_collect, _add_train, _add_ship, _add_eval):
+    for add in (_add_demo, _add_hil, _add_scenes, _add_collect, _add_train, _add_ship, _add_eval,
+                _add_export):
         add(sub)
     return parser
 
