@@ -62,9 +62,16 @@ class _Block(nn.Module):
         self.skip = nn.Conv1d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
 
     def forward(self, x, film):
-        h = F.silu(self.conv1(x))
+        return self.modulated(x, *self.modulation(film))
+
+    def modulation(self, film):
+        """The FiLM scale (1 + g) and shift b, (B, c_out, 1) each."""
         g, b = self.film(film).unsqueeze(-1).chunk(2, dim=1)
-        h = F.silu(self.conv2(h * (1 + g) + b))
+        return 1 + g, b
+
+    def modulated(self, x, scale, shift):
+        h = F.silu(self.conv1(x))
+        h = F.silu(self.conv2(h * scale + shift))
         return h + self.skip(x)
 
 
@@ -85,12 +92,19 @@ class VelocityNet(nn.Module):
         nn.init.zeros_(self.out.bias)
 
     def forward(self, tau, t, cond):
+        return self.modulated(tau, self.modulations(t, cond))
+
+    def modulations(self, t, cond) -> list:
+        """The FiLM terms of the three blocks for times t (B,) and conditioning (B, C)."""
         film = self.film(torch.cat([time_embedding(t, self.time_dim), cond], dim=-1))
+        return [blk.modulation(film) for blk in (self.down, self.mid, self.up)]
+
+    def modulated(self, tau, mods):
         x = tau.transpose(1, 2)  # (B, 2, K)
-        h1 = self.down(x, film)
-        h2 = self.mid(F.avg_pool1d(h1, 2, ceil_mode=True), film)
+        h1 = self.down.modulated(x, *mods[0])
+        h2 = self.mid.modulated(F.avg_pool1d(h1, 2, ceil_mode=True), *mods[1])
         h2 = F.interpolate(h2, size=h1.shape[-1], mode="nearest")
-        h = self.up(torch.cat([h1, h2], dim=1), film)
+        h = self.up.modulated(torch.cat([h1, h2], dim=1), *mods[2])
         return self.out(h).transpose(1, 2)
 
 
@@ -111,12 +125,25 @@ def barrier(clearance: torch.Tensor, eps: float, floor: float) -> torch.Tensor:
 
 
 def integrate(net: VelocityNet, tau0: torch.Tensor, cond: torch.Tensor, steps: int) -> torch.Tensor:
-    """N Euler steps of the learned flow from t = 0 to t = 1."""
+    """N Euler steps of the learned flow from t = 0 to t = 1.
+
+    The FiLM terms depend on t and the conditioning only, never on tau, so a ``VelocityNet``'s
+    are computed for all N steps in one batch before the loop, which then runs the convolutions
+    alone (the same function; the last bits may differ from per-step calls). Other nets are
+    called as they are.
+    """
     if steps < 1:
         raise ValueError(f"steps must be >= 1, got {steps}")
     tau = tau0
     dt = 1.0 / steps
+    b = tau.shape[0]
+    ts = torch.arange(steps, dtype=tau.dtype, device=tau.device) * dt
+    if isinstance(net, VelocityNet):
+        mods = net.modulations(ts.repeat_interleave(b), cond.repeat(steps, 1))
+        for n in range(steps):
+            step = [(scale[n * b:(n + 1) * b], shift[n * b:(n + 1) * b]) for scale, shift in mods]
+            tau = tau + dt * net.modulated(tau, step)
+        return tau
     for n in range(steps):
-        t = torch.full((tau.shape[0],), n * dt, dtype=tau.dtype, device=tau.device)
-        tau = tau + dt * net(tau, t, cond)
+        tau = tau + dt * net(tau, ts[n].expand(b), cond)
     return tau
