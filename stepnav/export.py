@@ -2,8 +2,9 @@
 
 The graphs are split where the policy's own seams are, batch 1 and static shapes:
 
-* ``encoder``: one camera frame ``frame`` (1, S, S, 3) uint8 RGB -> ``feature`` (1, D). Run it
-  once per frame as the frame arrives and keep the last T features (what ``FrameEncoder``'s
+* ``encoder``: one camera frame ``frame`` (1, S, S, 3) RGB as float32 in 0..255 (the uint8
+  image cast; float because not every TensorRT takes 8-bit inputs) -> ``feature`` (1, D). Run
+  it once per frame as the frame arrives and keep the last T features (what ``FrameEncoder``'s
   cache does in PyTorch); the goal image is encoded once per goal.
 * ``context``: ``features`` (1, T+1, D) (the T context frames oldest first, then the goal
   image; a missing goal image is a black frame), ``has_image``, ``has_position`` (1,) as 0/1
@@ -41,7 +42,7 @@ class EncoderGraph(nn.Module):
         self.encoder = encoder
 
     def forward(self, frame):  # the same scaling as stepnav.images.to_tensor
-        x = frame.permute(0, 3, 1, 2).float().div(255.0)
+        x = frame.permute(0, 3, 1, 2).div(255.0)
         return self.encoder(x[:, None])[:, 0]
 
 
@@ -92,7 +93,7 @@ def graphs(model) -> dict:
     s, d, k = cfg.encoder.image_size, cfg.encoder.dim, cfg.plan.waypoints
     out = {"encoder": (EncoderGraph(model.encoder if hasattr(model, "encoder")
                                     else model.context_encoder.encoder),
-                       (torch.randint(0, 256, (1, s, s, 3), dtype=torch.uint8),),
+                       (torch.randint(0, 256, (1, s, s, 3)).float(),),
                        ["frame"], ["feature"])}
     # distinct tensors: the exporter would take one tensor passed twice for one input
     ctx = (torch.randn(1, cfg.context + 1, d), torch.ones(1), torch.ones(1),

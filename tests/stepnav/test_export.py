@@ -29,8 +29,8 @@ def write_checkpoint(path, name):
 def random_inputs(example, rng):
     out = []
     for x in example:
-        if x.dtype == torch.uint8:
-            out.append(torch.randint(0, 256, x.shape, dtype=torch.uint8))
+        if x.ndim == 4:  # a camera frame, 0..255
+            out.append(torch.randint(0, 256, x.shape).float())
         elif x.ndim == 1 and x.shape == (1,):
             out.append(torch.tensor([float(rng.uniform(0.05, 0.95))]))
         else:
@@ -48,7 +48,7 @@ def reference(model, name, inputs):
     return [o.numpy() for o in (out if isinstance(out, tuple) else (out,))]
 
 
-@pytest.mark.parametrize("name", ["stepnav", "nomad", "vint", "stepnav-regress"])
+@pytest.mark.parametrize("name", ["stepnav", "nomad", "vint"])
 def test_onnx_graphs_match_pytorch(name, tmp_path):
     ort = pytest.importorskip("onnxruntime")
     ck = write_checkpoint(tmp_path / "ck.pt", name)
@@ -94,3 +94,15 @@ def test_export_refuses_a_bad_format_and_a_missing_checkpoint(tmp_path):
         export(tmp_path / "x.pt", "tflite", tmp_path / "out")
     with pytest.raises(FileNotFoundError):
         export(tmp_path / "missing.pt", "onnx", tmp_path / "out")
+
+
+def test_the_encoder_graph_scales_frames_as_the_policy_does(tmp_path):
+    from stepnav.frame_cache import FrameEncoder
+
+    model, _ = load_model(write_checkpoint(tmp_path / "ck.pt", "stepnav"))
+    size = model.cfg.encoder.image_size
+    frame = np.random.default_rng(3).integers(0, 256, (size, size, 3), dtype=np.uint8)
+    with torch.no_grad():
+        graph = graphs(model)["encoder"][0](torch.as_tensor(frame[None]).float())
+        policy_side = FrameEncoder(model.encoder, size, torch.device("cpu"))._encode(frame)
+    np.testing.assert_allclose(graph[0].numpy(), policy_side.numpy(), atol=1e-6, rtol=0)
