@@ -2,8 +2,11 @@
 
 The navigator replans every 0.25 s with the last T camera frames and the goal image; from one
 plan to the next only the newest frame is new. ``FrameEncoder`` keeps the features of the
-frames it has seen (keyed on a hash of their bytes, since the navigator stacks a fresh context
-array for every plan) and encodes only the others.
+frames it has seen and encodes only the others. Frames are found by content, since the
+navigator stacks a fresh context array for every plan: a CRC-32 of the bytes picks the entry
+(a few microseconds for a 96 x 96 frame, ten times less than a cryptographic hash) and a full
+comparison with the stored copy confirms it, so a CRC collision costs an encoding, never a
+wrong feature.
 
 Frames are encoded one at a time, batch 1, with the cache on or off. A convolution's result
 in its last bits depends on how many frames share the batch (oneDNN and MKL choose kernels by
@@ -14,7 +17,7 @@ is also the natural form on the robot: encode each frame once, when it arrives.
 
 from __future__ import annotations
 
-import hashlib
+import zlib
 from collections import OrderedDict
 from typing import Sequence
 
@@ -24,13 +27,10 @@ import torch
 from stepnav.images import resize_frames, to_tensor
 
 
-def frame_key(frame: np.ndarray) -> bytes:
-    """A digest of the frame's shape and bytes (128 bits: collisions are not a concern)."""
+def frame_key(frame: np.ndarray) -> tuple:
+    """Where a frame is stored: its shape, dtype and the CRC-32 of its bytes."""
     f = np.ascontiguousarray(frame)
-    h = hashlib.blake2b(digest_size=16)
-    h.update(repr((f.shape, f.dtype.str)).encode())
-    h.update(memoryview(f).cast("B"))
-    return h.digest()
+    return f.shape, f.dtype.str, zlib.crc32(memoryview(f).cast("B"))
 
 
 class FrameEncoder:
@@ -43,7 +43,7 @@ class FrameEncoder:
             raise ValueError(f"capacity must be >= 1 frame, got {capacity}")
         self.encoder, self.size, self.device = encoder, int(image_size), device
         self.cache, self.capacity = bool(cache), int(capacity)
-        self._store: OrderedDict[bytes, torch.Tensor] = OrderedDict()
+        self._store: OrderedDict[tuple, tuple[np.ndarray, torch.Tensor]] = OrderedDict()
         self._blank = np.zeros((self.size, self.size, 3), np.uint8)
         self.hits = self.misses = 0
 
@@ -60,14 +60,15 @@ class FrameEncoder:
             self.misses += 1
             return self._encode(frame)
         key = frame_key(frame)
-        feat = self._store.get(key)
-        if feat is not None:
+        entry = self._store.get(key)
+        if entry is not None and np.array_equal(entry[0], frame):
             self._store.move_to_end(key)
             self.hits += 1
-            return feat
+            return entry[1]
         self.misses += 1
         feat = self._encode(frame)
-        self._store[key] = feat
+        self._store[key] = (np.array(frame, copy=True), feat)
+        self._store.move_to_end(key)
         if len(self._store) > self.capacity:
             self._store.popitem(last=False)
         return feat

@@ -53,6 +53,16 @@ def test_the_key_is_the_content_not_the_array():
     assert frame_key(ob.context[0]) != frame_key(ob.context[0].reshape(80, 60, 3))
 
 
+def test_a_crc_collision_costs_an_encoding_not_a_wrong_feature(monkeypatch):
+    import stepnav.frame_cache as fc
+
+    policy = methods.untrained_policy("stepnav", device="cpu", config=tiny_config("stepnav"))
+    fresh = methods.get("stepnav").build_policy(policy.model, device="cpu", frame_cache=False)
+    monkeypatch.setattr(fc, "frame_key", lambda frame: "every frame collides")
+    for ob in rolling(5):
+        assert np.array_equal(policy.plan(ob).waypoints, fresh.plan(ob).waypoints)
+
+
 def test_the_cache_is_bounded_and_can_be_cleared():
     policy = methods.untrained_policy("stepnav", device="cpu", config=tiny_config("stepnav"))
     enc = FrameEncoder(policy.model.encoder, 32, policy.device, capacity=6)
