@@ -4,6 +4,10 @@ One epoch per pass over the training split, a validation loss on the test split 
 and a checkpoint written atomically after each (so a killed run resumes from its last epoch).
 The checkpoint stores the method's config, the waypoint normalisation, the data fingerprint
 and the git commit; resuming refuses a different config or different data.
+
+Launched by ``torchrun``, the same function trains data-parallel (stepnav/distributed.py):
+``batch_size`` stays the global batch, each rank takes its share of it, and rank 0 alone logs
+and writes the checkpoint.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from stepnav import checkpoint, methods
+from stepnav import checkpoint, distributed, methods
 from stepnav.config import from_dict, to_dict
 from stepnav.data import DataConfig, TrajectoryDataset
 from stepnav.normalisation import Normalisation
@@ -60,10 +64,16 @@ def _to_device(batch: dict, device) -> dict:
     return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
 
 
-def evaluate(model, loader, device, seed: int) -> float:
-    """Mean validation loss; fixed draws (prior choice, t, noise) so epochs compare."""
+def _rank_seed(seed: int, world) -> int:
+    # ranks draw different noise; rank 0 draws what a single process draws
+    return seed + 1_000_003 * world.rank
+
+
+def evaluate(model, loader, device, seed: int, world=distributed.World()) -> float:
+    """Mean validation loss over every rank's share; fixed draws (prior choice, t, noise) so
+    epochs compare."""
     model.eval()
-    gen = torch.Generator(device=device).manual_seed(seed + 7919)
+    gen = torch.Generator(device=device).manual_seed(_rank_seed(seed + 7919, world))
     total, n = 0.0, 0
     with torch.no_grad():
         for batch in loader:
@@ -72,16 +82,26 @@ def evaluate(model, loader, device, seed: int) -> float:
             b = batch["waypoints"].shape[0]
             total += float(out["loss"]) * b
             n += b
+    total, n = distributed.sum_all([total, n], world, device)
     return total / max(n, 1)
 
 
 def train(method: str, data_dir: Path | str, out: Path | str, cfg: TrainConfig = TrainConfig(),
           model_config=None, resume: bool = True, progress: bool = True,
           metric_waypoint_spacing: float | None = None, log=print) -> dict:
-    from torch.utils.data import DataLoader
-    from tqdm import tqdm
-
     from stepnav.policy import resolve_device
+
+    world = distributed.from_env()
+    with distributed.session(world, resolve_device(cfg.device)) as device:
+        return _train(method, data_dir, out, cfg, model_config, resume, progress and world.main,
+                      metric_waypoint_spacing, log if world.main else (lambda *_: None),
+                      world, device)
+
+
+def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_waypoint_spacing,
+           log, world, device) -> dict:
+    from torch.utils.data import DataLoader, DistributedSampler, Subset
+    from tqdm import tqdm
 
     spec = methods.get(method)
     if not spec.trainable:
@@ -89,9 +109,9 @@ def train(method: str, data_dir: Path | str, out: Path | str, cfg: TrainConfig =
                          f"runs from its checkpoint: train {spec.base!r} instead")
     model_cfg = model_config or spec.default_config()
     out = Path(out)
-    threads = cfg.threads or _cores()
+    rank_batch = distributed.rank_batch(cfg.batch_size, world)
+    threads = cfg.threads or max(1, _cores() // world.local_size)  # ranks share the cores
     torch.set_num_threads(threads)
-    device = resolve_device(cfg.device)
     torch.manual_seed(cfg.seed)
 
     dcfg = data_config_for(model_cfg)
@@ -123,50 +143,61 @@ def train(method: str, data_dir: Path | str, out: Path | str, cfg: TrainConfig =
         norm = Normalisation.fit(train_ds.all_waypoints())
 
     model = spec.build_model(model_cfg, norm).to(device)
+    loss_fn = distributed.loss_fn(model, world, device)
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=cfg.lr,
                             weight_decay=cfg.weight_decay)
     if state is not None:
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
 
-    loader_gen = torch.Generator().manual_seed(cfg.seed)
-    train_loader = DataLoader(train_ds, batch_size=cfg.batch_size, shuffle=True,
-                              generator=loader_gen, num_workers=cfg.workers,
-                              persistent_workers=cfg.workers > 0, drop_last=len(train_ds) > cfg.batch_size)
-    val_loader = DataLoader(val_ds, batch_size=cfg.batch_size, num_workers=cfg.workers) \
+    # One permutation per epoch for all ranks; rank r takes every world.size-th sample, so
+    # that its j-th batch is its share of the global batch j of a single process.
+    sampler = DistributedSampler(train_ds, num_replicas=world.size, rank=world.rank,
+                                 shuffle=True, seed=cfg.seed * 1000, drop_last=True)
+    train_loader = DataLoader(train_ds, batch_size=rank_batch, sampler=sampler,
+                              num_workers=cfg.workers, persistent_workers=cfg.workers > 0,
+                              drop_last=len(train_ds) > cfg.batch_size)
+    # Validation: disjoint shares without the padding DistributedSampler would add.
+    val_share = Subset(val_ds, range(world.rank, len(val_ds), world.size))
+    val_loader = DataLoader(val_share, batch_size=rank_batch, num_workers=cfg.workers) \
         if len(val_ds) else None
     commit = checkpoint.git_commit()
     step_gen = torch.Generator(device=device)
     t_start = time.perf_counter()
     for epoch in range(start_epoch, cfg.epochs):
         # per-epoch seeds: a resumed run draws what an uninterrupted one would have
-        loader_gen.manual_seed(cfg.seed * 1000 + epoch)
-        step_gen.manual_seed(cfg.seed * 1000 + epoch + 1)
+        sampler.set_epoch(epoch)
+        step_gen.manual_seed(_rank_seed(cfg.seed * 1000 + epoch + 1, world))
         model.train()
         losses = []
         bar = tqdm(train_loader, desc=f"{method} epoch {epoch + 1}/{cfg.epochs}",
                    disable=not progress, leave=False)
         for batch in bar:
             batch = _to_device(batch, device)
-            out_loss = model.loss(batch, step_gen)
+            out_loss = loss_fn(batch, step_gen)
             opt.zero_grad(set_to_none=True)
             out_loss["loss"].backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
             opt.step()
             losses.append(float(out_loss["loss"].detach()))
             bar.set_postfix(loss=f"{losses[-1]:.4f}")
-        val = evaluate(model, val_loader, device, cfg.seed) if val_loader else float("nan")
-        history.append({"epoch": epoch + 1, "train_loss": float(np.mean(losses)),
+        val = evaluate(model, val_loader, device, cfg.seed, world) if val_loader else float("nan")
+        # every rank takes as many steps, so the mean over ranks is the global batches' mean
+        total, steps = distributed.sum_all([float(np.sum(losses)), len(losses)], world, device)
+        history.append({"epoch": epoch + 1, "train_loss": total / max(steps, 1),
                         "val_loss": val, "wall_s": time.perf_counter() - t_start})
         log(f"epoch {epoch + 1}: train {history[-1]['train_loss']:.4f}  val {val:.4f}")
-        checkpoint.save(out, {
-            "method": method, "config": to_dict(model_cfg), "normalisation": to_dict(norm),
-            "data_fingerprint": fingerprint, "git_commit": commit, "data": str(data_dir),
-            "model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1,
-            "history": history, "train_config": to_dict(cfg), "threads": threads})
+        if world.main:  # the ranks hold the same weights: one writes them
+            checkpoint.save(out, {
+                "method": method, "config": to_dict(model_cfg), "normalisation": to_dict(norm),
+                "data_fingerprint": fingerprint, "git_commit": commit, "data": str(data_dir),
+                "model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1,
+                "history": history, "train_config": to_dict(cfg), "threads": threads,
+                "world_size": world.size})
     return {"out": str(out), "history": history, "threads": threads,
             "train_samples": len(train_ds), "val_samples": len(val_ds),
-            "skipped": len(train_ds.skipped) + len(val_ds.skipped)}
+            "skipped": len(train_ds.skipped) + len(val_ds.skipped),
+            "rank": world.rank, "world_size": world.size}
 
 
 def load_policy(path: Path | str, device: str = "auto", method: str | None = None,
