@@ -12,7 +12,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test,export]'
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test,export,cluster]'
 	touch $(STAMP)
 
 # The main job: the shipped StepNav and FlowNav checkpoints in closed loop, basic and

@@ -129,9 +129,11 @@ def _read_log(out: Path) -> dict[str, dict]:
 
 def collect(kinds: list[str], split: str, episodes: int, out: Path | str, workers: int = 1,
             randomization: str = "basic", start: int = 0, progress: bool = True,
-            replicas: int = 0, noise: float = 0.3) -> dict:
+            replicas: int = 0, noise: float = 0.3, backend: str = "local",
+            address: str | None = None) -> dict:
     """Collect ``episodes`` seeds of ``split`` per kind (seeds in order, from ``start``), and
-    ``replicas`` more drives of each seed with ``noise`` rad/s of turn-rate noise."""
+    ``replicas`` more drives of each seed with ``noise`` rad/s of turn-rate noise.
+    ``backend``/``address``: where the episodes run (sim.jobs.run_logged)."""
     import scenarios
     from scenarios.splits import check_split, seeds
 
@@ -152,7 +154,7 @@ def collect(kinds: list[str], split: str, episodes: int, out: Path | str, worker
             for r in range(replicas + 1)]
     todo = [j for j in jobs if j.name not in log and not (out / j.name).is_dir()]
     for rec in run_logged(run_job, todo, out / LOG, workers, len(jobs), f"collect {split}",
-                          progress):
+                          progress, backend, address):
         log[rec["name"]] = rec
     _write_index(out, split, [j.name for j in jobs])
     done = [log[j.name] for j in jobs if j.name in log]

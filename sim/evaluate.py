@@ -148,7 +148,9 @@ def read_episodes(out: Path) -> dict[str, dict]:
 
 
 def run(spec: EvalSpec, out: Path | str, workers: int = 1, progress: bool = True,
-        rerun: str | None = None) -> dict:
+        rerun: str | None = None, backend: str = "local", address: str | None = None) -> dict:
+    """Every episode of ``spec`` not yet in ``out``, then the reports; ``backend`` and
+    ``address`` say where the episodes run (sim.jobs.run_logged)."""
     from sim.report import write_reports
 
     out = Path(out)
@@ -159,7 +161,7 @@ def run(spec: EvalSpec, out: Path | str, workers: int = 1, progress: bool = True
     if rerun and todo:  # the first episode still to run is the one recorded
         todo[0] = Job(**{**asdict(todo[0]), "rerun": str(rerun)})
     for rec in run_logged(run_job, todo, out / EPISODES, workers, len(jobs), "evaluate",
-                          progress):
+                          progress, backend, address):
         done[rec["key"]] = rec
     records = [done[j.key] for j in jobs]
     return write_reports(records, spec, out)

@@ -1,5 +1,10 @@
 """Resumable batches of episodes: one JSON line per finished job, processes that each own an
-EGL context, and a progress bar. Collection and evaluation both run through here."""
+EGL context, and a progress bar. Collection and evaluation both run through here.
+
+Two backends run the jobs: ``local``, a pool of spawned processes on this machine, and
+``ray``, one Ray task per job on a local Ray instance or an existing cluster (sim/ray_backend.py,
+imported only then). Results are logged as they arrive, in whatever order, so both resume alike.
+"""
 
 from __future__ import annotations
 
@@ -22,18 +27,38 @@ def read_jsonl(path: Path, key: str) -> dict[str, dict]:
     return records
 
 
+BACKENDS = ("local", "ray")
+
+
+def check_backend(backend: str, address: str | None) -> None:
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if address and backend != "ray":
+        raise ValueError(f"address {address!r} names a Ray cluster: it needs backend 'ray', "
+                         f"got backend {backend!r}")
+
+
 def run_logged(fn: Callable, todo: list, log: Path, workers: int, total: int, desc: str,
-               progress: bool = True) -> Iterable[dict]:
-    """Run ``fn`` on every job of ``todo`` and append each result to ``log`` as it arrives."""
+               progress: bool = True, backend: str = "local",
+               address: str | None = None) -> Iterable[dict]:
+    """Run ``fn`` on every job of ``todo`` and append each result to ``log`` as it arrives.
+    ``workers`` is the number of jobs running at once, on either backend."""
     from tqdm import tqdm
 
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    check_backend(backend, address)
     bar = tqdm(total=total, initial=total - len(todo), desc=desc, disable=not progress)
-    # spawn: every worker opens its own EGL context; none is inherited through fork.
-    pool = mp.get_context("spawn").Pool(workers) if workers > 1 and len(todo) > 1 else None
-    try:
+    pool = None
+    if backend == "ray":
+        from sim import ray_backend
+
+        results = ray_backend.imap_unordered(fn, todo, workers, address) if todo else iter(())
+    else:
+        # spawn: every worker opens its own EGL context; none is inherited through fork.
+        pool = mp.get_context("spawn").Pool(workers) if workers > 1 and len(todo) > 1 else None
         results = pool.imap_unordered(fn, todo) if pool else map(fn, todo)
+    try:
         with open(log, "a") as f:
             for rec in results:
                 f.write(json.dumps(rec) + "\n")
@@ -44,4 +69,6 @@ def run_logged(fn: Callable, todo: list, log: Path, workers: int, total: int, de
         if pool:
             pool.terminate()
             pool.join()
+        if hasattr(results, "close"):  # the ray backend cancels what is still running
+            results.close()
         bar.close()

@@ -173,6 +173,8 @@ def _train(args: argparse.Namespace) -> int:
     summary = train(args.method, Path(args.data), Path(args.out), cfg, resume=not args.no_resume,
                     progress=not args.no_progress,
                     metric_waypoint_spacing=args.metric_waypoint_spacing)
+    if summary["rank"] != 0:  # under torchrun, rank 0 speaks for all
+        return 0
     last = summary["history"][-1] if summary["history"] else {}
     print(f"wrote {summary['out']}: {len(summary['history'])} epochs, "
           f"train loss {last.get('train_loss', float('nan')):.4f}, "
@@ -209,7 +211,8 @@ def _collect(args: argparse.Namespace) -> int:
         raise ValueError(f"--kinds must list kinds separated by commas, got {args.kinds!r}")
     summary = collect(kinds, args.split, args.episodes, Path(args.out), workers=args.workers,
                       randomization=args.randomization, start=args.start,
-                      progress=not args.no_progress, replicas=args.replicas, noise=args.noise)
+                      progress=not args.no_progress, replicas=args.replicas, noise=args.noise,
+                      backend=args.backend, address=args.address)
     print(f"{summary['trajectories']} of {summary['episodes']} episodes are trajectories in "
           f"{args.out}; failed: {summary['failed'] or 'none'}")
     return 0
@@ -220,7 +223,8 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--kinds", default="indoor,urban", help="scene kinds (default: indoor,urban)")
     p.add_argument("--split", default="train", help="train or val (default: train)")
     p.add_argument("--episodes", type=int, required=True, help="seeds per kind")
-    p.add_argument("--workers", type=int, default=1, help="processes (default: 1)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="episodes at once: processes, or Ray tasks (default: 1)")
     p.add_argument("--out", default="data/sim", help="dataset folder (default: data/sim)")
     p.add_argument("--randomization", default="basic", help="(default: basic)")
     p.add_argument("--start", type=int, default=0, help="first seed to consider (default: 0)")
@@ -228,8 +232,18 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
                    help="extra drives of each seed with turn-rate noise, for recoveries (default: 0)")
     p.add_argument("--noise", type=float, default=0.3,
                    help="std of the replicas' turn-rate noise, rad/s (default: 0.3)")
+    _backend_args(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=_collect)
+
+
+def _backend_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", default="local",
+                   help="local (a process pool) or ray (one task per episode; pip install "
+                        "'.[cluster]') (default: local)")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster to join, e.g. auto or HOST:6379 (default: a local Ray "
+                        "instance of --workers CPUs)")
 
 
 def _csv(text: str, what: str) -> tuple[str, ...]:
@@ -251,7 +265,7 @@ def _eval(args: argparse.Namespace) -> int:
                     steps=steps, latency=args.latency, checkpoints=args.checkpoints,
                     device=args.device)
     run(spec, Path(args.out), workers=args.workers, progress=not args.no_progress,
-        rerun=args.rerun)
+        rerun=args.rerun, backend=args.backend, address=args.address)
     print((Path(args.out) / "table.md").read_text())
     return 0
 
@@ -285,9 +299,11 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--latency", default="fixed", help="fixed or measured (default: fixed)")
     p.add_argument("--checkpoints", default="checkpoints", help="(default: checkpoints)")
     p.add_argument("--device", default="cpu", help="auto, cpu or cuda (default: cpu)")
-    p.add_argument("--workers", type=int, default=1, help="processes (default: 1)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="episodes at once: processes, or Ray tasks (default: 1)")
     p.add_argument("--out", default="results", help="(default: results)")
     p.add_argument("--rerun", default=None, help="record the first episode run to this .rrd")
+    _backend_args(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=_eval)
 
@@ -324,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.handler(args)
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, ImportError) as exc:  # ImportError: a missing extra
         parser.exit(2, f"stepnav {args.command}: error: {exc}\n")
 
 

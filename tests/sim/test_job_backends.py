@@ -1,0 +1,53 @@
+"""Choosing where jobs run: the local backend never imports Ray, and bad choices are named."""
+
+import subprocess
+import sys
+
+import pytest
+
+from sim.jobs import run_logged
+
+LOCAL_RUN = """
+import sys
+from sim.evaluate import EvalSpec, run
+import stepnav.cli, sim.collect
+spec = EvalSpec(methods=("expert",), tasks=("basic",), kinds=("indoor",), episodes=1,
+                groups=1, max_plans=3)
+payload = run(spec, sys.argv[1], workers=1, progress=False)
+assert payload["cells"]["expert|5|basic|indoor"]["episodes"] == 1
+print("ray imported:", "ray" in sys.modules)
+"""
+
+
+def test_the_local_backend_never_imports_ray(tmp_path):
+    r = subprocess.run([sys.executable, "-c", LOCAL_RUN, str(tmp_path)], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "ray imported: False" in r.stdout
+
+
+def _drain(**kw):
+    return list(run_logged(str, [1, 2], kw.pop("log"), 1, 2, "x", False, **kw))
+
+
+def test_bad_backends_and_addresses_are_named(tmp_path):
+    log = tmp_path / "log.jsonl"
+    with pytest.raises(ValueError, match="backend must be one of local, ray, got 'foo'"):
+        _drain(log=log, backend="foo")
+    with pytest.raises(ValueError, match="address '127.0.0.1:6379' names a Ray cluster: it "
+                                         "needs backend 'ray'"):
+        _drain(log=log, address="127.0.0.1:6379")
+    assert not log.exists()  # refused before anything ran
+
+
+def test_ray_missing_says_which_extra_to_install(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now fails as if not installed
+    with pytest.raises(ImportError, match=r"pip install '\.\[cluster\]'"):
+        _drain(log=tmp_path / "log.jsonl", backend="ray")
+
+
+def test_the_command_line_names_the_argument(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "stepnav.cli", "eval", "--methods", "expert",
+                        "--out", str(tmp_path), "--backend", "foo"], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2 and "backend must be one of local, ray, got 'foo'" in r.stderr

@@ -1,0 +1,62 @@
+"""The Ray backend on a local Ray instance of two workers gives what the process pool gives:
+the same summary, the same trajectory files, and the same resumption."""
+
+import hashlib
+import json
+
+import pytest
+
+ray = pytest.importorskip("ray")
+
+from sim.collect import collect  # noqa: E402
+from sim.evaluate import EvalSpec, read_episodes, run  # noqa: E402
+
+SPEC = EvalSpec(methods=("expert",), tasks=("basic",), kinds=("indoor",), episodes=2, groups=2,
+                max_plans=40)
+SEED = dict(kinds=["indoor"], split="train", episodes=1, start=8)  # a short expert episode
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=128 * 2 ** 20)
+    yield
+    ray.shutdown()
+
+
+def _digest(folder):
+    h = hashlib.sha256()
+    for f in sorted(folder.rglob("*")):
+        if f.is_file():
+            h.update(f.name.encode() + f.read_bytes())
+    return h.hexdigest()
+
+
+def _strip(rec):  # wall-clock figures are the only thing allowed to differ
+    return {k: v for k, v in rec.items() if k != "plan_ms_median"}
+
+
+def test_evaluation_on_ray_matches_the_process_pool_and_resumes(cluster, tmp_path):
+    local = run(SPEC, tmp_path / "local", workers=1, progress=False)
+    remote = run(SPEC, tmp_path / "ray", workers=2, progress=False, backend="ray")
+    assert remote["cells"] == local["cells"]
+    assert (json.loads((tmp_path / "ray" / "summary.json").read_text())["cells"]
+            == json.loads((tmp_path / "local" / "summary.json").read_text())["cells"])
+    a, b = read_episodes(tmp_path / "local"), read_episodes(tmp_path / "ray")
+    assert {k: _strip(v) for k, v in a.items()} == {k: _strip(v) for k, v in b.items()}
+    # an interrupted run: one episode logged, the other reruns, and only that one
+    log = tmp_path / "ray" / "episodes.jsonl"
+    first = log.read_text().splitlines()[0]
+    log.write_text(first + "\n")
+    again = run(SPEC, tmp_path / "ray", workers=2, progress=False, backend="ray")
+    lines = log.read_text().splitlines()
+    assert len(lines) == 2 and lines[0] == first and again["cells"] == local["cells"]
+
+
+def test_collection_on_ray_writes_the_same_trajectory(cluster, tmp_path):
+    local = collect(out=tmp_path / "local", workers=1, progress=False, **SEED)
+    remote = collect(out=tmp_path / "ray", workers=2, progress=False, backend="ray", **SEED)
+    assert remote == local == {"episodes": 1, "trajectories": 1, "failed": {}}
+    name = "indoor_000008"
+    assert _digest(tmp_path / "ray" / name) == _digest(tmp_path / "local" / name)
+    assert ((tmp_path / "ray" / "collect_log.jsonl").read_text()
+            == (tmp_path / "local" / "collect_log.jsonl").read_text())
