@@ -1,6 +1,14 @@
-"""Simulator throughput: physics steps/s, 96x96 renders/s and closed-loop control steps/s.
+"""Simulator throughput: physics steps/s, 96x96 renders/s and closed-loop control steps/s;
+with ``--closed-loop METHODS``, closed-loop evaluation episodes too.
 
 Each figure is the median of --repeats runs. Usage: python bench/sim.py [--repeats 5] [--json]
+[--closed-loop expert,stepnav] [--episodes 2] [--threads 2]
+
+Closed-loop episode throughput: whole evaluation episodes (``sim.evaluate.run_job``: scene
+generation and compilation, goal images, rendering at 4 Hz, the policy every 0.25 s, the
+tracker at 50 Hz, physics) on the first ``--episodes`` test seeds of each kind, basic task,
+N = 5, in this one process: sim seconds per wall second, i.e. per worker. The policy is loaded
+before the clock starts, as a worker keeps it loaded across episodes.
 """
 
 from __future__ import annotations
@@ -53,13 +61,45 @@ def control_steps_per_s(base: SimBase, seconds: float = 10.0) -> float:
     return n / (time.perf_counter() - t)
 
 
+def closed_loop(method: str, episodes: int, kinds=("indoor", "urban")) -> dict:
+    from scenarios.splits import seeds
+    from sim.episode import build
+    from sim.evaluate import TASKS, Job, _policy, run_job
+
+    jobs = [Job(method, 5, "basic", kind, seed, 0) for kind in kinds
+            for seed in seeds("test", episodes)]
+    if method != "expert":
+        _policy(jobs[0], None)  # loaded once per worker, outside the episodes
+    sim_s = wall = setup = 0.0
+    outcomes, plan_ms = [], []
+    for job in jobs:
+        t = time.perf_counter()  # the scene setup alone, timed apart (run_job builds it again)
+        build(job.kind, job.seed, TASKS[job.task]).close()
+        setup += time.perf_counter() - t
+        t = time.perf_counter()
+        rec = run_job(job)
+        wall += time.perf_counter() - t
+        sim_s += rec["sim_seconds"]
+        outcomes.append(rec["outcome"])
+        if rec.get("plan_ms_median") is not None:
+            plan_ms.append(rec["plan_ms_median"])
+    return {"episodes": len(jobs), "sim_seconds": sim_s, "wall_seconds": wall,
+            "real_time_factor": sim_s / wall, "setup_seconds": setup,
+            "loop_real_time_factor": sim_s / max(wall - setup, 1e-9), "outcomes": outcomes,
+            "plan_ms_median": statistics.median(plan_ms) if plan_ms else None}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
+    parser.add_argument("--closed-loop", default="", metavar="METHODS",
+                        help="also time closed-loop episodes of these methods, e.g. expert,stepnav")
+    parser.add_argument("--episodes", type=int, default=2, help="test seeds per kind (default: 2)")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
     args = parser.parse_args()
-    if args.repeats < 1:
-        parser.error("--repeats must be at least 1")
+    if args.repeats < 1 or args.episodes < 1 or args.threads < 1:
+        parser.error("--repeats, --episodes and --threads must be at least 1")
     base = SimBase()
     rows = {}
     for name, fn in (("physics_steps_per_s", physics_steps_per_s),
@@ -73,8 +113,25 @@ def main() -> None:
     print(f"machine: {machine}; MUJOCO_GL={os.environ['MUJOCO_GL']}; scene: robots/jackal/scene.xml")
     for name, value in rows.items():
         print(f"{name:>22}: {value:12,.1f}")
+    loops = {}
+    methods = [m.strip() for m in args.closed_loop.split(",") if m.strip()]
+    if methods:
+        import torch
+
+        torch.set_num_threads(args.threads)
+        load = os.getloadavg()[0]
+        for m in methods:
+            loops[m] = r = closed_loop(m, args.episodes)
+            plan = "" if r["plan_ms_median"] is None else f", plan {r['plan_ms_median']:.1f} ms"
+            print(f"closed loop {m}: {r['real_time_factor']:.1f}x real time per worker, "
+                  f"{r['loop_real_time_factor']:.1f}x without the scene setup "
+                  f"({r['sim_seconds']:.0f} sim s in {r['wall_seconds']:.1f} s wall, of which "
+                  f"setup {r['setup_seconds']:.1f} s; {r['episodes']} episodes: "
+                  f"{', '.join(r['outcomes'])}{plan})")
+        print(f"(torch threads {args.threads}; load average {load:.2f} at the start, "
+              f"{os.getloadavg()[0]:.2f} at the end)")
     if args.json:
-        print(json.dumps({"rows": rows, "machine": machine}))
+        print(json.dumps({"rows": rows, "machine": machine, "closed_loop": loops}))
 
 
 if __name__ == "__main__":

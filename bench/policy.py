@@ -1,0 +1,329 @@
+"""Plan latency of every registered method, StepNav's stages, memory, parameters, FLOP floor.
+
+    python bench/policy.py [--methods a,b] [--steps 1,2,5,10] [--repeats 60] [--warmup 10]
+        [--threads 2] [--checkpoints checkpoints] [--device cpu] [--json]
+
+One plan is batch 1 on a realistic observation: the camera frames (96 x 96) along the shortest
+path of a test-seed indoor scene, 4 context frames plus the goal image and the goal position.
+Plans replan as the navigator does: each one's context is the previous one's shifted by a
+frame, so one frame is new per plan (the frame cache's steady state); ``--no-cache`` turns the
+cache off. Each (method, N) is timed over ``--repeats`` plans after ``--warmup`` plans: median
+and p95. A method runs from its shipped checkpoint (``checkpoints/<base>-sim.pt``) where it
+loads, otherwise untrained with the same architecture; the table says which. The depth-field
+variant gets a flat synthetic depth image (3 m).
+
+Also: the median of each stage at N=5; StepNav and NoMaD without the frame cache; NoMaD's
+sampler on a noise net of StepNav's velocity-net size (a reference, not a registered method);
+parameters per network; RSS growth per method and the tracemalloc peak of one plan; and the
+floor: the FLOPs of one plan (``torch.utils.flop_counter``; the prior's graph search is numpy
+and has no FLOP count) divided by the fp32 matmul rate measured in the same run at the same
+thread count, with measured / floor. ``--json`` prints one JSON object last.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+# Run as a script, this file's folder would shadow the `sim` package: the repository root
+# takes its place (imported by a test, the path is left as it is but for the root).
+_ROOT = str(Path(__file__).resolve().parents[1])
+if sys.path and Path(sys.path[0] or ".").resolve() == Path(__file__).resolve().parent:
+    sys.path[0] = _ROOT
+elif _ROOT not in sys.path:
+    sys.path.insert(0, _ROOT)
+
+from bench._machine import describe  # noqa: E402
+
+CONTEXT = 4
+
+
+def scene_sequence(count: int, kind: str = "indoor"):
+    """``count`` frames along the shortest path of the first test seed, 12 cm apart (about a
+    plan period at 0.5 m/s), with the goal in each frame's robot frame and the goal image."""
+    from scenarios.splits import seeds
+    from sim.episode import build
+    from stepnav.geometry import to_robot_frame
+
+    ep = build(kind, seeds("test", 1)[0], "basic")
+    try:
+        path = np.asarray(ep.layout.path, float)
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+        t = np.minimum(0.12 * np.arange(count + 1), s[-1] - 1e-6)
+        xy = np.stack([np.interp(t, s, path[:, 0]), np.interp(t, s, path[:, 1])], axis=1)
+        yaw = np.arctan2(*(np.diff(xy, axis=0)[:, ::-1].T))
+        poses = [(xy[i, 0], xy[i, 1], yaw[i]) for i in range(count)]
+        frames = np.stack([ep.sim.view_from(p) for p in poses])
+        goal = ep.route[-1]
+        goals = np.stack([to_robot_frame(np.array(p), goal.position) for p in poses])
+        return frames, goals, goal.image, f"{kind} test seed {ep.layout.seed}"
+    finally:
+        ep.close()
+
+
+def synthetic_sequence(count: int, size: int = 96):
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 255, (count, size, size, 3), dtype=np.uint8)
+    return frames, np.tile([3.0, 0.5], (count, 1)), frames[0].copy(), "synthetic noise"
+
+
+def observation(seq, i: int):
+    from stepnav.plan import PolicyObservation
+
+    frames, goals, goal_image, _ = seq
+    j = i % (len(frames) - CONTEXT + 1)
+    return PolicyObservation(np.stack(frames[j:j + CONTEXT]), goal_image=goal_image,
+                             goal_position=goals[j + CONTEXT - 1], speed=0.4,
+                             depth=np.full(frames.shape[1:3], 3.0, np.float32))
+
+
+def load(name: str, checkpoints: str, device: str, **runtime):
+    from stepnav import methods
+
+    path = methods.checkpoint_path(name, checkpoints)
+    if path.is_file():
+        try:
+            return methods.load_policy(name, path, device=device, **runtime), path.name
+        except (ValueError, RuntimeError) as exc:  # e.g. a checkpoint of another architecture
+            note = f"untrained ({path.name} does not load: {str(exc).splitlines()[0][:80]})"
+            return methods.untrained_policy(name, device=device, **runtime), note
+    return methods.untrained_policy(name, device=device, **runtime), "untrained"
+
+
+def time_plans(policy, seq, steps: int, warmup: int, repeats: int):
+    times, stages = [], []
+    for i in range(warmup + repeats):
+        ob = observation(seq, i)
+        t0 = time.perf_counter()
+        plan = policy.plan(ob, steps=steps)
+        dt = (time.perf_counter() - t0) * 1e3
+        if i >= warmup:
+            times.append(dt)
+            stages.append(plan.timings)
+    stage = {k[:-3]: float(np.median([s[k] for s in stages])) for k in stages[0]
+             if k.endswith("_ms") and k != "total_ms"}
+    return float(np.median(times)), float(np.percentile(times, 95)), stage
+
+
+def rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+
+
+def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
+    import torch
+
+    a, b = torch.rand(n, n), torch.rand(n, n)
+    torch.mm(a, b)
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        torch.mm(a, b)
+        rates.append(2 * n ** 3 / (time.perf_counter() - t0) / 1e9)
+    return float(np.median(rates))
+
+
+def plan_flops(policy, seq, i: int, steps: int) -> dict:
+    """FLOPs of the plan for observation ``i`` (after the one before it, as when replanning),
+    by network (the model's top-level module classes)."""
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    policy.frames.clear()
+    policy.plan(observation(seq, i - 1), steps=steps)
+    fast = torch.backends.mha.get_fastpath_enabled()
+    torch.backends.mha.set_fastpath_enabled(False)  # the fused path is invisible to the counter
+    try:
+        with FlopCounterMode(display=False) as counter:
+            policy.plan(observation(seq, i), steps=steps)
+    finally:
+        torch.backends.mha.set_fastpath_enabled(fast)
+    return {"total": int(counter.get_total_flops())}
+
+
+def network_flops(policy, seq, steps: int) -> dict:
+    """FLOPs of each network of a replan, counted stage by stage (StepNav and NoMaD)."""
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from stepnav.cfm import integrate
+    from stepnav.policy import observation_batch
+
+    def count(fn):
+        with FlopCounterMode(display=False) as counter:
+            out = fn()
+        return out, int(counter.get_total_flops())
+
+    model, ob = policy.model, observation(seq, 1)
+    batch = observation_batch([ob], policy.cfg, policy.device, images=False)
+    tau = torch.zeros(1, policy.cfg.plan.waypoints, 2)
+    with torch.inference_mode():  # as in a plan
+        feats = policy.frames.features([ob])
+        out = {"frame encoder (1 new frame)":
+               count(lambda: policy.frames._encode(ob.context[-1]))[1]}
+        if hasattr(model, "field_logits"):
+            cond, out["DIFP and fusion"] = count(lambda: model.condition(feats, batch)[0])
+            out["field decoder"] = count(lambda: model.field_logits(cond, batch))[1]
+            out[f"velocity net x{steps}"] = count(lambda: integrate(model.velocity, tau, cond,
+                                                                    steps))[1]
+        elif hasattr(model, "noise"):
+            cond, out["context transformer"] = count(lambda: model.condition(batch, feats))
+            out[f"noise net x{steps}"] = count(lambda: model.diffusion.ddim(model.noise, tau, cond,
+                                                                            steps))[1]
+    return out
+
+
+def parameters(model) -> dict:
+    count = lambda m: int(sum(p.numel() for p in m.parameters()))
+    out = {name: count(child) for name, child in model.named_children()}
+    if hasattr(model, "context_encoder"):  # the baselines: frame encoder and the rest
+        out["context_encoder.encoder"] = count(model.context_encoder.encoder)
+        out["context_encoder.rest"] = out["context_encoder"] - out["context_encoder.encoder"]
+    out["total"] = count(model)
+    return out
+
+
+def nomad_small_reference(device: str):
+    """NoMaD's sampler on a noise net of StepNav's velocity-net size (the size this baseline
+    had before it took NoMaD's public U-Net): how much of the gap is the network's size."""
+    from stepnav import methods
+    from stepnav.cfm import CFMConfig, VelocityNet
+
+    policy = methods.untrained_policy("nomad", device=device)
+    policy.model.noise = VelocityNet(policy.cfg.cond_dim, CFMConfig()).to(policy.device).eval()
+    return policy
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--methods", default="", help="comma-separated (default: all registered)")
+    ap.add_argument("--steps", default="1,2,5,10")
+    ap.add_argument("--repeats", type=int, default=60)
+    ap.add_argument("--warmup", type=int, default=10)
+    ap.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
+    ap.add_argument("--checkpoints", default="checkpoints")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--synthetic", action="store_true", help="noise frames instead of a scene")
+    ap.add_argument("--no-cache", action="store_true", help="every plan encodes every frame")
+    ap.add_argument("--json", action="store_true", help="print one JSON object last")
+    args = ap.parse_args(argv)
+    if args.repeats < 2 or args.warmup < 1 or args.threads < 1:
+        ap.error("--repeats must be >= 2, --warmup >= 1 and --threads >= 1")
+
+    import torch
+
+    from stepnav import methods
+
+    torch.set_num_threads(args.threads)
+    names = [n.strip() for n in args.methods.split(",") if n.strip()] or methods.names()
+    for n in names:
+        methods.get(n)
+    steps_list = [int(s) for s in args.steps.split(",") if s.strip()]
+    count = args.warmup + args.repeats + CONTEXT
+    try:
+        seq = synthetic_sequence(count) if args.synthetic else scene_sequence(count)
+    except Exception as exc:  # no EGL or no simulator here: still time the networks
+        print(f"(scene frames unavailable: {exc}; using synthetic frames)", file=sys.stderr)
+        seq = synthetic_sequence(count)
+    load_start = os.getloadavg()
+    rate = matmul_gflops()
+    cache = not args.no_cache
+    rows, info = [], {}
+    for name in names:
+        gc.collect()
+        rss0 = rss_mb()
+        policy, weights = load(name, args.checkpoints, args.device, frame_cache=cache)
+        entry = {"weights": weights, "params": parameters(policy.model), "ms": {}, "p95": {}}
+        for n in steps_list:
+            med, p95, stage = time_plans(policy, seq, n, args.warmup, args.repeats)
+            rows.append({"method": name, "steps": n, "median_ms": round(med, 3),
+                         "p95_ms": round(p95, 3)})
+            entry["ms"][n], entry["p95"][n] = med, p95
+            if n == 5 or (n == steps_list[-1] and 5 not in steps_list):
+                entry["stages"], entry["stage_steps"] = stage, n
+        entry["flops"] = {n: plan_flops(policy, seq, args.warmup + 1, n) for n in steps_list}
+        if name in ("stepnav", "nomad"):
+            fast = torch.backends.mha.get_fastpath_enabled()
+            torch.backends.mha.set_fastpath_enabled(False)
+            entry["network_flops"] = network_flops(policy, seq, entry["stage_steps"])
+            torch.backends.mha.set_fastpath_enabled(fast)
+        tracemalloc.start()
+        policy.plan(observation(seq, 1), steps=steps_list[-1])
+        entry["tracemalloc_peak_mb"] = tracemalloc.get_traced_memory()[1] / 2 ** 20
+        tracemalloc.stop()
+        entry["rss_growth_mb"] = rss_mb() - rss0
+        info[name] = entry
+        del policy
+    extra = {}
+    for label, make in (("stepnav, no frame cache",
+                         lambda: load("stepnav", args.checkpoints, args.device,
+                                      frame_cache=False)[0]),
+                        ("nomad, no frame cache",
+                         lambda: load("nomad", args.checkpoints, args.device,
+                                      frame_cache=False)[0]),
+                        ("nomad sampler, StepNav-size noise net",
+                         lambda: nomad_small_reference(args.device))):
+        if not cache and "no frame cache" in label:
+            continue
+        policy = make()
+        extra[label] = {"params": parameters(policy.model)["total"],
+                        "ms": {n: time_plans(policy, seq, n, args.warmup, args.repeats)[:2]
+                               for n in steps_list if n in (5, 10)}}
+    load_end = os.getloadavg()
+    report = {"rows": rows, "machine": describe(), "threads": args.threads,
+              "device": args.device, "observation": seq[3], "frame_cache": cache,
+              "matmul_gflops": rate, "load_average": [load_start, load_end],
+              "methods": info, "reference": extra}
+    print_tables(report, steps_list)
+    if args.json:
+        print(json.dumps(report))
+    return 0
+
+
+def print_tables(r: dict, steps_list) -> None:
+    info, rate = r["methods"], r["matmul_gflops"]
+    print(f"Machine: {r['machine']}; torch threads {r['threads']}; device {r['device']}; "
+          f"observation: {r['observation']}; frame cache {'on' if r['frame_cache'] else 'off'}; "
+          f"load average (1, 5, 15 min) {r['load_average'][0][0]:.2f}, "
+          f"{r['load_average'][0][1]:.2f}, {r['load_average'][0][2]:.2f} at the start and "
+          f"{r['load_average'][1][0]:.2f} at the end; fp32 matmul {rate:.1f} GFLOP/s\n")
+    print("| method | weights | parameters | " + " | ".join(
+        f"N={n} median (p95) ms" for n in steps_list) + " | floor @ N=5 ms | measured/floor |")
+    print("|" + "---|" * (5 + len(steps_list)))
+    for name, e in info.items():
+        cells = " | ".join(f"{e['ms'][n]:.2f} ({e['p95'][n]:.2f})" for n in steps_list)
+        n5 = 5 if 5 in e["flops"] else steps_list[-1]
+        floor = e["flops"][n5]["total"] / (rate * 1e9) * 1e3
+        print(f"| {name} | {e['weights']} | {e['params']['total']:,} | {cells} | {floor:.3f} | "
+              f"{e['ms'][n5] / floor if floor else float('nan'):.0f}x |")
+    for label, e in r["reference"].items():
+        print(f"\n{label} ({e['params']:,} parameters): " + ", ".join(
+            f"N={n} {m:.2f} ms (p95 {p:.2f})" for n, (m, p) in e["ms"].items()))
+    for name in ("stepnav", "nomad"):
+        if name not in info:
+            continue
+        e = info[name]
+        n = e["stage_steps"]
+        print(f"\n{name} at N={n}, median per stage (ms): " + ", ".join(
+            f"{k} {v:.2f}" for k, v in e["stages"].items()))
+        print(f"{name} parameters: " + ", ".join(f"{k} {v:,}" for k, v in e["params"].items()))
+        print(f"{name} FLOPs of one replan at N={n}: " + ", ".join(
+            f"{k} {v / 1e6:.1f} M (floor {v / (rate * 1e9) * 1e3:.3f} ms)"
+            for k, v in e["network_flops"].items()))
+    print("\n| method | RSS growth MB | tracemalloc peak of one plan MB |")
+    print("|---|---|---|")
+    for name, e in info.items():
+        print(f"| {name} | {e['rss_growth_mb']:.1f} | {e['tracemalloc_peak_mb']:.2f} |")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
