@@ -25,7 +25,7 @@ class EncoderConfig:
     # "flatten": the last feature map is flattened before the projection, so the feature keeps
     # where in the image things are (a wall on the left vs the right), which the success field
     # needs; "mean" pools it away.
-    pool: str = "mean"
+    pool: str = "flatten"
     vjepa2_path: str = ""  # local directory of a VJEPA2 checkpoint (config.json + weights)
 
     def __post_init__(self):
