@@ -38,7 +38,6 @@ K waypoints at the plan's arc-length spacing, starting at the robot.
 from __future__ import annotations
 
 import heapq
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,7 +50,8 @@ from stepnav.plan import PlanSpec
 
 _BLOCKED = 1e12  # weight of an edge removed from the graph; any distance above _REACH is "no path"
 _REACH = 1e11
-_SPUR, _BOUND, _PATH = 0, 1, 2  # queue entries: exact spur, lower bound, resolved path
+# queue entries: exact spur, lower bound, resolved path, and a batch of the first two
+_SPUR, _BOUND, _PATH, _BATCH = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
@@ -181,8 +181,12 @@ def k_shortest_paths(graph: GridGraph, cost: np.ndarray, source: int, target: in
     first = _trace(pred_t, source, target)
     accepted, accepted_costs, seen = [first], [float(d_t[source])], {tuple(first)}
     heap: list = []
-    counter = itertools.count()
+    ticket = [0]  # the queue's tie-breaker: the order in which entries were made
     big = np.iinfo(np.int64).max // 4  # position of nodes off the path
+
+    def take(count: int = 1) -> int:
+        ticket[0] += count
+        return ticket[0] - count
 
     def spur_candidates(path: list[int], first_spur: int = 0):
         p = np.asarray(path)
@@ -209,20 +213,35 @@ def k_shortest_paths(graph: GridGraph, cost: np.ndarray, source: int, target: in
         b = bound[i, best]
         u = nb[i, best]
         # Lawler: spurs before the deviation repeat the parent's candidates, so skip them
-        for ii in np.flatnonzero(np.isfinite(b) & (b < _REACH) & (i >= first_spur)):
-            if minpos[u[ii]] > ii:  # the tree path from u avoids the root: the bound is exact
-                entry = (_SPUR, (path, int(ii), int(u[ii])))
-            else:
-                entry = (_BOUND, (path, int(ii), tuple(nb[ii][~allowed[ii]].tolist())))
-            heapq.heappush(heap, (float(b[ii]), next(counter)) + entry)
+        sel = np.flatnonzero(np.isfinite(b) & (b < _REACH) & (i >= first_spur))
+        if len(sel) == 0:
+            return
+        # One queue entry for all of them, sorted by (cost, ticket): taken one at a time, each
+        # comes off the queue exactly when an entry of its own would have (the same keys), for
+        # a few array operations instead of a Python push per spur node.
+        order = sel[np.argsort(b[sel], kind="stable")]
+        tickets = take(len(sel)) + np.searchsorted(sel, order)
+        batch = (path, order, tickets, b, u, nb, allowed, minpos)
+        heapq.heappush(heap, (float(b[order[0]]), int(tickets[0]), _BATCH, (batch, 0)))
 
     spur_candidates(first)
     while len(accepted) < k and heap:
         c, _, kind, payload = heapq.heappop(heap)
+        if kind == _BATCH:
+            batch, j = payload
+            path, order, tickets, b, u, nb, allowed, minpos = batch
+            if j + 1 < len(order):
+                heapq.heappush(heap, (float(b[order[j + 1]]), int(tickets[j + 1]), _BATCH,
+                                      (batch, j + 1)))
+            ii = int(order[j])
+            if minpos[u[ii]] > ii:  # the tree path from u avoids the root: the bound is exact
+                kind, payload = _SPUR, (path, ii, int(u[ii]))
+            else:
+                kind, payload = _BOUND, (path, ii, tuple(nb[ii][~allowed[ii]].tolist()))
         if kind == _BOUND:
             cand, c = _resolve(graph, cost, w_slot, *payload, target)
             if cand is not None:
-                heapq.heappush(heap, (c, next(counter), _PATH, (cand, payload[1])))
+                heapq.heappush(heap, (c, take(), _PATH, (cand, payload[1])))
             continue
         if kind == _SPUR:
             root, i, u = payload
