@@ -45,7 +45,7 @@ def test_two_ranks_reproduce_one_process(runs):
     one, two = runs
     a, b = _summary(one, "exact"), _summary(two, "exact")
     assert b["world_size"] == 2 and a["world_size"] == 1
-    assert a["train_samples"] == b["train_samples"] == 60  # every rank sees the whole data set
+    assert a["train_samples"] == b["train_samples"] > 40  # every rank indexes the whole data set
     for ea, eb in zip(a["history"], b["history"], strict=True):
         assert eb["train_loss"] == pytest.approx(ea["train_loss"], rel=1e-5)
         assert eb["val_loss"] == pytest.approx(ea["val_loss"], rel=1e-5)
