@@ -27,11 +27,14 @@ def runs(tmp_path_factory):
     two.mkdir()
     for method in ("exact", "stepnav"):
         ddp_worker.run(root / "data", one, EPOCHS, BATCH, method)
-    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone",
-                        "--nproc_per_node", "2", str(WORKER), str(root / "data"), str(two),
-                        str(EPOCHS), str(BATCH), "exact", "stepnav"],
-                       capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
+    # One launch per method: a process group is created once per process, as under torchrun
+    # in use (re-creating it in one process can leave a rank waiting on the other).
+    for method in ("exact", "stepnav"):
+        r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone",
+                            "--nproc_per_node", "2", str(WORKER), str(root / "data"), str(two),
+                            str(EPOCHS), str(BATCH), method],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-3000:]
     return one, two
 
 
