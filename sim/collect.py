@@ -29,7 +29,7 @@ from controllers.plan import to_world
 from sim.jobs import read_jsonl, run_logged
 from stepnav import atomic
 from stepnav.field_grid import FieldGrid
-from stepnav.geometry import to_robot_frame
+from stepnav.geometry import resample_arclength, to_robot_frame
 
 LOG = "collect_log.jsonl"
 SPLIT_DIRS = {"train": "train", "val": "test"}  # the GNM format knows train and test only
@@ -44,10 +44,15 @@ class CollectJob:
     randomization: str = "basic"
     replica: int = 0  # 0: the clean demonstration; r > 0: a replay with command noise
     noise: float = 0.0  # rad/s, std of the turn-rate noise of replicas (sim.perturb.CommandNoise)
+    driver: str = "expert"  # or a registered method, which drives while the expert labels
+    beta: float = 0.0  # driven runs: the share of plan slots where the expert's plan is executed
+    checkpoints: str = "checkpoints"
 
     @property
     def name(self) -> str:
         base = f"{self.kind}_{self.seed:06d}"
+        if self.driver != "expert":
+            return f"{base}_d{self.replica}"
         return base if self.replica == 0 else f"{base}_n{self.replica}"
 
 
@@ -72,14 +77,17 @@ def field_labels(layout, poses: np.ndarray, grid: FieldGrid = FieldGrid()) -> tu
 
 def run_job(job: CollectJob) -> dict:
     """Drive one episode and write its trajectory; returns its log record."""
+    final = Path(job.out) / job.name
+    if final.is_dir():
+        return {"name": job.name, "outcome": "exists"}
+    return _run_expert(job) if job.driver == "expert" else _run_driven(job)
+
+
+def _run_expert(job: CollectJob) -> dict:
     from sim.episode import build
     from sim.expert import ExpertPolicy
     from stepnav.navigator import Navigator
 
-    out = Path(job.out)
-    final = out / job.name
-    if final.is_dir():
-        return {"name": job.name, "outcome": "exists"}
     episode = build(job.kind, job.seed, job.randomization, goal_images=False)
     sim = episode.sim
     policy = ExpertPolicy(episode.layout, pose=sim.pose, agents=episode.agents.circles)
@@ -102,25 +110,99 @@ def run_job(job: CollectJob) -> dict:
         return record_
     poses = np.array([p for _, _, p in frames])
     labels, occupancy = field_labels(episode.layout, poses)
-    tmp = out / f".{job.name}.tmp-{os.getpid()}"
+    _write_trajectory(Path(job.out) / job.name, [im for _, im, _ in frames], poses,
+                      field_labels=labels, occupancy=occupancy,
+                      goal_poses=_goal_poses(episode.layout, len(poses)),
+                      scene_seed=np.int64(job.seed))
+    record_["spacing_m"] = float(np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1).mean())
+    return record_
+
+
+_DRIVERS: dict = {}  # per worker process: the learned driver, loaded once
+
+
+def _run_driven(job: CollectJob) -> dict:
+    """The learned ``job.driver`` drives (or, at a ``job.beta`` share of plan slots, the
+    expert); the expert plans from every state the driver reaches, and that plan is the label.
+    This is DAgger's data: the states a learned policy visits, with the expert's correction.
+    Every plan's frame is kept, a drive that collides included (its last frames are the most
+    telling): the failures are what the demonstrations lack."""
+    from sim.episode import build
+    from sim.expert import ExpertPolicy
+    from stepnav.loading import load_policy
+    from stepnav.navigator import Navigator
+    from stepnav.plan import PlanSpec
+
+    episode = build(job.kind, job.seed, job.randomization)
+    sim = episode.sim
+    expert = ExpertPolicy(episode.layout, pose=sim.pose, agents=episode.agents.circles)
+    if job.driver not in _DRIVERS:
+        _DRIVERS[job.driver] = load_policy(job.driver, Path(job.checkpoints), device="cpu")
+    driver = _DRIVERS[job.driver]
+    if hasattr(driver, "reseed"):
+        driver.reseed(job.seed * 1000 + job.replica)
+    rng = np.random.default_rng([job.seed, job.replica])
+    spec = PlanSpec()
+    goals = [w.image for w in episode.route]
+    rows: list[tuple] = []
+
+    class Labelled:
+        def plan(self, obs):
+            label = expert.plan(obs)
+            mine = driver.plan(obs)
+            target = next(i for i, im in enumerate(goals) if im is obs.goal_image
+                          or np.array_equal(im, obs.goal_image))
+            waypoints = resample_arclength(np.asarray(label.waypoints, float), spec.waypoints,
+                                           spec.spacing, start=(0.0, 0.0))
+            rows.append((obs.context[-1].copy(), np.asarray(sim.pose(), float), waypoints,
+                         np.asarray(obs.goal_position, float), float(obs.speed), target))
+            return label if rng.random() < job.beta else mine
+
+    trace = Navigator(episode.base, Labelled()).run(episode.route)
+    episode.close()
+    record_ = {"name": job.name, "kind": job.kind, "seed": job.seed, "outcome": trace.outcome,
+               "frames": len(rows), "sim_seconds": round(trace.stamps[-1], 3),
+               "driver": job.driver, "beta": job.beta}
+    if len(rows) < 2:
+        return record_
+    images, poses, waypoints, goal_pos, speed, target = (list(c) for c in zip(*rows))
+    poses, waypoints = np.array(poses), np.array(waypoints, np.float32)
+    labels, occupancy = field_labels(episode.layout, poses)
+    grid = FieldGrid()
+    labels[:, 1] = [grid.splat(w) > 0 for w in waypoints]  # the expert's plan, not the drive
+    _write_trajectory(Path(job.out) / job.name, images, poses, field_labels=labels,
+                      occupancy=occupancy, goal_poses=_goal_poses(episode.layout, len(poses)),
+                      scene_seed=np.int64(job.seed), expert_waypoints=waypoints,
+                      goal_position=np.array(goal_pos, np.float32),
+                      speed=np.array(speed, np.float32), goal_index=np.array(target, np.int16),
+                      goal_images=np.stack(goals).astype(np.uint8))
+    return record_
+
+
+def _goal_poses(layout, n: int) -> np.ndarray:
+    return np.repeat(np.array(layout.goal.as_tuple(), np.float64)[None], n, axis=0)
+
+
+def _write_trajectory(final: Path, images, poses: np.ndarray, **sidecar) -> None:
+    """One trajectory folder, written beside its place and renamed into it: a killed run leaves
+    no half-written trajectory."""
+    tmp = final.parent / f".{final.name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    for i, (_, image, _) in enumerate(frames):
+    for i, image in enumerate(images):
         ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR),
                                [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        if not ok:
+            raise RuntimeError(f"JPEG encoding of frame {i} of {final.name} failed")
         (tmp / f"{i}.jpg").write_bytes(jpg.tobytes())
     with open(tmp / "traj_data.pkl", "wb") as f:
         pickle.dump({"position": poses[:, :2].astype(np.float64),
                      "yaw": poses[:, 2].astype(np.float64)}, f)
     g = FieldGrid()
-    goal = np.array(episode.layout.goal.as_tuple(), np.float64)
-    np.savez_compressed(tmp / "sidecar.npz", field_labels=labels, occupancy=occupancy,
+    np.savez_compressed(tmp / "sidecar.npz",
                         grid=np.array([g.x_min, g.x_max, g.y_min, g.y_max, g.rows, g.cols], float),
-                        goal_poses=np.repeat(goal[None], len(poses), axis=0),
-                        scene_seed=np.int64(job.seed))
+                        **sidecar)
     os.replace(tmp, final)
-    record_["spacing_m"] = float(np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1).mean())
-    return record_
 
 
 def _read_log(out: Path) -> dict[str, dict]:
@@ -130,10 +212,13 @@ def _read_log(out: Path) -> dict[str, dict]:
 def collect(kinds: list[str], split: str, episodes: int, out: Path | str, workers: int = 1,
             randomization: str = "basic", start: int = 0, progress: bool = True,
             replicas: int = 0, noise: float = 0.3, backend: str = "local",
-            address: str | None = None) -> dict:
+            address: str | None = None, driver: str = "expert", beta: float = 0.0,
+            checkpoints: str = "checkpoints") -> dict:
     """Collect ``episodes`` seeds of ``split`` per kind (seeds in order, from ``start``), and
     ``replicas`` more drives of each seed with ``noise`` rad/s of turn-rate noise.
-    ``backend``/``address``: where the episodes run (sim.jobs.run_logged)."""
+    With a learned ``driver`` (a registered method, loaded from ``checkpoints``), ``replicas``
+    drives of each seed by it instead, labelled by the expert, which drives a ``beta`` share of
+    the plan slots. ``backend``/``address``: where the episodes run (sim.jobs.run_logged)."""
     import scenarios
     from scenarios.splits import check_split, seeds
 
@@ -146,12 +231,23 @@ def collect(kinds: list[str], split: str, episodes: int, out: Path | str, worker
         raise ValueError(f"replicas must be a non-negative integer, got {replicas!r}")
     if replicas and not (np.isfinite(noise) and noise > 0):
         raise ValueError(f"noise must be a positive turn rate in rad/s, got {noise!r}")
+    if driver == "expert":
+        jobs_of = [(r, noise if r else 0.0) for r in range(replicas + 1)]
+    else:
+        from stepnav import methods
+
+        methods.get(driver)  # an unknown name is refused here, naming the registered ones
+        if replicas < 1:
+            raise ValueError(f"replicas must be at least 1 with driver {driver!r}, got {replicas}")
+        if not (isinstance(beta, (int, float)) and 0.0 <= beta <= 1.0):
+            raise ValueError(f"beta must be a share in [0, 1], got {beta!r}")
+        jobs_of = [(r, 0.0) for r in range(1, replicas + 1)]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     log = _read_log(out)
-    jobs = [CollectJob(kind, seed, str(out), randomization, r, noise if r else 0.0)
-            for kind in kinds for seed in seeds(split, episodes, start)
-            for r in range(replicas + 1)]
+    jobs = [CollectJob(kind, seed, str(out), randomization, r, n, driver, float(beta),
+                       str(checkpoints))
+            for kind in kinds for seed in seeds(split, episodes, start) for r, n in jobs_of]
     todo = [j for j in jobs if j.name not in log and not (out / j.name).is_dir()]
     for rec in run_logged(run_job, todo, out / LOG, workers, len(jobs), f"collect {split}",
                           progress, backend, address):

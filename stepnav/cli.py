@@ -169,7 +169,7 @@ def _train(args: argparse.Namespace) -> int:
 
     cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                       workers=args.workers, threads=args.threads, max_samples=args.max_samples,
-                      device=args.device)
+                      device=args.device, lr_schedule=args.lr_schedule, init=args.init or "")
     summary = train(args.method, Path(args.data), Path(args.out), cfg, resume=not args.no_resume,
                     progress=not args.no_progress,
                     metric_waypoint_spacing=args.metric_waypoint_spacing)
@@ -191,6 +191,11 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int, default=20, help="epochs in total (default: 20)")
     p.add_argument("--batch-size", type=int, default=64, help="(default: 64)")
     p.add_argument("--lr", type=float, default=1e-3, help="AdamW learning rate (default: 1e-3)")
+    p.add_argument("--lr-schedule", choices=("constant", "cosine"), default="constant",
+                   help="constant, or cosine decay to 0 over all steps (default: constant)")
+    p.add_argument("--init", default=None, metavar="CHECKPOINT",
+                   help="start from this checkpoint's weights and normalisation (same method "
+                        "and config), e.g. to fine-tune on new data")
     p.add_argument("--seed", type=int, default=0, help="(default: 0)")
     p.add_argument("--workers", type=int, default=0, help="loader processes (default: 0)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (default: all cores)")
@@ -212,7 +217,8 @@ def _collect(args: argparse.Namespace) -> int:
     summary = collect(kinds, args.split, args.episodes, Path(args.out), workers=args.workers,
                       randomization=args.randomization, start=args.start,
                       progress=not args.no_progress, replicas=args.replicas, noise=args.noise,
-                      backend=args.backend, address=args.address)
+                      backend=args.backend, address=args.address, driver=args.driver,
+                      beta=args.beta, checkpoints=args.checkpoints)
     print(f"{summary['trajectories']} of {summary['episodes']} episodes are trajectories in "
           f"{args.out}; failed: {summary['failed'] or 'none'}")
     return 0
@@ -232,6 +238,13 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
                    help="extra drives of each seed with turn-rate noise, for recoveries (default: 0)")
     p.add_argument("--noise", type=float, default=0.3,
                    help="std of the replicas' turn-rate noise, rad/s (default: 0.3)")
+    p.add_argument("--driver", default="expert",
+                   help="who drives: the expert, or a registered method whose every plan the "
+                        "expert labels (DAgger data; --replicas drives per seed) (default: expert)")
+    p.add_argument("--beta", type=float, default=0.0,
+                   help="with a learned driver: share of plan slots the expert drives (default: 0)")
+    p.add_argument("--checkpoints", default="checkpoints",
+                   help="the learned driver's checkpoint folder (default: checkpoints)")
     _backend_args(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=_collect)

@@ -26,6 +26,14 @@ Sidecar (``sidecar.npz``, one per trajectory, all arrays indexed by frame):
 * ``occupancy`` (N, H, W) uint8, optional: ground-truth occupancy on the same grid (1 occupied),
   for offline collision metrics.
 
+On-policy trajectories (driven by a learned method while the expert labels every plan, see
+sim/collect.py) add, all optional together: ``expert_waypoints`` (N, K, 2) float32, the expert's
+plan from each frame's pose (the sample's target instead of the driven future);
+``goal_position`` (N, 2) float32 and ``speed`` (N,) float32, exactly what the driver was given;
+``goal_index`` (N,) int, the route subgoal each frame was driving to; ``goal_images``
+(S, H, W, 3) uint8, the subgoals' images. Each frame is then one sample, with its own subgoal as
+the goal, as in closed loop.
+
 Without a sidecar, labels come from the expert's future path up to the sampled goal frame:
 channel 1 is the path splatted on the grid, channel 0 the path inflated by ``label_radius``.
 
@@ -62,6 +70,11 @@ from stepnav.prior import PriorConfig, PriorExtractor
 
 SIDECAR = "sidecar.npz"
 TRAJ_DATA = "traj_data.pkl"
+ON_POLICY = ("expert_waypoints", "goal_position", "speed", "goal_index", "goal_images")
+
+
+def _on_policy(traj: dict) -> bool:
+    return traj["sidecar"] is not None and "expert_waypoints" in traj["sidecar"]
 
 
 @dataclass(frozen=True)
@@ -199,8 +212,15 @@ class TrajectoryDataset:
                         "goal_poses": np.asarray(z["goal_poses"], np.float64) if "goal_poses" in z else None,
                         "scene_seed": int(z["scene_seed"]) if "scene_seed" in z else None,
                         "occupancy": np.asarray(z["occupancy"], np.uint8) if "occupancy" in z else None}
+                present = [k for k in ON_POLICY if k in z]
+                if present:
+                    side.update({k: np.asarray(z[k]) for k in present})
         except Exception as exc:
             return None, f"unreadable {SIDECAR} ({type(exc).__name__}: {exc})"
+        if present:
+            reason = self._check_on_policy(side, present, n)
+            if reason:
+                return None, f"{SIDECAR} {reason}"
         want = (n, 2) + g.shape
         if labels.shape != want:
             return None, f"{SIDECAR} field_labels has shape {labels.shape}, expected {want}"
@@ -208,6 +228,27 @@ class TrajectoryDataset:
         if grid.shape != (6,) or not np.allclose(grid, mine):
             return None, f"{SIDECAR} grid {grid.tolist()} differs from the loader's {mine.tolist()}"
         return side, ""
+
+    def _check_on_policy(self, side: dict, present: list[str], n: int) -> str:
+        missing = [k for k in ON_POLICY if k not in present]
+        if missing:
+            return f"has {', '.join(present)} but lacks {', '.join(missing)}"
+        k = self.cfg.plan.waypoints
+        want = {"expert_waypoints": (n, k, 2), "goal_position": (n, 2), "speed": (n,),
+                "goal_index": (n,)}
+        for key, shape in want.items():
+            if side[key].shape != shape:
+                return f"{key} has shape {side[key].shape}, expected {shape}"
+        images, index = side["goal_images"], side["goal_index"]
+        if images.ndim != 4 or images.shape[-1] != 3 or len(images) == 0:
+            return f"goal_images has shape {images.shape}, expected (S, H, W, 3)"
+        if index.min() < 0 or index.max() >= len(images):
+            return f"goal_index must lie in [0, {len(images)}), got {index.min()}..{index.max()}"
+        if not all(np.isfinite(side[key]).all() for key in ("expert_waypoints", "goal_position",
+                                                            "speed")):
+            return "has NaN or infinite expert_waypoints, goal_position or speed"
+        side["goal_images"] = resize_frames(images.astype(np.uint8), self.cfg.image_size)
+        return ""
 
     def _build_index(self, max_samples: int) -> np.ndarray:
         cfg = self.cfg
@@ -217,6 +258,9 @@ class TrajectoryDataset:
         rows = []
         for ti, tr in enumerate(self.trajs):
             n = len(tr["position"])
+            if _on_policy(tr):  # every frame, towards its own subgoal (goal index -1)
+                rows.extend((ti, t, -1) for t in range(n))
+                continue
             # From the first frame on: the context before it repeats the first frame, as the
             # Navigator pads it at the start of an episode.
             for t in range(0, n - 1):
@@ -234,6 +278,8 @@ class TrajectoryDataset:
     def waypoints(self, i: int) -> np.ndarray:
         ti, t, _ = self._index[i]
         tr = self.trajs[ti]
+        if _on_policy(tr):
+            return tr["sidecar"]["expert_waypoints"][t].astype(np.float32)
         pose = (*tr["position"][t], tr["yaw"][t])
         future = to_robot_frame(pose, tr["position"][t + 1:])
         return resample_arclength(future, self.cfg.plan.waypoints, self.cfg.plan.spacing,
@@ -278,17 +324,23 @@ class TrajectoryDataset:
         ti, t, g = (int(v) for v in self._index[i])
         tr, cfg = self.trajs[ti], self.cfg
         ctx_idx = np.maximum(t - cfg.context_spacing * np.arange(cfg.context - 1, -1, -1), 0)
-        pose = (*tr["position"][t], tr["yaw"][t])
-        goal = to_robot_frame(pose, tr["position"][g]).astype(np.float32)
-        speed = (np.linalg.norm(tr["position"][t] - tr["position"][t - 1]) * cfg.frame_rate
-                 if t > 0 else 0.0)
+        if _on_policy(tr):
+            side = tr["sidecar"]
+            goal = side["goal_position"][t].astype(np.float32)
+            goal_image, speed = side["goal_images"][side["goal_index"][t]], side["speed"][t]
+        else:
+            pose = (*tr["position"][t], tr["yaw"][t])
+            goal = to_robot_frame(pose, tr["position"][g]).astype(np.float32)
+            goal_image = tr["frames"][g]
+            speed = (np.linalg.norm(tr["position"][t] - tr["position"][t - 1]) * cfg.frame_rate
+                     if t > 0 else 0.0)
         lab = self.label(i)
         clearance = uniform_filter(lab[0].astype(np.float32), size=3, mode="nearest")
         if i not in self._prior_cache:
             res = self._extractor.extract(clearance, goal)
             self._prior_cache[i] = (res.priors, res.weights)
         prior, weights = self._prior_cache[i]
-        return {"context": tr["frames"][ctx_idx], "goal_image": tr["frames"][g],
+        return {"context": tr["frames"][ctx_idx], "goal_image": goal_image,
                 "has_image": True, "has_position": True, "goal_position": goal,
                 "goal_heatmap": cfg.grid.heatmap(goal, cfg.goal_sigma),
                 "speed": np.float32(speed), "waypoints": self.waypoints(i),

@@ -12,6 +12,7 @@ and writes the checkpoint.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 import warnings
@@ -39,6 +40,8 @@ class TrainConfig:
     threads: int = 0  # torch threads; 0 = every core this process may use
     max_samples: int = 0  # cap on training samples (0: all)
     device: str = "auto"
+    lr_schedule: str = "constant"  # or "cosine": from lr to 0 over all epochs' steps
+    init: str = ""  # a checkpoint of the same method and config to start from (fine-tuning)
 
     def __post_init__(self):
         for name in ("epochs", "batch_size"):
@@ -46,6 +49,15 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not self.lr > 0:
             raise ValueError(f"lr must be positive, got {self.lr}")
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"lr_schedule must be constant or cosine, got {self.lr_schedule!r}")
+
+    def lr_at(self, step: int, total: int) -> float:
+        """The learning rate of optimiser step ``step`` of ``total``: a function of the step
+        alone, so that a resumed run follows the schedule of an uninterrupted one."""
+        if self.lr_schedule == "constant":
+            return self.lr
+        return 0.5 * self.lr * (1.0 + math.cos(math.pi * min(step / max(total, 1), 1.0)))
 
 
 def data_config_for(cfg) -> DataConfig:
@@ -139,6 +151,11 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
         norm = from_dict(Normalisation, state["normalisation"])
         start_epoch, history = int(state["epoch"]), list(state["history"])
         log(f"resuming {out} after epoch {start_epoch}")
+    elif cfg.init:
+        # Fine-tuning keeps the initial model's normalisation: its outputs mean what they meant.
+        initial = checkpoint.load(cfg.init, method=method, config=to_dict(model_cfg))
+        norm = from_dict(Normalisation, initial["normalisation"])
+        log(f"starting from {cfg.init} (epoch {initial.get('epoch')} of its run)")
     else:
         norm = Normalisation.fit(train_ds.all_waypoints())
 
@@ -149,6 +166,8 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
     if state is not None:
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
+    elif cfg.init:
+        model.load_state_dict(initial["model"])
 
     # One permutation per epoch for all ranks; rank r takes every world.size-th sample, so
     # that its j-th batch is its share of the global batch j of a single process.
@@ -172,7 +191,10 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
         losses = []
         bar = tqdm(train_loader, desc=f"{method} epoch {epoch + 1}/{cfg.epochs}",
                    disable=not progress, leave=False)
-        for batch in bar:
+        for i, batch in enumerate(bar):
+            for group in opt.param_groups:
+                group["lr"] = cfg.lr_at(epoch * len(train_loader) + i,
+                                        cfg.epochs * len(train_loader))
             batch = _to_device(batch, device)
             out_loss = loss_fn(batch, step_gen)
             opt.zero_grad(set_to_none=True)

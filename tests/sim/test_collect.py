@@ -125,3 +125,72 @@ def test_bad_requests(tmp_path):
         collect(["indoor"], "train", 1, tmp_path, replicas=-1, progress=False)
     with pytest.raises(ValueError, match="noise"):
         collect(["indoor"], "train", 1, tmp_path, replicas=1, noise=0.0, progress=False)
+
+
+def test_driven_by_the_expert_itself_is_the_expert_drive(dataset, tmp_path):
+    """With beta 1 every executed plan is the expert's: the on-policy drive must be the expert's
+    own, frame for frame, and its labels the expert's plans from those poses."""
+    out, _ = dataset
+    summary = collect(out=tmp_path, workers=1, progress=False, driver="stepnav", beta=1.0,
+                      replicas=1, **SEEDS)
+    assert summary == {"episodes": 1, "trajectories": 1, "failed": {}}
+    clean = pickle.loads((out / "indoor_000008" / "traj_data.pkl").read_bytes())["position"]
+    driven = pickle.loads((tmp_path / "indoor_000008_d1" / "traj_data.pkl").read_bytes())
+    n = min(len(clean), len(driven["position"]))
+    assert abs(len(clean) - len(driven["position"])) <= 1 and n > 40
+    np.testing.assert_allclose(driven["position"][:n], clean[:n], atol=1e-9)
+    side = np.load(tmp_path / "indoor_000008_d1" / "sidecar.npz")
+    wp = side["expert_waypoints"]
+    assert wp.shape == (len(driven["position"]), 8, 2)
+    step = np.linalg.norm(np.diff(wp, axis=1), axis=2)
+    # Points at the plan's arc-length spacing: chords of 0.25 m, shorter on a bend.
+    assert step.max() < 0.25 + 1e-5 and np.median(step) == pytest.approx(0.25, abs=1e-4)
+    index = side["goal_index"]
+    assert index[0] == 0 and (np.diff(index) >= 0).all() and index[-1] == len(side["goal_images"]) - 1
+
+
+def test_a_learned_driver_keeps_its_collisions_with_the_expert_labels(tmp_path):
+    from stepnav.data import TrajectoryDataset
+
+    summary = collect(out=tmp_path, workers=1, progress=False, driver="stepnav", beta=0.0,
+                      replicas=1, **SEEDS)
+    rec = json.loads((tmp_path / "collect_log.jsonl").read_text().splitlines()[0])
+    assert rec["driver"] == "stepnav" and summary["trajectories"] == 1
+    ds = TrajectoryDataset(tmp_path, "train")
+    side = np.load(tmp_path / "indoor_000008_d1" / "sidecar.npz")
+    assert len(ds) == rec["frames"] == len(side["expert_waypoints"])  # one sample a frame
+    for i in (0, len(ds) // 2, len(ds) - 1):
+        sample = ds[i]
+        np.testing.assert_array_equal(sample["waypoints"], side["expert_waypoints"][i])
+        np.testing.assert_array_equal(sample["goal_position"], side["goal_position"][i])
+        np.testing.assert_array_equal(sample["goal_image"],
+                                      side["goal_images"][side["goal_index"][i]])
+        # channel 1 is the expert's plan on the grid, which starts at the robot
+        r, c = FieldGrid().robot_cell()
+        assert sample["field_label"][1].sum() >= 2
+
+
+def test_on_policy_sidecars_are_checked(tmp_path):
+    from stepnav.data import TrajectoryDataset
+
+    collect(out=tmp_path, workers=1, progress=False, driver="stepnav", beta=0.0, replicas=1,
+            **SEEDS)
+    path = tmp_path / "indoor_000008_d1" / "sidecar.npz"
+    good = dict(np.load(path))
+    bad = dict(good, goal_index=good["goal_index"] + 99)
+    np.savez_compressed(path, **bad)
+    with pytest.warns(UserWarning, match="goal_index must lie in"):
+        assert len(TrajectoryDataset(tmp_path, "train")) == 0
+    np.savez_compressed(path, **{k: v for k, v in good.items() if k != "speed"})
+    with pytest.warns(UserWarning, match="lacks speed"):
+        assert len(TrajectoryDataset(tmp_path, "train")) == 0
+
+
+def test_bad_driven_requests(tmp_path):
+    with pytest.raises(ValueError, match="replicas must be at least 1"):
+        collect(["indoor"], "train", 1, tmp_path, driver="stepnav", progress=False)
+    with pytest.raises(ValueError, match="beta"):
+        collect(["indoor"], "train", 1, tmp_path, driver="stepnav", replicas=1, beta=1.5,
+                progress=False)
+    with pytest.raises(ValueError, match="method"):
+        collect(["indoor"], "train", 1, tmp_path, driver="nosuch", replicas=1, progress=False)

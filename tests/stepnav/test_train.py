@@ -133,3 +133,40 @@ def test_shipping_drops_the_optimiser_and_writes_a_model_card(trained, tmp_path)
     a = methods.load_policy("stepnav", tmp_path / "stepnav-sim.pt", device="cpu", seed=1).plan(obs)
     b = load_policy(out, device="cpu", seed=1).plan(obs)
     np.testing.assert_array_equal(a.waypoints, b.waypoints)
+
+
+def test_fine_tuning_starts_from_the_initial_weights(trained, tmp_path):
+    root, out, cfg, summary, _ = trained
+    tuned = tmp_path / "tuned.pt"
+    # A vanishing learning rate: one epoch leaves the initial weights as they were (batch
+    # norm's running statistics move all the same).
+    train("stepnav", root, tuned, TrainConfig(epochs=1, batch_size=32, lr=1e-12, threads=2,
+                                              init=str(out)),
+          model_config=TINY, progress=False, log=lambda *_: None)
+    a, b = (torch.load(p, weights_only=True) for p in (out, tuned))
+    assert a["normalisation"] == b["normalisation"] and b["epoch"] == 1
+    weights = [k for k in a["model"] if not k.endswith(("running_mean", "running_var",
+                                                          "num_batches_tracked"))]
+    assert len(weights) > 20
+    for k in weights:
+        torch.testing.assert_close(b["model"][k], a["model"][k], rtol=0, atol=1e-8)
+    fresh = train("stepnav", root, tmp_path / "fresh.pt", TrainConfig(epochs=1, batch_size=32,
+                                                                       lr=1e-12, threads=2),
+                  model_config=TINY, progress=False, log=lambda *_: None)
+    assert fresh["history"][0]["val_loss"] > 1.2 * summary["history"][-1]["val_loss"]
+    with pytest.raises(ValueError, match="cond_dim"):
+        train("stepnav", root, tmp_path / "x.pt", TrainConfig(epochs=1, init=str(out)),
+              model_config=dataclasses.replace(TINY, cond_dim=16), progress=False,
+              log=lambda *_: None)
+    with pytest.raises(ValueError, match="lr_schedule"):
+        TrainConfig(lr_schedule="step")
+
+
+def test_cosine_schedule_is_a_function_of_the_step():
+    cfg = TrainConfig(lr=2e-3, lr_schedule="cosine")
+    assert cfg.lr_at(0, 100) == pytest.approx(2e-3)
+    assert cfg.lr_at(50, 100) == pytest.approx(1e-3)
+    assert cfg.lr_at(100, 100) == pytest.approx(0.0, abs=1e-12)
+    lrs = [cfg.lr_at(s, 100) for s in range(101)]
+    assert all(x >= y for x, y in zip(lrs, lrs[1:]))
+    assert TrainConfig(lr=2e-3).lr_at(70, 100) == 2e-3
