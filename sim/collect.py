@@ -129,6 +129,7 @@ def _run_driven(job: CollectJob) -> dict:
     telling): the failures are what the demonstrations lack."""
     from sim.episode import build
     from sim.expert import ExpertPolicy
+    from stepnav import methods
     from stepnav.loading import load_policy
     from stepnav.navigator import Navigator
     from stepnav.plan import PlanSpec
@@ -162,7 +163,8 @@ def _run_driven(job: CollectJob) -> dict:
     episode.close()
     record_ = {"name": job.name, "kind": job.kind, "seed": job.seed, "outcome": trace.outcome,
                "frames": len(rows), "sim_seconds": round(trace.stamps[-1], 3),
-               "driver": job.driver, "beta": job.beta}
+               "driver": job.driver, "beta": job.beta,
+               "checkpoint": str(Path(job.checkpoints) / f"{methods.get(job.driver).base}-sim.pt")}
     if len(rows) < 2:
         return record_
     images, poses, waypoints, goal_pos, speed, target = (list(c) for c in zip(*rows))

@@ -61,6 +61,11 @@ def load(path: Path | str, method: str | None = None, config: dict | None = None
     return ck
 
 
+def _loss_rows(history: list[dict]) -> str:
+    return "\n".join(f"| {h['epoch']} | {h['train_loss']:.4f} | {h['val_loss']:.4f} | "
+                     f"{h['wall_s'] / 60:.1f} |" for h in history)
+
+
 def ship(src: Path | str, dst: Path | str, notes: str = "") -> dict:
     """A training checkpoint as a shipped model: the optimiser state dropped, and a model card
     (``dst`` with ``.md``) written beside it from what the checkpoint records."""
@@ -71,8 +76,13 @@ def ship(src: Path | str, dst: Path | str, notes: str = "") -> dict:
     dst = Path(dst)
     params = sum(t.numel() for t in ck["model"].values())
     history = ck.get("history", [])
-    rows = "\n".join(f"| {h['epoch']} | {h['train_loss']:.4f} | {h['val_loss']:.4f} | "
-                     f"{h['wall_s'] / 60:.1f} |" for h in history)
+    rows = _loss_rows(history)
+    lineage = ck.get("lineage", [])
+    if lineage:  # a fine-tuned model: the runs it continues, oldest first, each on its data
+        parts = [f"| *{run.get('checkpoint')}, on `{run.get('data')}` (fingerprint "
+                 f"`{run.get('data_fingerprint')}`):* | | | |\n{_loss_rows(run.get('history', []))}"
+                 for run in lineage]
+        rows = "\n".join(parts + [f"| *then this run, on `{ck.get('data')}`:* | | | |\n{rows}"])
     card = f"""# {dst.name}
 
 Method: `{ck['method']}`, trained by `stepnav train` on data from `stepnav collect` (train

@@ -141,7 +141,7 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
         raise ValueError(f"data {str(data_dir)!r} has no usable training samples")
     fingerprint = f"{train_ds.fingerprint}-{val_ds.fingerprint}"
 
-    start_epoch, history, state = 0, [], None
+    start_epoch, history, state, lineage = 0, [], None, []
     if out.exists() and resume:
         state = checkpoint.load(out, method=method, config=to_dict(model_cfg))
         if state.get("data_fingerprint") != fingerprint:
@@ -150,11 +150,16 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
                              "use another --out or --no-resume")
         norm = from_dict(Normalisation, state["normalisation"])
         start_epoch, history = int(state["epoch"]), list(state["history"])
+        lineage = list(state.get("lineage", []))
         log(f"resuming {out} after epoch {start_epoch}")
     elif cfg.init:
         # Fine-tuning keeps the initial model's normalisation: its outputs mean what they meant.
         initial = checkpoint.load(cfg.init, method=method, config=to_dict(model_cfg))
         norm = from_dict(Normalisation, initial["normalisation"])
+        # The runs this one continues, oldest first, for the model card.
+        lineage = [*initial.get("lineage", []),
+                   {k: initial.get(k) for k in ("data", "data_fingerprint", "git_commit",
+                                                "history")} | {"checkpoint": str(cfg.init)}]
         log(f"starting from {cfg.init} (epoch {initial.get('epoch')} of its run)")
     else:
         norm = Normalisation.fit(train_ds.all_waypoints())
@@ -214,7 +219,8 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
                 "method": method, "config": to_dict(model_cfg), "normalisation": to_dict(norm),
                 "data_fingerprint": fingerprint, "git_commit": commit, "data": str(data_dir),
                 "model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1,
-                "history": history, "train_config": to_dict(cfg), "threads": threads,
+                "history": history, "lineage": lineage, "train_config": to_dict(cfg),
+                "threads": threads,
                 "world_size": world.size})
     return {"out": str(out), "history": history, "threads": threads,
             "train_samples": len(train_ds), "val_samples": len(val_ds),

@@ -150,6 +150,13 @@ def test_fine_tuning_starts_from_the_initial_weights(trained, tmp_path):
     assert len(weights) > 20
     for k in weights:
         torch.testing.assert_close(b["model"][k], a["model"][k], rtol=0, atol=1e-8)
+    assert b["lineage"][-1]["checkpoint"] == str(out)
+    assert b["lineage"][-1]["history"] == a["history"]
+    from stepnav.checkpoint import ship
+
+    ship(tuned, tmp_path / "shipped.pt")
+    card = (tmp_path / "shipped.md").read_text()
+    assert f"{a['history'][0]['val_loss']:.4f}" in card and "then this run" in card
     fresh = train("stepnav", root, tmp_path / "fresh.pt", TrainConfig(epochs=1, batch_size=32,
                                                                        lr=1e-12, threads=2),
                   model_config=TINY, progress=False, log=lambda *_: None)
