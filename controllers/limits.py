@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,9 +82,20 @@ def finite(name: str, value: float) -> float:
         value = float(value)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a finite number, got {value!r}") from None
-    if not np.isfinite(value):
+    if not math.isfinite(value):
         raise ValueError(f"{name} must be a finite number, got {value!r}")
     return value
+
+
+def clamp(value: float, lo: float, hi: float) -> float:
+    """``np.clip`` of one number (NaN stays NaN), without numpy's call overhead: the 50 Hz
+    loop clips a dozen scalars a tick."""
+    return min(max(value, lo), hi)
+
+
+def close(a: float, b: float, tol: float = 1e-9) -> bool:
+    """``np.isclose(a, b, rtol=tol, atol=tol)`` for two numbers, ``a`` finite."""
+    return math.isfinite(b) and abs(a - b) <= tol + tol * abs(b)
 
 
 def positive(name: str, value: float) -> float:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.limits import finite
+from controllers.limits import clamp, finite
 
 
 @dataclass(frozen=True)
@@ -43,8 +43,8 @@ class SkidSteer:
         factor, so the commanded curvature omega / v survives a wheel-speed limit.
         """
         v, omega = finite("v", v), finite("omega", omega)
-        v = float(np.clip(v, -self.max_speed, self.max_speed))
-        omega = float(np.clip(omega, -self.max_yaw_rate, self.max_yaw_rate))
+        v = float(clamp(v, -self.max_speed, self.max_speed))
+        omega = float(clamp(omega, -self.max_yaw_rate, self.max_yaw_rate))
         half = 0.5 * self.effective_track * omega
         left, right = (v - half) / self.wheel_radius, (v + half) / self.wheel_radius
         peak = max(abs(left), abs(right))

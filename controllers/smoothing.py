@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import ruckig
 
-from controllers.limits import MotionLimits, finite
+from controllers.limits import MotionLimits, clamp, finite
 
 
 class VelocitySmoother:
@@ -54,12 +54,12 @@ class VelocitySmoother:
         if dt < 0:
             raise ValueError(f"dt must be non-negative, got {dt!r}")
         lim = self.limits
-        target = np.array([np.clip(finite("v", v), -lim.max_speed, lim.max_speed),
-                           np.clip(finite("omega", omega), -lim.max_yaw_rate, lim.max_yaw_rate)])
+        target = np.array([clamp(finite("v", v), -lim.max_speed, lim.max_speed),
+                           clamp(finite("omega", omega), -lim.max_yaw_rate, lim.max_yaw_rate)])
         # Inside the bounds, and none that points out of a velocity bound the target sits on.
-        rate = np.array([np.clip(finite("accel", accel), -0.9 * lim.max_decel, 0.9 * lim.max_accel),
-                         np.clip(finite("yaw_accel", yaw_accel), -0.9 * lim.max_yaw_accel,
-                                 0.9 * lim.max_yaw_accel)])
+        rate = np.array([clamp(finite("accel", accel), -0.9 * lim.max_decel, 0.9 * lim.max_accel),
+                         clamp(finite("yaw_accel", yaw_accel), -0.9 * lim.max_yaw_accel,
+                               0.9 * lim.max_yaw_accel)])
         bound = np.array([lim.max_speed, lim.max_yaw_rate])
         rate[np.abs(target) >= bound * 0.99] = 0.0
         if dt == 0:
@@ -74,7 +74,7 @@ class VelocitySmoother:
         # up first and brake later, a lag that lets the robot overrun the reference.
         jerk = np.array([lim.max_jerk, lim.max_yaw_jerk])
         lead = np.abs(rate - self.acceleration) / jerk
-        inp.target_velocity = np.clip(target + rate * lead, -bound, bound).tolist()
+        inp.target_velocity = np.minimum(np.maximum(target + rate * lead, -bound), bound).tolist()
         try:
             self._otg.calculate(inp, self._traj)
         except ruckig.RuckigError:

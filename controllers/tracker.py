@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controllers.limits import JACKAL_LIMITS, MotionLimits, finite, positive
+from controllers.limits import JACKAL_LIMITS, MotionLimits, clamp, close, finite, positive
 from controllers.path import Path
 from controllers.plan import distinct, to_world, validate_plan, validate_pose, validate_twist
 from controllers.reference import ArcLengthReference, ReferencePoint, SpeedPolicy
@@ -198,7 +198,7 @@ class Tracker:
         v, omega, rates = 0.0, 0.0, (0.0, 0.0)
         if self.mode is Mode.TRACKING and self._align(pose):
             cap = cfg.gains.approach_yaw_rate
-            omega = float(np.clip(cfg.gains.k_alpha * self.error.heading, -cap, cap))
+            omega = float(clamp(cfg.gains.k_alpha * self.error.heading, -cap, cap))
         elif self.mode is Mode.TRACKING:
             ref = self.reference.step(dt)
             self.reference_point = ref
@@ -216,7 +216,7 @@ class Tracker:
             if self._approach.arrived:
                 self.mode, self._approach, v, omega = Mode.ARRIVED, None, 0.0, 0.0
         feasible = self._feasible(v, omega)
-        if not np.allclose(feasible, (v, omega), rtol=1e-9, atol=1e-9):
+        if not (close(feasible[0], v) and close(feasible[1], omega)):
             rates = (0.0, 0.0)
         return self.smoother.step(*feasible, dt, *rates)
 
@@ -236,6 +236,6 @@ class Tracker:
     def _feasible(self, v: float, omega: float) -> tuple[float, float]:
         """Within the body limits, then within the wheel limits with the curvature kept."""
         lim = self.config.limits
-        v = float(np.clip(v, -lim.max_speed, lim.max_speed))
-        omega = float(np.clip(omega, -lim.max_yaw_rate, lim.max_yaw_rate))
+        v = float(clamp(v, -lim.max_speed, lim.max_speed))
+        omega = float(clamp(omega, -lim.max_yaw_rate, lim.max_yaw_rate))
         return self.config.drive.saturate(v, omega)

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.limits import positive
+from controllers.limits import clamp, positive
 
 
 def wrap(angle: float) -> float:
@@ -72,7 +72,7 @@ def tracking_error(pose: np.ndarray, ref_x: float, ref_y: float, ref_heading: fl
 def kanayama(error: TrackingError, v_ref: float, omega_ref: float,
              gains: TrackingGains) -> tuple[float, float]:
     """(v, omega) that drive ``error`` to zero while following (v_ref, omega_ref)."""
-    correction = float(np.clip(gains.k_x * error.x, -gains.max_correction, gains.max_correction))
+    correction = float(clamp(gains.k_x * error.x, -gains.max_correction, gains.max_correction))
     v = v_ref * np.cos(error.heading) + correction
     gain_speed = max(abs(v_ref), gains.min_gain_speed)
     omega = omega_ref + gain_speed * (gains.k_y * error.y + gains.k_theta * np.sin(error.heading))

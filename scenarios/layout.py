@@ -136,25 +136,32 @@ class AgentTracks:
             self._cum[i, :len(pts)] = np.concatenate([[0.0], np.cumsum(seg)])
             self._length[i] = max(float(seg.sum()), 1e-9)
             self._last[i] = len(pts) - 2
+        self._period = np.where(self._pingpong, 2 * self._length, self._length)
+        self._rows = np.arange(self.count)
 
     def poses(self, t) -> np.ndarray:
         """(count, 3) array of x, y, yaw at time ``t``: one time for all, or one per agent."""
         if self.count == 0:
             return np.zeros((0, 3))
+        # np.minimum/np.maximum rather than np.clip and a preallocated result: the same
+        # numbers with fewer Python-level calls (this runs at the agents' rate in the sim).
         travelled = self._phase + self._speed * t
-        period = np.where(self._pingpong, 2 * self._length, self._length)
+        period = self._period
         s = np.mod(travelled, period)
         back = self._pingpong & (s > self._length)
         s = np.where(back, period - s, s)
-        k = np.clip((self._cum <= s[:, None]).sum(axis=1) - 1, 0, self._last)
-        rows = np.arange(self.count)
+        k = np.maximum(np.minimum((self._cum <= s[:, None]).sum(axis=1) - 1, self._last), 0)
+        rows = self._rows
         p0, p1 = self._pts[rows, k], self._pts[rows, k + 1]
         c0, c1 = self._cum[rows, k], self._cum[rows, k + 1]
         span = np.where(c1 > c0, c1 - c0, 1.0)
-        u = np.clip((s - c0) / span, 0.0, 1.0)[:, None]
-        xy = p0 + u * (p1 - p0)
-        d = (p1 - p0) * np.where(back, -1.0, 1.0)[:, None]
-        return np.column_stack([xy, np.arctan2(d[:, 1], d[:, 0])])
+        u = np.maximum(np.minimum((s - c0) / span, 1.0), 0.0)[:, None]
+        d = p1 - p0
+        out = np.empty((self.count, 3))
+        out[:, :2] = p0 + u * d
+        d[back] *= -1.0
+        out[:, 2] = np.arctan2(d[:, 1], d[:, 0])
+        return out
 
 
 @dataclass(frozen=True)

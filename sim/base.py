@@ -59,6 +59,11 @@ class SimBase:
         self._qvel = int(m.jnt_dofadr[root.jntadr[0]])
         self._robot = self.world.robot_geoms()
         self._hazard = ~self.world.ground_geoms() & ~self._robot
+        # (geom, geom) -> True where a contact between the two is a collision: one lookup per
+        # contact list, and none while the list is the one last found clear.
+        pairs = self._robot[:, None] & self._hazard[None, :]
+        self._collision_pair = pairs | pairs.T
+        self._clear_contacts = b""
         self.camera = Camera(m, self.world.name(worlds.CAMERA), config.camera)
         self._frame_period = 1.0 / config.camera.rate_hz
         self.reset()
@@ -93,13 +98,19 @@ class SimBase:
         if seconds < 0:
             raise ValueError(f"seconds must be non-negative, got {seconds!r}")
         m, d = self.world.model, self.world.data
+        # The per-step work is kept to a few attribute reads: this loop runs 500 times per
+        # simulated second, and its Python overhead is of the order of mj_step itself.
+        on_step, step, check = self.on_step, mujoco.mj_step, self._check_contacts
+        due = self._next_frame - 1e-9
         for _ in range(int(round(seconds / self.timestep))):
-            if self.on_step is not None:
-                self.on_step(float(d.time))
-            mujoco.mj_step(m, d)
-            self._check_contacts()
-            if d.time >= self._next_frame - 1e-9:
+            if on_step is not None:
+                on_step(d.time)
+            step(m, d)
+            if d.ncon:
+                check()
+            if d.time >= due:
                 self._render()
+                due = self._next_frame - 1e-9
 
     def _render(self) -> None:
         # Frames fall on a fixed schedule (k / rate), so the camera rate does not drift.
@@ -112,16 +123,27 @@ class SimBase:
         self.advance(self.control_period)
 
     def _check_contacts(self) -> None:
+        """Latch ``collided`` if any contact of the last step is robot against hazard.
+
+        Runs after every physics step. Most steps find the same contacts as the one before
+        (the wheels on the floor): a list equal, pair for pair, to the last one found clear is
+        clear again without a lookup.
+        """
         d = self.world.data
         if d.ncon == 0:
             return
-        g1, g2 = d.contact.geom1, d.contact.geom2
-        hit = (self._robot[g1] & self._hazard[g2]) | (self._robot[g2] & self._hazard[g1])
-        if hit.any():
-            self.collided = True
-            m = self.world.model
-            for i in np.flatnonzero(hit)[:4]:
-                self.contacts.append((m.geom(g1[i]).name, m.geom(g2[i]).name))
+        geom = d.contact.geom
+        key = geom.tobytes()
+        if key == self._clear_contacts:
+            return
+        hit = self._collision_pair[geom[:, 0], geom[:, 1]]
+        if not hit.any():
+            self._clear_contacts = key
+            return
+        self.collided = True
+        m = self.world.model
+        for i in np.flatnonzero(hit)[:4]:
+            self.contacts.append((m.geom(geom[i, 0]).name, m.geom(geom[i, 1]).name))
 
     def _place(self, pose) -> None:
         """Put the base at (x, y, yaw) on the floor."""

@@ -10,8 +10,14 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import os
+import sys
 from pathlib import Path
 from typing import Callable, Iterable
+
+# What pins a worker's intra-op threads: OpenMP (torch's CPU kernels) and MKL read these when
+# they start, i.e. when torch is first imported.
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def read_jsonl(path: Path, key: str) -> dict[str, dict]:
@@ -38,6 +44,21 @@ def check_backend(backend: str, address: str | None) -> None:
                          f"got backend {backend!r}")
 
 
+def one_thread_per_worker() -> None:
+    """Initialiser of each local worker process when several run: torch at 1 intra-op thread.
+
+    Left alone, torch takes one thread per core in every worker: 2 workers of 2 threads on 2
+    cores oversubscribe them, and a StepNav plan took 10 to 70 times as long. Torch is not
+    imported for this (the expert and collection never need it): the variables are set for
+    when it is, and a torch already imported is told directly.
+    """
+    for name in THREAD_VARIABLES:
+        os.environ[name] = "1"
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
+
+
 def run_logged(fn: Callable, todo: list, log: Path, workers: int, total: int, desc: str,
                progress: bool = True, backend: str = "local",
                address: str | None = None) -> Iterable[dict]:
@@ -56,7 +77,8 @@ def run_logged(fn: Callable, todo: list, log: Path, workers: int, total: int, de
         results = ray_backend.imap_unordered(fn, todo, workers, address) if todo else iter(())
     else:
         # spawn: every worker opens its own EGL context; none is inherited through fork.
-        pool = mp.get_context("spawn").Pool(workers) if workers > 1 and len(todo) > 1 else None
+        pool = (mp.get_context("spawn").Pool(workers, initializer=one_thread_per_worker)
+                if workers > 1 and len(todo) > 1 else None)
         results = pool.imap_unordered(fn, todo) if pool else map(fn, todo)
     try:
         with open(log, "a") as f:

@@ -175,13 +175,31 @@ PEDESTRIAN_RADIUS = 0.3
 CAR_CIRCLES = ((-1.6, 1.05), (0.0, 1.05), (1.6, 1.05))  # (offset along heading, radius)
 
 
+# The agents move at the control rate: between two of their ticks they hold their poses.
+AGENT_RATE_HZ = 50.0
+
+
 class AgentDriver:
     """Moves the layout's mocap agents to their poses at sim time ``t``.
 
-    Pass ``driver.update`` as SimBase's ``on_step`` to move them every physics step.
+    Pass ``driver.update`` as SimBase's ``on_step``; it is called before every physics step,
+    but the agents move only on their own ticks, one every ``period`` (``rate_hz``, 50 Hz by
+    default: the control rate, a whole number of physics steps). A tick advances each agent's
+    clock by the time since the last tick (not while it waits for the robot), puts the mocap
+    bodies at the tracks' poses for those clocks and decides who waits; the poses then hold
+    until the next tick (a zero-order hold). Contacts are still checked after every physics
+    step, so touching an agent is seen as soon as it happens; an agent only covers at most
+    ``speed * period`` per tick (14 cm for a car at 7 m/s, 3 cm for a walker). Ticks fall every
+    ``period`` from the first update after a reset, so the motion is a function of the
+    physics steps alone; a call between ticks returns at once, and one at the time of the
+    last tick (a reset, then the first step) ticks again without moving anyone.
     """
 
-    def __init__(self, w: World, layout: SceneLayout):
+    def __init__(self, w: World, layout: SceneLayout, rate_hz: float = AGENT_RATE_HZ):
+        if not np.isfinite(rate_hz) or rate_hz <= 0:
+            raise ValueError(f"rate_hz must be positive, got {rate_hz!r}")
+        timestep = float(w.model.opt.timestep)
+        self.period = max(1, round(1.0 / (rate_hz * timestep))) * timestep
         self.data = w.data
         self.tracks = AgentTracks(layout.agents)
         self.mocap = np.array([w.model.body_mocapid[w.model.body(a.name).id]
@@ -203,11 +221,13 @@ class AgentDriver:
         self.waiting = np.zeros(self.tracks.count, bool)
         self.waited = np.zeros(self.tracks.count)
         self.pose = self.tracks.poses(self.clock)
-        self._last = 0.0
+        self._last = 0.0  # time of the last tick
+        self._due = 0.0  # time (less a margin for float sums) from which the next tick is due
+        self._quat = np.zeros((self.tracks.count, 4))
 
     def update(self, t: float) -> None:
-        if self.tracks.count == 0:
-            return
+        if self._last < t < self._due or self.tracks.count == 0:
+            return  # between ticks: the agents hold their poses
         if t < self._last:  # the simulation was reset
             self.reset()
         # Agents yield: one whose way ahead holds the robot waits, so that a collision is
@@ -218,10 +238,11 @@ class AgentDriver:
         self._turn_back(self.waiting & self._pingpong & (self.waited > GIVE_WAY_S))
         self.clock += dt * ~self.waiting
         self._last = t
+        self._due = t + self.period - 1e-9
         pose = self.pose = self.tracks.poses(self.clock)
         self.data.mocap_pos[self.mocap, :2] = pose[:, :2]
         half = pose[:, 2] / 2
-        q = np.zeros((len(pose), 4))
+        q = self._quat
         q[:, 0], q[:, 3] = np.cos(half), np.sin(half)
         self.data.mocap_quat[self.mocap] = q
 

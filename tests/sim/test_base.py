@@ -2,6 +2,7 @@
 
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -98,6 +99,50 @@ def test_camera_fov_and_pitch_are_applied():
     assert math.degrees(math.atan2(-view[2], view[0])) == pytest.approx(20.0)
     frame = Camera(w.model, worlds.CAMERA, CameraConfig(width=128, height=64)).render(w.data)
     assert frame["rgb"].shape == (64, 128, 3)
+
+
+def _renderer_frame(world, config=CameraConfig(), fog=False):
+    """What mujoco.Renderer, with a GL context of its own, draws from the front camera."""
+    r = mujoco.Renderer(world.model, config.height, config.width)
+    r.scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = fog
+    r.update_scene(world.data, world.name(worlds.CAMERA))
+    frame = r.render()
+    r.close()
+    return frame
+
+
+def test_cameras_sharing_one_gl_context_draw_what_mujoco_renderer_draws():
+    a = worlds.from_xml()
+    b = worlds.compose(worlds.flat_arena(), pose=(1.0, 2.0, 0.5))
+    cam_a, cam_b = (Camera(w.model, w.name(worlds.CAMERA), CameraConfig()) for w in (a, b))
+    try:
+        assert cam_a._gl is cam_b._gl  # one context per thread, whatever the model
+        want_a, want_b = _renderer_frame(a), _renderer_frame(b)
+        for _ in range(2):  # interleaved: each camera draws into its own buffers
+            np.testing.assert_array_equal(cam_a.render(a.data)["rgb"], want_a)
+            np.testing.assert_array_equal(cam_b.render(b.data)["rgb"], want_b)
+    finally:
+        cam_a.close()
+        cam_b.close()
+    with pytest.raises(RuntimeError, match="after close"):
+        cam_a.render(a.data)
+
+
+def test_a_scene_that_fills_up_is_regrown_with_its_flags(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs the full scene to MUJOCO_LOG.TXT here
+    w = worlds.from_xml()
+    cam = Camera(w.model, worlds.CAMERA, CameraConfig())
+    try:
+        small = mujoco.MjvScene(w.model, maxgeom=3)
+        np.copyto(small.flags, cam.scene.flags)
+        small.flags[mujoco.mjtRndFlag.mjRND_FOG] = True
+        cam._scene = small
+        frame = cam.render(w.data)["rgb"]
+        assert cam.scene.maxgeom in (12, 48, 192) and cam.scene.ngeom < cam.scene.maxgeom
+        assert cam.scene.flags[mujoco.mjtRndFlag.mjRND_FOG]
+        np.testing.assert_array_equal(frame, _renderer_frame(w, fog=True))
+    finally:
+        cam.close()
 
 
 def test_composed_world_matches_the_scene_file():

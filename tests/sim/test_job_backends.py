@@ -1,4 +1,5 @@
-"""Choosing where jobs run: the local backend never imports Ray, and bad choices are named."""
+"""Choosing where jobs run: the local backend never imports Ray, its workers run torch on one
+thread each, and bad choices are named."""
 
 import subprocess
 import sys
@@ -24,6 +25,21 @@ def test_the_local_backend_never_imports_ray(tmp_path):
                        text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "ray imported: False" in r.stdout
+
+
+def _torch_threads(job):
+    """Run in a worker: whether torch was imported before the job, then its thread count."""
+    before = "torch" in sys.modules
+    import torch
+
+    return {"job": job, "torch_before": before, "threads": torch.get_num_threads()}
+
+
+def test_each_of_several_local_workers_runs_torch_on_one_thread(tmp_path):
+    recs = list(run_logged(_torch_threads, [1, 2], tmp_path / "log.jsonl", 2, 2, "x", False))
+    assert sorted(r["job"] for r in recs) == [1, 2]
+    # The pool's initialiser pins the threads without importing torch itself.
+    assert all(r["threads"] == 1 and not r["torch_before"] for r in recs), recs
 
 
 def _drain(**kw):

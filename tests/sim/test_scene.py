@@ -59,8 +59,9 @@ def test_agents_move_with_sim_time(urban):
         base.advance(2.0)
         t = float(w.data.time)
         for a, mid in zip(urban.agents, driver.mocap):
-            # on_step runs before each step, so the last pose set is that of t - dt.
-            p = a.pose_at(t - base.timestep)
+            # Agents tick every period from t = 0 and on_step runs before each step, so the
+            # last pose set at t = 2 s is that of t - period.
+            p = a.pose_at(t - driver.period)
             assert w.data.mocap_pos[mid, :2] == pytest.approx([p.x, p.y], abs=1e-9)
         moved = [a.pose_at(2.0) != a.pose_at(0.0) for a in urban.agents]
         assert all(moved)
@@ -71,6 +72,43 @@ def test_agents_move_with_sim_time(urban):
         assert not base.collided
     finally:
         base.close()
+
+
+def test_agents_move_at_the_control_rate_and_hold_between_ticks(urban):
+    w = scene.world(urban)
+    driver = scene.AgentDriver(w, urban)
+    base = SimBase(w, SimConfig(), on_step=driver.update)
+    try:
+        steps = round(driver.period / base.timestep)
+        assert driver.period == pytest.approx(base.control_period) and steps == 10
+        base.reset(urban.start.as_tuple())
+        seen = []
+        for _ in range(5 * steps):
+            t = base.time
+            base.advance(base.timestep)
+            seen.append((t, w.data.mocap_pos[driver.mocap, :2].copy(),
+                         w.data.mocap_quat[driver.mocap].copy()))
+        for i, (t, pos, quat) in enumerate(seen):
+            tick = (i // steps) * driver.period  # the last tick at or before this step
+            assert t - tick == pytest.approx(i % steps * base.timestep, abs=1e-9)
+            for a, xy, q in zip(urban.agents, pos, quat):
+                # Zero-order hold: the pose of the tick, position and heading both.
+                p = a.pose_at(tick)
+                assert xy == pytest.approx([p.x, p.y], abs=1e-9)
+                assert q == pytest.approx([np.cos(p.yaw / 2), 0, 0, np.sin(p.yaw / 2)],
+                                          abs=1e-9)
+        moved = [not np.array_equal(seen[k][1], seen[k - 1][1]) for k in range(1, len(seen))]
+        assert [k + 1 for k, m in enumerate(moved) if m] == [steps * j for j in range(1, 5)]
+    finally:
+        base.close()
+
+
+def test_a_rate_that_is_not_a_whole_number_of_steps_is_rounded(urban):
+    w = scene.world(urban)
+    assert scene.AgentDriver(w, urban, rate_hz=120.0).period == pytest.approx(0.008)
+    assert scene.AgentDriver(w, urban, rate_hz=5000.0).period == pytest.approx(0.002)
+    with pytest.raises(ValueError, match="rate_hz must be positive"):
+        scene.AgentDriver(w, urban, rate_hz=0.0)
 
 
 def test_robot_starts_clear_and_touching_an_agent_is_a_collision():
