@@ -7,6 +7,10 @@ stepnav/data.py). It is written to a temporary folder and renamed, so an interru
 no half-written trajectory, and a rerun skips what is there. ``collect_log.jsonl`` records every
 episode's outcome, failures included, so that a resumed run does not retry them either.
 
+With a learned driver (``--driver METHOD``), the trained policy drives instead and the expert
+labels every plan from the state reached (DAgger); such a drive is kept whatever its outcome,
+as ``<kind>_<seed>_d<r>/`` with the on-policy sidecar arrays (stepnav/data.py).
+
 Success-field labels on the FieldGrid at each frame's pose: channel 0 is the inflated free space
 (the scene's traversability map) connected (8-neighbour) to the robot's cell, channel 1 the
 expert's executed future path. The loader and the offline metrics read these same arrays.
@@ -42,7 +46,8 @@ class CollectJob:
     seed: int
     out: str
     randomization: str = "basic"
-    replica: int = 0  # 0: the clean demonstration; r > 0: a replay with command noise
+    replica: int = 0  # 0: the clean demonstration; r > 0: a replay with command noise, or drive r
+    # of a learned driver
     noise: float = 0.0  # rad/s, std of the turn-rate noise of replicas (sim.perturb.CommandNoise)
     driver: str = "expert"  # or a registered method, which drives while the expert labels
     beta: float = 0.0  # driven runs: the share of plan slots where the expert's plan is executed

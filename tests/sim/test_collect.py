@@ -165,8 +165,7 @@ def test_a_learned_driver_keeps_its_collisions_with_the_expert_labels(tmp_path):
         np.testing.assert_array_equal(sample["goal_position"], side["goal_position"][i])
         np.testing.assert_array_equal(sample["goal_image"],
                                       side["goal_images"][side["goal_index"][i]])
-        # channel 1 is the expert's plan on the grid, which starts at the robot
-        r, c = FieldGrid().robot_cell()
+        # channel 1 is the expert's plan on the grid
         assert sample["field_label"][1].sum() >= 2
 
 
