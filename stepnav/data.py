@@ -204,6 +204,7 @@ class TrajectoryDataset:
 
     def _load_sidecar(self, path: Path, n: int):
         g = self.cfg.grid
+        present: list[str] = []  # the on-policy arrays the sidecar holds
         try:
             with np.load(path) as z:
                 labels = np.asarray(z["field_labels"])
@@ -213,8 +214,7 @@ class TrajectoryDataset:
                         "scene_seed": int(z["scene_seed"]) if "scene_seed" in z else None,
                         "occupancy": np.asarray(z["occupancy"], np.uint8) if "occupancy" in z else None}
                 present = [k for k in ON_POLICY if k in z]
-                if present:
-                    side.update({k: np.asarray(z[k]) for k in present})
+                side.update({k: np.asarray(z[k]) for k in present})
         except Exception as exc:
             return None, f"unreadable {SIDECAR} ({type(exc).__name__}: {exc})"
         if present:
