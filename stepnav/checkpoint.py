@@ -66,12 +66,29 @@ def _loss_rows(history: list[dict]) -> str:
                      f"{h['wall_s'] / 60:.1f} |" for h in history)
 
 
-def ship(src: Path | str, dst: Path | str, notes: str = "") -> dict:
+def _start_of(run: dict) -> str:
+    # a warm start copies weights from a run of another method; the rest continue the run
+    return f"{run['start']} from `{run.get('method')}`, " if run.get("start") else ""
+
+
+SHIP_DTYPES = ("float32", "float16")
+
+
+def ship(src: Path | str, dst: Path | str, notes: str = "", dtype: str = "float32") -> dict:
     """A training checkpoint as a shipped model: the optimiser state dropped, and a model card
-    (``dst`` with ``.md``) written beside it from what the checkpoint records."""
+    (``dst`` with ``.md``) written beside it from what the checkpoint records.
+
+    ``dtype="float16"`` stores floating-point weights at half the size; loading casts them
+    back to the model's float32 parameters (``load_state_dict`` copies into them)."""
+    if dtype not in SHIP_DTYPES:
+        raise ValueError(f"dtype must be one of {SHIP_DTYPES}, got {dtype!r}")
     ck = load(src)
     shipped = {k: v for k, v in ck.items() if k != "optimizer"}
     shipped.pop("format", None)
+    cast = getattr(torch, dtype)
+    shipped["model"] = {k: v.to(cast) if v.is_floating_point() else v
+                        for k, v in ck["model"].items()}
+    shipped["stored_dtype"] = dtype
     save(dst, shipped)
     dst = Path(dst)
     params = sum(t.numel() for t in ck["model"].values())
@@ -79,7 +96,7 @@ def ship(src: Path | str, dst: Path | str, notes: str = "") -> dict:
     rows = _loss_rows(history)
     lineage = ck.get("lineage", [])
     if lineage:  # a fine-tuned model: the runs it continues, oldest first, each on its data
-        parts = [f"| *{run.get('checkpoint')}, on `{run.get('data')}` (fingerprint "
+        parts = [f"| *{_start_of(run)}{run.get('checkpoint')}, on `{run.get('data')}` (fingerprint "
                  f"`{run.get('data_fingerprint')}`):* | | | |\n{_loss_rows(run.get('history', []))}"
                  for run in lineage]
         rows = "\n".join(parts + [f"| *then this run, on `{ck.get('data')}`:* | | | |\n{rows}"])
@@ -94,7 +111,7 @@ seeds only; validation on val seeds, which the loader reads as the format's `tes
 | data fingerprint | `{ck.get('data_fingerprint', '?')}` |
 | git commit | `{ck.get('git_commit', '?')}` |
 | epochs | {ck.get('epoch', '?')} |
-| parameters | {params:,} |
+| parameters | {params:,} (stored as {dtype}) |
 | torch threads | {ck.get('threads', '?')} |
 | file size | {dst.stat().st_size / 1e6:.1f} MB |
 

@@ -169,7 +169,8 @@ def _train(args: argparse.Namespace) -> int:
 
     cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                       workers=args.workers, threads=args.threads, max_samples=args.max_samples,
-                      device=args.device, lr_schedule=args.lr_schedule, init=args.init or "")
+                      device=args.device, lr_schedule=args.lr_schedule, init=args.init or "",
+                      warm_start=args.warm_start or "")
     summary = train(args.method, Path(args.data), Path(args.out), cfg, resume=not args.no_resume,
                     progress=not args.no_progress,
                     metric_waypoint_spacing=args.metric_waypoint_spacing)
@@ -196,6 +197,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--init", default=None, metavar="CHECKPOINT",
                    help="start from this checkpoint's weights and normalisation (same method "
                         "and config), e.g. to fine-tune on new data")
+    p.add_argument("--warm-start", default=None, metavar="CHECKPOINT",
+                   help="start from a checkpoint of another method or config: its frame encoder, "
+                        "and for the same model class every tensor of equal name and shape")
     p.add_argument("--seed", type=int, default=0, help="(default: 0)")
     p.add_argument("--workers", type=int, default=0, help="loader processes (default: 0)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (default: all cores)")
@@ -287,7 +291,7 @@ def _ship(args: argparse.Namespace) -> int:
     from stepnav.checkpoint import ship
 
     notes = Path(args.notes).read_text() if args.notes else ""
-    info = ship(Path(args.checkpoint), Path(args.out), notes)
+    info = ship(Path(args.checkpoint), Path(args.out), notes, dtype=args.dtype)
     print(f"wrote {info['path']} ({info['bytes'] / 1e6:.1f} MB, {info['parameters']:,} "
           f"parameters) and its model card")
     return 0
@@ -298,6 +302,8 @@ def _add_ship(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint", required=True, help="checkpoint written by stepnav train")
     p.add_argument("--out", required=True, help="e.g. checkpoints/stepnav-sim.pt")
     p.add_argument("--notes", default=None, help="Markdown file appended to the model card")
+    p.add_argument("--dtype", default="float32",
+                   help="storage precision of the weights: float32 or float16 (default: float32)")
     p.set_defaults(handler=_ship)
 
 

@@ -97,6 +97,10 @@ class StepNavModel(nn.Module):
         self.velocity = VelocityNet(cfg.cond_dim, cfg.cfm)  # the noise predictor under "ddim"
         self.diffusion = Diffusion(cfg.diffusion) if cfg.refinement == "ddim" else None
 
+    @property
+    def frame_encoder(self) -> nn.Module:
+        return self.encoder
+
     # -- stages ----------------------------------------------------------------------------
     def features(self, batch) -> torch.Tensor:
         """Encoder over context and goal image in one pass -> (B, T+1, D)."""

@@ -26,6 +26,7 @@ from stepnav import checkpoint, distributed, methods
 from stepnav.config import from_dict, to_dict
 from stepnav.data import DataConfig, TrajectoryDataset
 from stepnav.normalisation import Normalisation
+from stepnav.warm_start import warm_start
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,7 @@ class TrainConfig:
     device: str = "auto"
     lr_schedule: str = "constant"  # or "cosine": from lr to 0 over all epochs' steps
     init: str = ""  # a checkpoint of the same method and config to start from (fine-tuning)
+    warm_start: str = ""  # a checkpoint of any method whose fitting weights start this one
 
     def __post_init__(self):
         for name in ("epochs", "batch_size"):
@@ -51,6 +53,9 @@ class TrainConfig:
             raise ValueError(f"lr must be positive, got {self.lr}")
         if self.lr_schedule not in ("constant", "cosine"):
             raise ValueError(f"lr_schedule must be constant or cosine, got {self.lr_schedule!r}")
+        if self.init and self.warm_start:
+            raise ValueError("init and warm_start are exclusive: init continues a run of the same "
+                             "method and config, warm_start starts another from its weights")
 
     def lr_at(self, step: int, total: int) -> float:
         """The learning rate of optimiser step ``step`` of ``total``: a function of the step
@@ -79,6 +84,12 @@ def _to_device(batch: dict, device) -> dict:
 def _rank_seed(seed: int, world) -> int:
     # ranks draw different noise; rank 0 draws what a single process draws
     return seed + 1_000_003 * world.rank
+
+
+def _run_record(ck: dict, path) -> dict:
+    """What a model card says of an earlier run this one starts from."""
+    return {k: ck.get(k) for k in ("data", "data_fingerprint", "git_commit", "history")} \
+        | {"checkpoint": str(path)}
 
 
 def evaluate(model, loader, device, seed: int, world=distributed.World()) -> float:
@@ -157,10 +168,13 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
         initial = checkpoint.load(cfg.init, method=method, config=to_dict(model_cfg))
         norm = from_dict(Normalisation, initial["normalisation"])
         # The runs this one continues, oldest first, for the model card.
-        lineage = [*initial.get("lineage", []),
-                   {k: initial.get(k) for k in ("data", "data_fingerprint", "git_commit",
-                                                "history")} | {"checkpoint": str(cfg.init)}]
+        lineage = [*initial.get("lineage", []), _run_record(initial, cfg.init)]
         log(f"starting from {cfg.init} (epoch {initial.get('epoch')} of its run)")
+    elif cfg.warm_start:
+        initial = checkpoint.load(cfg.warm_start)
+        norm = from_dict(Normalisation, initial["normalisation"])  # the copied heads' units
+        lineage = [*initial.get("lineage", []), _run_record(initial, cfg.warm_start)
+                   | {"method": initial.get("method"), "start": "warm start"}]
     else:
         norm = Normalisation.fit(train_ds.all_waypoints())
 
@@ -173,6 +187,13 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
         opt.load_state_dict(state["optimizer"])
     elif cfg.init:
         model.load_state_dict(initial["model"])
+    elif cfg.warm_start:
+        source = methods.get(initial["method"])
+        source_model = source.build_model(from_dict(source.config_cls, initial["config"]), norm)
+        source_model.load_state_dict(initial["model"])
+        moved = warm_start(model, source_model.to(device))
+        log(f"warm start from {cfg.warm_start} ({initial['method']}): "
+            f"{len(moved['copied'])} tensors copied, {len(moved['kept'])} initialised afresh")
 
     # One permutation per epoch for all ranks; rank r takes every world.size-th sample, so
     # that its j-th batch is its share of the global batch j of a single process.

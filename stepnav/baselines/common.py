@@ -98,6 +98,10 @@ class BaselineModel(nn.Module):
         self.cfg, self.norm = cfg, norm
         self.context_encoder = ContextEncoder(cfg, norm)
 
+    @property
+    def frame_encoder(self) -> nn.Module:
+        return self.context_encoder.encoder
+
     def condition(self, batch, feats: torch.Tensor | None = None) -> torch.Tensor:
         return self.context_encoder(batch, feats)
 
