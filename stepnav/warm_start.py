@@ -42,7 +42,7 @@ def warm_start(model: nn.Module, source: nn.Module) -> dict:
             update[name] = theirs[other]
         else:
             kept.append(name)
-    if not any(name.startswith(mine) for name in update):
+    if any(name.startswith(mine) for name in kept):  # half an encoder is no warm start
         raise ValueError("the frame encoders differ in shape: a warm start needs the source "
                          "model's EncoderConfig")
     model.load_state_dict(update, strict=False)

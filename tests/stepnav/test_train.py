@@ -177,3 +177,59 @@ def test_cosine_schedule_is_a_function_of_the_step():
     lrs = [cfg.lr_at(s, 100) for s in range(101)]
     assert all(x >= y for x, y in zip(lrs, lrs[1:]))
     assert TrainConfig(lr=2e-3).lr_at(70, 100) == 2e-3
+
+
+def _weights(state: dict, prefix: str = "") -> dict:
+    return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)
+            and not k.endswith(("running_mean", "running_var", "num_batches_tracked"))}
+
+
+def test_warm_start_carries_the_frame_encoder_across_methods(trained, tmp_path):
+    from stepnav.checkpoint import ship
+    from tiny_methods import tiny_config
+
+    root, out, _, _, _ = trained
+    source = torch.load(out, weights_only=True)
+    quiet = dict(progress=False, log=lambda *_: None)
+    still = TrainConfig(epochs=1, batch_size=32, lr=1e-12, threads=2, warm_start=str(out))
+    # another method: the frame encoder is the source's, the rest starts afresh
+    train("vint", root, tmp_path / "vint.pt", still, model_config=tiny_config("vint"), **quiet)
+    vint = torch.load(tmp_path / "vint.pt", weights_only=True)
+    theirs, mine = _weights(source["model"], "encoder."), _weights(vint["model"], "context_encoder.encoder.")
+    assert mine.keys() == theirs.keys() and len(mine) >= 8
+    for k in mine:
+        torch.testing.assert_close(mine[k], theirs[k], rtol=0, atol=1e-8)
+    assert vint["normalisation"] == source["normalisation"]
+    assert vint["lineage"][-1]["start"] == "warm start" and vint["lineage"][-1]["method"] == "stepnav"
+    ship(tmp_path / "vint.pt", tmp_path / "vint-sim.pt")
+    assert "warm start from `stepnav`" in (tmp_path / "vint-sim.md").read_text()
+    # an ablation of the same model class: every tensor carries over
+    ablation = dataclasses.replace(TINY, cfm=dataclasses.replace(TINY.cfm, rho=0.0, kappa=0.0))
+    train("stepnav-cfm", root, tmp_path / "cfm.pt", still, model_config=ablation, **quiet)
+    cfm = _weights(torch.load(tmp_path / "cfm.pt", weights_only=True)["model"])
+    assert cfm.keys() == _weights(source["model"]).keys()
+    for k in cfm:
+        torch.testing.assert_close(cfm[k], source["model"][k], rtol=0, atol=1e-8)
+    # a frame encoder of another shape cannot be carried over; init and warm start exclude
+    other = dataclasses.replace(tiny_config("vint"),
+                                encoder=EncoderConfig(dim=8, image_size=32, channels=(8, 8, 8, 8)))
+    with pytest.raises(ValueError, match="frame encoders differ"):
+        train("vint", root, tmp_path / "v2.pt", still, model_config=other, **quiet)
+    with pytest.raises(ValueError, match="init and warm_start are exclusive"):
+        TrainConfig(init=str(out), warm_start=str(out))
+
+
+def test_half_precision_shipping_halves_the_file_and_keeps_the_plans(trained, tmp_path):
+    from stepnav.checkpoint import load, ship
+
+    _, out, _, _, _ = trained
+    full = ship(out, tmp_path / "full.pt")
+    half = ship(out, tmp_path / "half.pt", dtype="float16")
+    assert half["bytes"] < 0.6 * full["bytes"] and load(tmp_path / "half.pt")["stored_dtype"] == "float16"
+    assert "stored as float16" in (tmp_path / "half.md").read_text()
+    obs = _obs(np.random.default_rng(3))
+    a, b = (methods.load_policy("stepnav", tmp_path / f"{n}.pt", device="cpu", seed=1).plan(obs)
+            for n in ("full", "half"))
+    assert np.abs(a.waypoints - b.waypoints).max() < 0.02  # m
+    with pytest.raises(ValueError, match="dtype must be one of"):
+        ship(out, tmp_path / "x.pt", dtype="int8")
