@@ -68,16 +68,58 @@ def choose(grid: OccupancyGrid, rng: np.random.Generator, min_distance: float,
         pool = np.flatnonzero(near if near.any() else ok)
         goal_xy = goal_xy[int(pool[rng.integers(len(pool))])]
         length, path = search.path_to(goal_xy)
-        return _episode(rng, path, length, route_spacing)
+        return _episode(rng, path, length, route_spacing, planner.visible)
     raise ValueError(f"min_goal_distance {min_distance} m cannot be met in this scene")
 
 
-def _episode(rng, path: np.ndarray, length: float, spacing: float) -> Episode:
+SIGHT_STEP = 0.1  # m: arc-length resolution of where a subgoal goes out of sight
+
+
+def route_stations(path: np.ndarray, length: float, spacing: float, visible) -> list[float]:
+    """Arc lengths of the intermediate subgoals along ``path``.
+
+    Like the nodes of a topological map, each subgoal is in sight of the one before (the start
+    for the first): one goes at most ``spacing`` further along the path, and sooner, at the
+    last point still in sight, where the path turns out of view round a corner or through a
+    door. Subgoals placed by arc length alone could lie behind a wall of the previous one,
+    which asks a local policy for a route it cannot see. ``path`` is taut (its segments are
+    traversable), so the next vertex is always in sight and every subgoal is progress.
+    """
+    seg = np.diff(path, axis=0)
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))])
+
+    def at(s: float) -> np.ndarray:
+        i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
+        return path[i] + (s - cum[i]) / max(cum[i + 1] - cum[i], 1e-12) * seg[i]
+
+    stations, anchor = [], 0.0
+    while True:
+        if length - anchor < 1.5 * spacing and visible(at(anchor), path[-1]):
+            return stations
+        reach = min(anchor + spacing, length)
+        # points along the stretch, and the path's corners in it, short of the goal itself
+        ahead = np.concatenate([np.arange(anchor + SIGHT_STEP, reach + 1e-9, SIGHT_STEP),
+                                cum[(cum > anchor + 1e-9) & (cum <= reach)]])
+        ahead = np.unique(ahead[ahead < length - SIGHT_STEP])
+        seen = anchor
+        for s in ahead:  # the first point out of sight ends the stretch
+            if not visible(at(anchor), at(s)):
+                break
+            seen = float(s)
+        if seen <= anchor:  # a sight line grazing a cell corner: go on to the next corner
+            seen = float(cum[np.searchsorted(cum, anchor + 1e-9)])
+            if seen >= length - 1e-9:
+                return stations
+        stations.append(seen)
+        anchor = seen
+
+
+def _episode(rng, path: np.ndarray, length: float, spacing: float, visible) -> Episode:
     seg = np.diff(path, axis=0)
     heading = np.arctan2(seg[:, 1], seg[:, 0])
     cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))])
     route = []
-    for s in np.arange(spacing, length - 0.5 * spacing, spacing):
+    for s in route_stations(path, length, spacing, visible):
         i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
         u = (s - cum[i]) / max(cum[i + 1] - cum[i], 1e-12)
         x, y = path[i] + u * seg[i]

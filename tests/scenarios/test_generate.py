@@ -52,6 +52,26 @@ def test_episodes_are_feasible(layouts):
         assert all(g.is_traversable((p.x, p.y)) for p in lay.route)
 
 
+def test_route_subgoals_are_in_sight_of_each_other_and_spaced(layouts):
+    """A topological route: each subgoal in straight-line reach of the one before, at most the
+    kind's spacing further along the path, and always further along it."""
+    from scenarios.episode import route_stations
+
+    turned = 0
+    for lay in layouts:
+        planner = Planner(lay.grid)
+        spacing = scenarios.EPISODES[lay.kind].route_spacing
+        nodes = [np.array([lay.start.x, lay.start.y])] + [np.array([p.x, p.y]) for p in lay.route]
+        assert all(planner.visible(a, b) for a, b in zip(nodes[:-1], nodes[1:]))
+        stations = route_stations(lay.path, lay.shortest_path_length, spacing, planner.visible)
+        gaps = np.diff([0.0, *stations, lay.shortest_path_length])
+        assert len(stations) == len(lay.route) - 1
+        assert (gaps > 0).all() and (gaps[:-1] <= spacing + 1e-9).all()
+        assert gaps[-1] < 1.5 * spacing + 1e-9
+        turned += int((gaps[:-1] < spacing - 0.2).any())  # some stop short at a corner
+    assert turned >= len(layouts) // 3
+
+
 def test_path_is_near_shortest(layouts):
     """The smoothed path is no longer than the 8-connected coarse graph distance."""
     lay = layouts[0]
