@@ -66,11 +66,6 @@ def _loss_rows(history: list[dict]) -> str:
                      f"{h['wall_s'] / 60:.1f} |" for h in history)
 
 
-def _start_of(run: dict) -> str:
-    # a warm start copies weights from a run of another method; the rest continue the run
-    return f"{run['start']} from `{run.get('method')}`, " if run.get("start") else ""
-
-
 SHIP_DTYPES = ("float32", "float16")
 
 
@@ -96,9 +91,13 @@ def ship(src: Path | str, dst: Path | str, notes: str = "", dtype: str = "float3
     rows = _loss_rows(history)
     lineage = ck.get("lineage", [])
     if lineage:  # a fine-tuned model: the runs it continues, oldest first, each on its data
-        parts = [f"| *{_start_of(run)}{run.get('checkpoint')}, on `{run.get('data')}` (fingerprint "
-                 f"`{run.get('data_fingerprint')}`):* | | | |\n{_loss_rows(run.get('history', []))}"
-                 for run in lineage]
+        # Runs up to a warm start are the source method's; the warm start's weights start this one.
+        warm = max((i for i, run in enumerate(lineage) if run.get("start")), default=-1)
+        parts = [f"| *`{lineage[warm]['method'] if i <= warm else ck['method']}` run "
+                 f"{run.get('checkpoint')}{' (the warm start)' if i == warm else ''}, on "
+                 f"`{run.get('data')}` (fingerprint `{run.get('data_fingerprint')}`):* | | | |\n"
+                 f"{_loss_rows(run.get('history', []))}"
+                 for i, run in enumerate(lineage)]
         rows = "\n".join(parts + [f"| *then this run, on `{ck.get('data')}`:* | | | |\n{rows}"])
     card = f"""# {dst.name}
 

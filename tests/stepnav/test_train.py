@@ -202,7 +202,8 @@ def test_warm_start_carries_the_frame_encoder_across_methods(trained, tmp_path):
     assert vint["normalisation"] == source["normalisation"]
     assert vint["lineage"][-1]["start"] == "warm start" and vint["lineage"][-1]["method"] == "stepnav"
     ship(tmp_path / "vint.pt", tmp_path / "vint-sim.pt")
-    assert "warm start from `stepnav`" in (tmp_path / "vint-sim.md").read_text()
+    card = (tmp_path / "vint-sim.md").read_text()
+    assert "`stepnav` run " in card and "(the warm start)" in card and "then this run" in card
     # an ablation of the same model class: every tensor carries over
     ablation = dataclasses.replace(TINY, cfm=dataclasses.replace(TINY.cfm, rho=0.0, kappa=0.0))
     train("stepnav-cfm", root, tmp_path / "cfm.pt", still, model_config=ablation, **quiet)
