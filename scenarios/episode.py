@@ -75,6 +75,21 @@ def choose(grid: OccupancyGrid, rng: np.random.Generator, min_distance: float,
 SIGHT_STEP = 0.1  # m: arc-length resolution of where a subgoal goes out of sight
 
 
+class _ArcLength:
+    """A polyline by arc length: the point and heading at s, and its vertices' arc lengths."""
+
+    def __init__(self, path: np.ndarray):
+        self.path, self.seg = path, np.diff(path, axis=0)
+        self.heading = np.arctan2(self.seg[:, 1], self.seg[:, 0])
+        self.cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(self.seg, axis=1))])
+
+    def at(self, s: float) -> tuple[np.ndarray, float]:
+        cum = self.cum
+        i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(self.seg) - 1)
+        u = (s - cum[i]) / max(cum[i + 1] - cum[i], 1e-12)
+        return self.path[i] + u * self.seg[i], float(self.heading[i])
+
+
 def route_stations(path: np.ndarray, length: float, spacing: float, visible) -> list[float]:
     """Arc lengths of the intermediate subgoals along ``path``.
 
@@ -85,13 +100,8 @@ def route_stations(path: np.ndarray, length: float, spacing: float, visible) -> 
     which asks a local policy for a route it cannot see. ``path`` is taut (its segments are
     traversable), so the next vertex is always in sight and every subgoal is progress.
     """
-    seg = np.diff(path, axis=0)
-    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))])
-
-    def at(s: float) -> np.ndarray:
-        i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
-        return path[i] + (s - cum[i]) / max(cum[i + 1] - cum[i], 1e-12) * seg[i]
-
+    line = _ArcLength(path)
+    at, cum = (lambda s: line.at(s)[0]), line.cum
     stations, anchor = [], 0.0
     while True:
         if length - anchor < 1.5 * spacing and visible(at(anchor), path[-1]):
@@ -115,18 +125,14 @@ def route_stations(path: np.ndarray, length: float, spacing: float, visible) -> 
 
 
 def _episode(rng, path: np.ndarray, length: float, spacing: float, visible) -> Episode:
-    seg = np.diff(path, axis=0)
-    heading = np.arctan2(seg[:, 1], seg[:, 0])
-    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))])
+    line = _ArcLength(path)
     route = []
     for s in route_stations(path, length, spacing, visible):
-        i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
-        u = (s - cum[i]) / max(cum[i + 1] - cum[i], 1e-12)
-        x, y = path[i] + u * seg[i]
-        route.append(Pose(float(x), float(y), float(heading[i])))
-    goal = Pose(float(path[-1, 0]), float(path[-1, 1]), float(heading[-1]))
+        (x, y), heading = line.at(s)
+        route.append(Pose(float(x), float(y), heading))
+    goal = Pose(float(path[-1, 0]), float(path[-1, 1]), float(line.heading[-1]))
     route.append(goal)
     # Facing roughly along the first leg: the policy should not start by searching for its route.
-    yaw = float(np.angle(np.exp(1j * (heading[0] + rng.uniform(-np.pi / 6, np.pi / 6)))))
+    yaw = float(np.angle(np.exp(1j * (line.heading[0] + rng.uniform(-np.pi / 6, np.pi / 6)))))
     start = Pose(float(path[0, 0]), float(path[0, 1]), yaw)
     return Episode(start, goal, tuple(route), frozen_array(path), float(length))
