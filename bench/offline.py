@@ -42,7 +42,7 @@ def _synthetic(seed: int = 0, size: int = 96):
 
 
 def _needs_depth(policy) -> bool:
-    return getattr(policy, "field_source", "learned") == "depth"
+    return getattr(policy, "needs_depth", False)
 
 
 def _policy(name, checkpoint, device, seed):

@@ -91,13 +91,9 @@ def jobs_of(spec: EvalSpec) -> list[Job]:
 _POLICIES: dict = {}  # per worker process: a policy is loaded once per (method, steps)
 
 
-def _policy(job: Job, episode):
-    from sim.expert import ExpertPolicy
+def _learned_policy(job: Job):
     from stepnav.loading import load_policy
 
-    if job.method == "expert":
-        sim = episode.sim
-        return ExpertPolicy(episode.layout, pose=sim.pose, agents=episode.agents.circles)
     key = (job.method, job.steps)
     if key not in _POLICIES:
         _POLICIES[key] = load_policy(job.method, Path(job.checkpoints), steps=job.steps,
@@ -109,12 +105,18 @@ def _policy(job: Job, episode):
 
 
 def run_job(job: Job) -> dict:
+    from sim.camera import CameraConfig
     from sim.episode import build
+    from sim.expert import ExpertPolicy
     from sim.metrics import EpisodeRecord, evaluate
     from stepnav.navigator import Navigator, NavigatorConfig
 
-    episode = build(job.kind, job.seed, TASKS[job.task])
-    policy = _policy(job, episode)
+    policy = None if job.method == "expert" else _learned_policy(job)
+    # a method on a depth field gets the depth image too, rendered with the same camera
+    camera = CameraConfig(depth=bool(getattr(policy, "needs_depth", False)))
+    episode = build(job.kind, job.seed, TASKS[job.task], camera=camera)
+    if policy is None:
+        policy = ExpertPolicy(episode.layout, pose=episode.sim.pose, agents=episode.agents.circles)
     cfg = NavigatorConfig(latency=job.latency, max_plans=job.max_plans,
                           fixed_latency=FIXED_LATENCY_S.get(job.method, DEFAULT_LATENCY_S))
     recorder = None

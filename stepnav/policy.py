@@ -130,6 +130,11 @@ class StepNavPolicy:
         model.load_state_dict(ck["model"])
         return cls(model, device=device, **kw)
 
+    @property
+    def needs_depth(self) -> bool:
+        """Whether ``plan`` needs ``PolicyObservation.depth``."""
+        return self.field_source == "depth"
+
     def reseed(self, seed: int) -> None:
         self.rng = np.random.default_rng(seed)
         self.torch_gen = torch.Generator(device=self.device).manual_seed(int(seed))

@@ -83,3 +83,16 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
                     groups=1, checkpoints=str(tmp_path))
     with pytest.raises(FileNotFoundError, match="stepnav-sim.pt"):
         run(spec, tmp_path / "out", progress=False)
+
+
+def test_a_depth_field_method_gets_depth_images_in_closed_loop():
+    from pathlib import Path
+
+    from sim.evaluate import Job, run_job
+
+    shipped = Path(__file__).resolve().parents[2] / "checkpoints"
+    rec = run_job(Job("stepnav-depthfield", 5, "basic", "indoor", seed=jobs_of(SPEC)[0].seed,
+                      group=0, checkpoints=str(shipped), max_plans=6))
+    # every plan slot planned (a missing depth image raises) and the robot moved off
+    assert rec["outcome"] == "timeout" and rec["plans"] == 6 and rec["rejected_plans"] == 0
+    assert rec["path_length"] > 0.02
