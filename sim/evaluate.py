@@ -4,17 +4,21 @@ A cell is (method, steps, task, kind); each holds the same test seeds for every 
 comparison is paired. Episode i of a cell belongs to seed group i mod ``groups``; a metric is
 reported as the mean +- std of its per-group means. Every finished episode is one line of
 ``episodes.jsonl``; a rerun skips those, and since an episode depends on its seed alone, the
-results do not depend on the number of workers or on interruptions.
+results do not depend on the number of workers or on interruptions. They do depend on the
+machine (sim/provenance.py): every row records its own, and a resumed folder warns of rows
+from another.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from sim.jobs import read_jsonl, run_logged
+from sim.provenance import machine
 
 TASKS = {"basic": "basic", "adaptation": "adaptation"}  # task -> randomisation
 KINDS = ("indoor", "urban")
@@ -141,12 +145,23 @@ def run_job(job: Job) -> dict:
            "shortest_path_length": layout.shortest_path_length,
            "sim_seconds": trace.stamps[-1], "plans": len(trace.compute_ms),
            "plan_ms_median": float(np.median(trace.compute_ms)) if trace.compute_ms else None,
-           "rejected_plans": len(trace.rejected), "contacts": episode.sim.contacts[:2]}
+           "rejected_plans": len(trace.rejected), "contacts": episode.sim.contacts[:2],
+           "machine": machine()}
     return out
 
 
 def read_episodes(out: Path) -> dict[str, dict]:
     return read_jsonl(Path(out) / EPISODES, "key")
+
+
+def _warn_of_foreign_rows(records: list[dict], out: Path) -> None:
+    here = machine()
+    foreign = sum(r.get("machine") != here for r in records)
+    if foreign:
+        warnings.warn(f"{out}: {foreign} of the {len(records)} finished episodes ran on another "
+                      f"machine or library set than this one ({here}); an episode repeats "
+                      f"exactly only on the same one, so delete those rows of {EPISODES} to "
+                      f"rerun them here", stacklevel=3)
 
 
 def run(spec: EvalSpec, out: Path | str, workers: int = 1, progress: bool = True,
@@ -160,6 +175,7 @@ def run(spec: EvalSpec, out: Path | str, workers: int = 1, progress: bool = True
     jobs = jobs_of(spec)
     done = read_episodes(out)
     todo = [j for j in jobs if j.key not in done]
+    _warn_of_foreign_rows([done[j.key] for j in jobs if j.key in done], out)
     if rerun and todo:  # the first episode still to run is the one recorded
         todo[0] = Job(**{**asdict(todo[0]), "rerun": str(rerun)})
     for rec in run_logged(run_job, todo, out / EPISODES, workers, len(jobs), "evaluate",

@@ -66,14 +66,32 @@ def main_table(summary: dict, methods, steps: int, tasks, kinds) -> str:
     return "\n".join(lines)
 
 
+def machines(records: list[dict]) -> dict[str, int]:
+    """Episodes per machine (sim/provenance.py), most first; rows without one are 'unrecorded'."""
+    counts: dict[str, int] = defaultdict(int)
+    for r in records:
+        counts[r.get("machine") or "unrecorded"] += 1
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
+def machines_line(counts: dict[str, int]) -> str:
+    if len(counts) == 1:
+        return f"Ran on {next(iter(counts))}.\n"
+    listed = "; ".join(f"{m} ({n} episodes)" for m, n in counts.items())
+    return (f"**Episodes from {len(counts)} machines**: {listed}. An episode repeats exactly "
+            f"only on one machine, so cells that mix them are not paired comparisons.\n")
+
+
 def write_reports(records: list[dict], spec, out: Path) -> dict:
     summary = summarise(records)
+    ran_on = machines(records)
     steps = spec.steps[len(spec.steps) // 2] if 5 not in spec.steps else 5
     n = {len({r["seed"] for r in records if r["method"] == m}) for m in spec.methods}
     text = [f"# Closed-loop evaluation\n",
             f"SR, SPL and collision rate in %, minimum snap in m²/s⁷; mean ± std over "
             f"{spec.groups} disjoint seed groups; {max(n)} test seeds per cell; "
             f"{steps} refinement steps; latency {spec.latency}.\n",
+            machines_line(ran_on),
             main_table(summary, spec.methods, steps, spec.tasks, spec.kinds), ""]
     for name, members in ABLATIONS.items():
         present = [m for m in members if m in spec.methods]
@@ -82,7 +100,7 @@ def write_reports(records: list[dict], spec, out: Path) -> dict:
                      main_table(summary, present, steps, spec.tasks, spec.kinds), ""]
     atomic.write_text(out / "table.md", "\n".join(text) + "\n")
     payload = {"spec": {k: list(v) if isinstance(v, tuple) else v
-                        for k, v in spec.__dict__.items()}, "cells": summary}
+                        for k, v in spec.__dict__.items()}, "machines": ran_on, "cells": summary}
     atomic.write_text(out / "summary.json", json.dumps(payload, indent=2, sort_keys=True) + "\n")
     if len(spec.steps) > 1:
         steps_plot(summary, spec, out / "steps.png")

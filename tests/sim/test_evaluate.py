@@ -45,6 +45,26 @@ def test_resume_skips_finished_episodes(serial):
     again = run(SPEC, out, workers=1, progress=False)
     assert (out / "episodes.jsonl").read_text() == before  # nothing was rerun
     assert again["cells"] == payload["cells"]
+    assert "Ran on " in (out / "table.md").read_text() and len(again["machines"]) == 1
+
+
+def test_rows_from_another_machine_are_kept_and_reported(serial, tmp_path):
+    import shutil
+
+    from sim.provenance import machine
+
+    out, _ = serial
+    copy = tmp_path / "resumed"
+    shutil.copytree(out, copy)
+    rows = (copy / "episodes.jsonl").read_text().splitlines()
+    assert all(json.loads(r)["machine"] == machine() for r in rows)
+    foreign = {**json.loads(rows[0]), "machine": "another CPU; mujoco 0"}
+    (copy / "episodes.jsonl").write_text("\n".join([json.dumps(foreign), *rows[1:]]) + "\n")
+    with pytest.warns(UserWarning, match="1 of the 2 finished episodes ran on another machine"):
+        again = run(SPEC, copy, workers=1, progress=False)
+    assert again["machines"] == {"another CPU; mujoco 0": 1, machine(): 1}
+    assert "Episodes from 2 machines" in (copy / "table.md").read_text()
+    assert len((copy / "episodes.jsonl").read_text().splitlines()) == 2  # nothing rerun or lost
 
 
 def test_cells_use_the_same_test_seeds_for_every_method():
