@@ -39,8 +39,33 @@ def summarise(records: list[dict]) -> dict:
             entry[name] = list(aggregate(values, groups))
         entry["outcomes"] = {o: sum(r["outcome"] == o for r in rs)
                              for o in ("success", "collision", "timeout")}
+        entry["snap_rate"] = snap_rate(rs)
         out[cell] = entry
     return out
+
+
+def snap_rate(records: list[dict]) -> float | None:
+    """Median snap per second of sim time over the successful episodes, m²/s⁸.
+
+    The snap metric is an integral, so it grows with an episode's length: an early collision
+    scores low. Per second and on successes only, methods compare on the driving itself."""
+    rates = [r["snap"] / r["sim_seconds"] for r in records if r["outcome"] == "success"
+             and r.get("snap") is not None and np.isfinite(r["snap"]) and r["sim_seconds"] > 0]
+    return float(np.median(rates)) if rates else None
+
+
+def snap_rate_table(summary: dict, methods, steps: int, tasks, kinds) -> str:
+    lines = ["| task | method | " + " | ".join(f"{k} snap/s (successes)" for k in kinds) + " |",
+             "|" + "---|" * (2 + len(kinds))]
+    for task in tasks:
+        for m in methods:
+            row = []
+            for k in kinds:
+                c = summary.get(f"{m}|{steps}|{task}|{k}")
+                rate = None if c is None else c.get("snap_rate")
+                row.append("-" if rate is None else f"{rate:.3g} ({c['outcomes']['success']})")
+            lines.append(f"| {task} | {m} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
 
 
 def _fmt(entry: dict | None, name: str, scale: float) -> str:
@@ -92,7 +117,12 @@ def write_reports(records: list[dict], spec, out: Path) -> dict:
             f"{spec.groups} disjoint seed groups; {max(n)} test seeds per cell; "
             f"{steps} refinement steps; latency {spec.latency}.\n",
             machines_line(ran_on),
-            main_table(summary, spec.methods, steps, spec.tasks, spec.kinds), ""]
+            main_table(summary, spec.methods, steps, spec.tasks, spec.kinds), "",
+            "\n## Snap per second of driving\n",
+            "Median of snap / sim seconds over the successful episodes (their count in "
+            "brackets), m²/s⁸: the integral above grows with an episode's length, so an early "
+            "collision scores low on it.\n",
+            snap_rate_table(summary, spec.methods, steps, spec.tasks, spec.kinds), ""]
     for name, members in ABLATIONS.items():
         present = [m for m in members if m in spec.methods]
         if len(present) >= 2:

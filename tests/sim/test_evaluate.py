@@ -81,12 +81,14 @@ def test_cells_use_the_same_test_seeds_for_every_method():
 
 def test_summary_reports_mean_and_std_over_groups():
     rows = [dict(method="m", steps=5, task="basic", kind="indoor", group=g, success=s, spl=s,
-                 collision=1 - s, snap=1.0, outcome="success" if s else "collision")
+                 collision=1 - s, snap=10.0 * (g + 1), sim_seconds=2.0 + 3.0 * g,
+                 outcome="success" if s else "collision")
             for g, s in ((0, 1.0), (0, 1.0), (1, 0.0), (1, 1.0), (2, 0.0), (2, 0.0))]
     cell = summarise(rows)["m|5|basic|indoor"]
     assert cell["success"][0] == pytest.approx(0.5)
     assert cell["success"][1] == pytest.approx(0.5)  # std of group means 1, 0.5, 0
     assert cell["outcomes"] == {"success": 3, "collision": 3, "timeout": 0}
+    assert cell["snap_rate"] == pytest.approx(5.0)  # successes: 10/2, 10/2, 20/5
 
 
 @pytest.mark.parametrize("kwargs, match", [
