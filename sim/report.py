@@ -68,6 +68,38 @@ def snap_rate_table(summary: dict, methods, steps: int, tasks, kinds) -> str:
     return "\n".join(lines)
 
 
+def paired_table(records: list[dict], reference: str, methods, steps: int, tasks, kinds) -> str:
+    """Each method against ``reference`` on the same seeds: the episodes only the reference
+    succeeds in, those only the other one does, and the exact two-sided sign test on them.
+    Pairing removes the between-seed spread that dominates the group std."""
+    from scipy.stats import binomtest
+
+    won = {(r["method"], r["task"], r["kind"], r["seed"]): r["outcome"] == "success"
+           for r in records if r["steps"] == steps}
+
+    def cell(m, task, ks) -> str:
+        pairs = [(v, won.get((m, t, k, seed))) for (ref, t, k, seed), v in won.items()
+                 if ref == reference and t == task and k in ks]
+        pairs = [(a, b) for a, b in pairs if b is not None]
+        if not pairs:
+            return "-"
+        only_ref = sum(a and not b for a, b in pairs)
+        only_other = sum(b and not a for a, b in pairs)
+        n = only_ref + only_other
+        p = binomtest(only_ref, n).pvalue if n else 1.0
+        return f"{only_ref} : {only_other} (p {p:.2g})"
+
+    spans = [(k, (k,)) for k in kinds] + ([("all", tuple(kinds))] if len(kinds) > 1 else [])
+    lines = ["| task | method | " + " | ".join(f"{name}" for name, _ in spans) + " |",
+             "|" + "---|" * (2 + len(spans))]
+    for task in tasks:
+        for m in methods:
+            if m != reference:
+                lines.append(f"| {task} | {m} | "
+                             + " | ".join(cell(m, task, ks) for _, ks in spans) + " |")
+    return "\n".join(lines)
+
+
 def _fmt(entry: dict | None, name: str, scale: float) -> str:
     if entry is None:
         return "-"
@@ -123,6 +155,13 @@ def write_reports(records: list[dict], spec, out: Path) -> dict:
             "brackets), m²/s⁸: the integral above grows with an episode's length, so an early "
             "collision scores low on it.\n",
             snap_rate_table(summary, spec.methods, steps, spec.tasks, spec.kinds), ""]
+    reference = spec.methods[0]
+    if len(spec.methods) > 1:
+        text += [f"\n## Paired with {reference}\n",
+                 f"Test seeds on which only {reference} succeeds : those on which only the "
+                 f"other method does, and the exact two-sided sign test on them.\n",
+                 paired_table(records, reference, spec.methods, steps, spec.tasks, spec.kinds),
+                 ""]
     for name, members in ABLATIONS.items():
         present = [m for m in members if m in spec.methods]
         if len(present) >= 2:
