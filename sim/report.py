@@ -68,6 +68,27 @@ def snap_rate_table(summary: dict, methods, steps: int, tasks, kinds) -> str:
     return "\n".join(lines)
 
 
+def pooled_rate(cell: dict, outcome: str) -> float:
+    """The share of a cell's episodes that ended in ``outcome``."""
+    return cell["outcomes"][outcome] / cell["episodes"]
+
+
+def steps_table(summary: dict, methods, steps, tasks, kinds) -> str:
+    """SR / collision rate (%) of every method at every number of refinement steps, pooled
+    over a cell's episodes (the seed groups of a small cell are too uneven to average)."""
+    lines = ["| task | method | kind | " + " | ".join(f"N={n}" for n in steps) + " |",
+             "|" + "---|" * (3 + len(steps))]
+    for task in tasks:
+        for m in methods:
+            for k in kinds:
+                cells = [summary.get(f"{m}|{n}|{task}|{k}") for n in steps]
+                row = ["-" if c is None else
+                       f"{100 * pooled_rate(c, 'success'):.0f} / "
+                       f"{100 * pooled_rate(c, 'collision'):.0f}" for c in cells]
+                lines.append(f"| {task} | {m} | {k} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
 def paired_table(records: list[dict], reference: str, methods, steps: int, tasks, kinds) -> str:
     """Each method against ``reference`` on the same seeds: the episodes only the reference
     succeeds in, those only the other one does, and the exact two-sided sign test on them.
@@ -155,6 +176,10 @@ def write_reports(records: list[dict], spec, out: Path) -> dict:
             "brackets), m²/s⁸: the integral above grows with an episode's length, so an early "
             "collision scores low on it.\n",
             snap_rate_table(summary, spec.methods, steps, spec.tasks, spec.kinds), ""]
+    if len(spec.steps) > 1:
+        text += ["\n## Refinement steps\n",
+                 "SR / collision rate in %, pooled over the test seeds of a cell.\n",
+                 steps_table(summary, spec.methods, spec.steps, spec.tasks, spec.kinds), ""]
     reference = spec.methods[0]
     if len(spec.methods) > 1:
         text += [f"\n## Paired with {reference}\n",
@@ -189,15 +214,15 @@ def steps_plot(summary: dict, spec, path: Path) -> None:
             for name, style in (("success", "--"), ("collision", "-")):
                 ys = []
                 for s in spec.steps:
-                    means = [summary[c][name][0] for c in
+                    rates = [pooled_rate(summary[c], name) for c in
                              (f"{m}|{s}|{task}|{k}" for k in spec.kinds) if c in summary]
-                    ys.append(100 * np.nanmean(means) if means else np.nan)
+                    ys.append(100 * np.mean(rates) if rates else np.nan)
                 ax.plot(spec.steps, ys, style, color=colour, marker="o",
                         label=f"{m} {'SR' if name == 'success' else 'collision'}")
         ax.set_xlabel("refinement steps")
         ax.set_ylabel("%")
         ax.set_xticks(list(spec.steps))
-        ax.set_title(task)
+        ax.set_title(f"{task}: {' and '.join(spec.kinds)}, mean of the kinds")
         ax.grid(alpha=0.3)
     axes[0][-1].legend(fontsize=7, loc="best")
     fig.tight_layout()

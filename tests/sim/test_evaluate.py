@@ -5,7 +5,7 @@ import json
 import pytest
 
 from sim.evaluate import EvalSpec, jobs_of, read_episodes, run
-from sim.report import paired_table, summarise
+from sim.report import paired_table, steps_table, summarise
 
 SPEC = EvalSpec(methods=("expert",), tasks=("basic",), kinds=("indoor",), episodes=2, groups=2,
                 max_plans=40)
@@ -129,3 +129,12 @@ def test_paired_table_counts_the_seeds_one_method_alone_succeeds_on():
             + [row("a", 8, False), row("b", 8, True)])
     text = paired_table(rows, "a", ("a", "b"), 5, ("basic",), ("indoor",))
     assert "| basic | b | 7 : 1 (p 0.07) |" in text  # 2 * (1 + 7) / 2**8
+
+
+def test_steps_table_pools_each_cell_over_its_episodes():
+    rows = [dict(method="m", steps=n, task="basic", kind="urban", group=i % 3, seed=i,
+                 success=float(i < n), spl=0.0, collision=float(i >= n), snap=1.0,
+                 sim_seconds=1.0, outcome="success" if i < n else "collision")
+            for n in (1, 2) for i in range(4)]
+    text = steps_table(summarise(rows), ("m",), (1, 2), ("basic",), ("urban",))
+    assert "| basic | m | urban | 25 / 75 | 50 / 50 |" in text
