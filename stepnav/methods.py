@@ -48,6 +48,15 @@ def register(method: Method) -> Method:
     return method
 
 
+def unregister(name: str) -> None:
+    """Remove a method registered at run time (a plug-in or a test's own), so that it does
+    not outlive its user."""
+    _register_builtin()
+    if name not in _REGISTRY:
+        raise ValueError(f"method {name!r} is not registered")
+    _REGISTRY.pop(name)
+
+
 def get(name: str) -> Method:
     _register_builtin()
     if name not in _REGISTRY:

@@ -128,7 +128,7 @@ def test_paired_table_counts_the_seeds_one_method_alone_succeeds_on():
     rows = ([row("a", s, True) for s in range(8)] + [row("b", s, s == 0) for s in range(8)]
             + [row("a", 8, False), row("b", 8, True)])
     text = paired_table(rows, "a", ("a", "b"), 5, ("basic",), ("indoor",))
-    assert "| basic | b | 7 : 1 (p 0.07) |" in text  # 2 * (1 + 7) / 2**8
+    assert "| basic | b | 7 : 1 (p 0.07) |" in text  # 2 * (8 + 1) / 2**8 = 0.0703
 
 
 def test_steps_table_pools_each_cell_over_its_episodes():

@@ -38,6 +38,20 @@ def test_the_registry_holds_the_baselines_and_the_ablations():
     assert methods.get("stepnav-ddim").default_config().refinement == "ddim"
 
 
+def test_a_method_registered_at_run_time_can_be_removed_again():
+    import dataclasses
+
+    before = methods.names()
+    methods.register(dataclasses.replace(methods.get("vint"), name="vint-copy"))
+    with pytest.raises(ValueError, match="already registered"):
+        methods.register(dataclasses.replace(methods.get("vint"), name="vint-copy"))
+    assert methods.get("vint-copy").base == "vint-copy"
+    methods.unregister("vint-copy")
+    assert methods.names() == before
+    with pytest.raises(ValueError, match="'vint-copy' is not registered"):
+        methods.unregister("vint-copy")
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_every_method_plans_the_same_format_at_every_step_count_and_seeded(name):
     pol = policy(name, seed=4)
