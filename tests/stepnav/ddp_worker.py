@@ -24,8 +24,6 @@ from tiny_methods import tiny_config  # noqa: E402
 
 
 def _register_exact() -> None:
-    if "exact" in methods.names():
-        return
     vint = methods.get("vint")
 
     def build(cfg, norm):
@@ -51,8 +49,12 @@ def run(data: Path, out: Path, epochs: int, batch: int, method: str) -> dict:
             f.write(line + "\n")
 
     cfg = TrainConfig(epochs=epochs, batch_size=batch, lr=3e-3, threads=1)
-    summary = train(method, data, out / f"{method}.pt", cfg, model_config=config,
-                    progress=False, log=log)
+    try:
+        summary = train(method, data, out / f"{method}.pt", cfg, model_config=config,
+                        progress=False, log=log)
+    finally:  # "exact" is this run's own method: it must not outlive it in the registry
+        if method == "exact":
+            methods.unregister("exact")
     if summary["rank"] == 0:
         (out / f"{method}.json").write_text(json.dumps(summary))
     return summary

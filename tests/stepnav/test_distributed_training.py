@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from stepnav import distributed, methods
+from stepnav import distributed
 
 from fixture_data import write_dataset
 
@@ -25,12 +25,8 @@ def runs(tmp_path_factory):
     one, two = root / "one", root / "two"
     one.mkdir()
     two.mkdir()
-    try:
-        for method in ("exact", "stepnav"):
-            ddp_worker.run(root / "data", one, EPOCHS, BATCH, method)
-    finally:  # "exact" is this test's own method: the registry of later tests must not hold it
-        if "exact" in methods.names():
-            methods.unregister("exact")
+    for method in ("exact", "stepnav"):
+        ddp_worker.run(root / "data", one, EPOCHS, BATCH, method)
     # One launch per method: a process group is created once per process, as under torchrun
     # in use (re-creating it in one process can leave a rank waiting on the other).
     for method in ("exact", "stepnav"):
