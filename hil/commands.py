@@ -117,7 +117,8 @@ def run(args: argparse.Namespace) -> int:
     from stepnav.navigator import Navigator, NavigatorConfig, Waypoint
 
     # On hardware a plan takes effect when it is ready, so its latency is the time it took.
-    config = NavigatorConfig(latency="measured", max_plans=args.max_plans)
+    config = NavigatorConfig(latency="measured", max_plans=args.max_plans,
+                             plan_weight=args.plan_weight)
     with MavlinkBase(bridge_config(args), camera_config(args)) as base:
         install_signal_stop(base)
         start = base.reset()

@@ -42,6 +42,7 @@ class EvalSpec:
     device: str = "cpu"
     first_seed: int = 0
     max_plans: int = 500  # the paper's limit of planning steps per episode
+    plan_weight: float = 1.0  # NavigatorConfig.plan_weight of the learned methods
 
     def __post_init__(self) -> None:
         import scenarios
@@ -61,6 +62,9 @@ class EvalSpec:
             raise ValueError(f"steps must be positive integers, got {self.steps!r}")
         if self.latency not in ("fixed", "measured"):
             raise ValueError(f"latency must be fixed or measured, got {self.latency!r}")
+        if isinstance(self.plan_weight, bool) or not isinstance(self.plan_weight, (int, float)) \
+                or not 0 < self.plan_weight <= 1:
+            raise ValueError(f"plan_weight must be a number in (0, 1], got {self.plan_weight!r}")
 
 
 @dataclass(frozen=True)
@@ -75,11 +79,14 @@ class Job:
     checkpoints: str = "checkpoints"
     device: str = "cpu"
     max_plans: int = 500
+    plan_weight: float = 1.0
     rerun: str | None = None
 
     @property
     def key(self) -> str:
-        return f"{self.method}|{self.steps}|{self.task}|{self.kind}|{self.seed}"
+        # plans executed as they come keep the key they had before plan_weight existed
+        weight = "" if self.plan_weight == 1 else f"|w{self.plan_weight:g}"
+        return f"{self.method}|{self.steps}|{self.task}|{self.kind}|{self.seed}{weight}"
 
 
 def jobs_of(spec: EvalSpec) -> list[Job]:
@@ -87,7 +94,7 @@ def jobs_of(spec: EvalSpec) -> list[Job]:
 
     test_seeds = seeds("test", spec.episodes, spec.first_seed)
     return [Job(m, s, task, kind, seed, i % spec.groups, spec.latency, spec.checkpoints,
-                spec.device, spec.max_plans)
+                spec.device, spec.max_plans, 1.0 if m == "expert" else float(spec.plan_weight))
             for m in spec.methods for s in spec.steps for task in spec.tasks
             for kind in spec.kinds for i, seed in enumerate(test_seeds)]
 
@@ -122,7 +129,8 @@ def run_job(job: Job) -> dict:
     if policy is None:
         policy = ExpertPolicy(episode.layout, pose=episode.sim.pose, agents=episode.agents.circles)
     cfg = NavigatorConfig(latency=job.latency, max_plans=job.max_plans,
-                          fixed_latency=FIXED_LATENCY_S.get(job.method, DEFAULT_LATENCY_S))
+                          fixed_latency=FIXED_LATENCY_S.get(job.method, DEFAULT_LATENCY_S),
+                          plan_weight=job.plan_weight)
     recorder = None
     if job.rerun:
         from sim.record import EpisodeRecorder
@@ -140,7 +148,8 @@ def run_job(job: Job) -> dict:
         recorder.close(metrics)
     episode.close()
     out = {"key": job.key, **{k: v for k, v in asdict(job).items()
-                              if k in ("method", "steps", "task", "kind", "seed", "group")},
+                              if k in ("method", "steps", "task", "kind", "seed", "group",
+                                       "plan_weight")},
            "outcome": trace.outcome, **metrics, "path_length": record.path_length,
            "shortest_path_length": layout.shortest_path_length,
            "sim_seconds": trace.stamps[-1], "plans": len(trace.compute_ms),

@@ -160,6 +160,11 @@ def machines_line(counts: dict[str, int]) -> str:
             f"only on one machine, so cells that mix them are not paired comparisons.\n")
 
 
+def _weight_clause(spec) -> str:
+    return "" if spec.plan_weight == 1 else (f"; each new plan weighs {spec.plan_weight:g} in "
+                                             f"the executed one (the learned methods)")
+
+
 def write_reports(records: list[dict], spec, out: Path) -> dict:
     summary = summarise(records)
     ran_on = machines(records)
@@ -168,7 +173,8 @@ def write_reports(records: list[dict], spec, out: Path) -> dict:
     text = [f"# Closed-loop evaluation\n",
             f"SR, SPL and collision rate in %, minimum snap in m²/s⁷; mean ± std over "
             f"{spec.groups} disjoint seed groups; {max(n)} test seeds per cell; "
-            f"{steps} refinement steps; latency {spec.latency}.\n",
+            f"{steps} refinement steps; latency {spec.latency}"
+            f"{_weight_clause(spec)}.\n",
             machines_line(ran_on),
             main_table(summary, spec.methods, steps, spec.tasks, spec.kinds), "",
             "\n## Snap per second of driving\n",

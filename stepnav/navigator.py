@@ -16,8 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controllers.frames import to_world
 from controllers.tracker import Tracker, TrackerConfig
-from stepnav.geometry import polyline_length, to_robot_frame
+from stepnav.geometry import polyline_length, remainder, sample_arclength, to_robot_frame
 from stepnav.plan import Plan, Policy, PolicyObservation
 from stepnav.robot_base import Observation, RobotBase
 
@@ -28,7 +29,9 @@ SNAP_DISTANCE = 0.5  # m: a plan passing this close to the final goal is ended o
 @dataclass(frozen=True)
 class NavigatorConfig:
     """``subgoal_radius``: an intermediate subgoal counts as passed this close (the final goal
-    needs ``goal_radius``, the paper's 0.2 m). ``max_plans``: the paper's 500 planning steps."""
+    needs ``goal_radius``, the paper's 0.2 m). ``max_plans``: the paper's 500 planning steps.
+    ``plan_weight``: the share of each new plan in the plan executed, the rest being the last
+    executed plan from where the robot is now (see ``blend``); 1 executes plans as they come."""
 
     plan_hz: float = 4.0
     context: int = 4  # frames given to the policy, oldest first, at the camera's rate
@@ -37,6 +40,7 @@ class NavigatorConfig:
     goal_radius: float = 0.2
     subgoal_radius: float = 0.6
     max_plans: int = 500
+    plan_weight: float = 1.0
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
 
     def __post_init__(self) -> None:
@@ -48,6 +52,8 @@ class NavigatorConfig:
             raise ValueError(f"latency must be one of {LATENCY_MODES}, got {self.latency!r}")
         if not np.isfinite(self.fixed_latency) or self.fixed_latency < 0:
             raise ValueError(f"fixed_latency must be >= 0 s, got {self.fixed_latency!r}")
+        if not (np.isfinite(self.plan_weight) and 0 < self.plan_weight <= 1):
+            raise ValueError(f"plan_weight must be in (0, 1], got {self.plan_weight!r}")
         for name in ("context", "max_plans"):
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or value < 1:
@@ -100,6 +106,7 @@ class Navigator:
             raise ValueError("route must hold at least one waypoint (the goal)")
         cfg = self.config
         self.tracker.reset()
+        self._executed = None  # the last plan, world frame, from the pose it was made at
         trace, frames = Trace(), deque(maxlen=cfg.context)
         pending: deque[tuple[float, np.ndarray, Plan, bool]] = deque()
         target, next_plan = 0, None
@@ -164,6 +171,13 @@ class Navigator:
         latency = compute if self.config.latency == "measured" else self.config.fixed_latency
         waypoints, reaches_goal = _end_at_goal(np.asarray(plan.waypoints, float), goal_robot,
                                                final)
+        pose = np.asarray(obs.pose, float)
+        usable = waypoints.ndim == 2 and waypoints.shape[1:] == (2,) and np.isfinite(waypoints).all()
+        if usable and not reaches_goal and self._executed is not None \
+                and self.config.plan_weight < 1:
+            waypoints = blend(self._executed, waypoints, pose, self.config.plan_weight)
+        # an unusable plan is the tracker's to refuse; the next one starts afresh
+        self._executed = to_world(np.vstack([[0.0, 0.0], waypoints]), pose) if usable else None
         plan.waypoints = waypoints
         return obs.stamp + latency, np.asarray(obs.pose, float).copy(), plan, reaches_goal
 
@@ -175,6 +189,29 @@ class Navigator:
             trace.rejected.append((stamp, str(exc)))
             return
         trace.plans.append((stamp, pose, plan))
+
+
+def blend(executed: np.ndarray, waypoints: np.ndarray, pose: np.ndarray,
+          weight: float) -> np.ndarray:
+    """``weight`` times the new plan plus the rest times the last executed plan, in the world
+    frame, station by station along each from the robot (waypoint ``k`` of each at the same arc
+    length), back in the robot frame.
+
+    A learned plan is one noisy guess per view; where a door leaves the base a hand's width on
+    either side, the scatter between consecutive guesses decides whether it clips a jamb.
+    Averaging each plan with the last executed one is an exponential average over the
+    views, with a lag of (1 - weight) / weight plans. ``executed`` (N, 2) starts at the pose it
+    was planned from; its rest is taken from the point nearest to the robot. Where it is
+    shorter than the new plan its last point repeats, which shortens the plan at most by the
+    share ``1 - weight`` of the distance driven since.
+    """
+    here = pose[:2]
+    spacing = np.linalg.norm(np.diff(np.vstack([[0.0, 0.0], waypoints]), axis=0), axis=1)
+    lengths = np.cumsum(spacing)
+    new = to_world(waypoints, pose)
+    rest = np.vstack([here, remainder(executed, here)])
+    old = sample_arclength(rest, lengths)
+    return to_robot_frame(pose, weight * new + (1.0 - weight) * old)
 
 
 def _end_at_goal(waypoints: np.ndarray, goal: np.ndarray, final: bool) -> tuple[np.ndarray, bool]:

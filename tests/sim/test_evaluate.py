@@ -94,7 +94,8 @@ def test_summary_reports_mean_and_std_over_groups():
 @pytest.mark.parametrize("kwargs, match", [
     (dict(tasks=("hard",)), "tasks"), (dict(kinds=("forest",)), "kind"),
     (dict(episodes=0), "episodes"), (dict(steps=(0,)), "steps"), (dict(latency="x"), "latency"),
-    (dict(methods=()), "methods")])
+    (dict(methods=()), "methods"), (dict(plan_weight=0.0), "plan_weight"),
+    (dict(plan_weight=1.5), "plan_weight"), (dict(plan_weight=True), "plan_weight")])
 def test_bad_specs(kwargs, match):
     with pytest.raises(ValueError, match=match):
         EvalSpec(**kwargs)
@@ -138,3 +139,23 @@ def test_steps_table_pools_each_cell_over_its_episodes():
             for n in (1, 2) for i in range(4)]
     text = steps_table(summarise(rows), ("m",), (1, 2), ("basic",), ("urban",))
     assert "| basic | m | urban | 25 / 75 | 50 / 50 |" in text
+
+
+def test_plan_weight_applies_to_the_learned_methods_and_keys_their_rows():
+    from pathlib import Path
+
+    from sim.evaluate import run_job
+
+    jobs = jobs_of(EvalSpec(methods=("expert", "stepnav"), tasks=("basic",), kinds=("indoor",),
+                            episodes=1, groups=1, plan_weight=0.3, max_plans=6))
+    expert, learned = jobs
+    # the expert's plans are exact, so they are executed as they come, under the key they had
+    assert expert.plan_weight == 1.0 and expert.key.endswith(f"|{expert.seed}")
+    assert learned.plan_weight == 0.3 and learned.key.endswith(f"|{learned.seed}|w0.3")
+    shipped = Path(__file__).resolve().parents[2] / "checkpoints"
+    smoothed = run_job(type(learned)(**{**learned.__dict__, "checkpoints": str(shipped)}))
+    raw = run_job(type(learned)(**{**learned.__dict__, "checkpoints": str(shipped),
+                                   "plan_weight": 1.0}))
+    assert smoothed["plan_weight"] == 0.3 and raw["plan_weight"] == 1.0
+    assert smoothed["plans"] == raw["plans"] == 6
+    assert smoothed["path_length"] != raw["path_length"]  # the same views, another drive

@@ -6,7 +6,7 @@ import pytest
 from sim.base import SimBase, SimConfig
 from sim.world import compose, flat_arena
 from stepnav.geometry import resample_arclength
-from stepnav.navigator import Navigator, NavigatorConfig, Waypoint, _end_at_goal
+from stepnav.navigator import Navigator, NavigatorConfig, Waypoint, _end_at_goal, blend
 from stepnav.plan import Plan
 
 
@@ -28,6 +28,18 @@ class StraightLine:
 
     def plan_batch(self, observations):
         return [self.plan(o) for o in observations]
+
+
+class Swinging(StraightLine):
+    """The straight line turned 0.3 rad to the left and the right in turn: a policy whose
+    consecutive guesses scatter about the right one."""
+
+    def plan(self, obs):
+        plan = super().plan(obs)
+        angle = 0.3 if self.calls % 2 else -0.3
+        c, s = np.cos(angle), np.sin(angle)
+        plan.waypoints = (plan.waypoints @ np.array([[c, s], [-s, c]])).astype(np.float32)
+        return plan
 
 
 @pytest.fixture(scope="module")
@@ -103,6 +115,48 @@ def test_invalid_plans_are_rejected_and_the_last_good_one_kept(flat):
     assert trace.rejected and all("not finite" in reason for _, reason in trace.rejected)
 
 
+def test_blend_averages_station_by_station_in_the_world_frame():
+    pose = np.array([1.0, 2.0, 0.7])
+    line = np.c_[np.linspace(0.25, 2.0, 8), np.zeros(8)]  # robot frame
+    executed = np.vstack([pose[:2], _world(line, pose)])
+    assert np.allclose(blend(executed, line, pose, 0.5), line)  # the same plan again
+    # A plan 0.3 m to the left: its first step is 0.39 m long, so each of its waypoints meets
+    # the point of the last plan 0.14 m further on than its own x.
+    shifted = line + [0.0, 0.3]
+    along = np.hypot(0.25, 0.3) + np.arange(8) * 0.25
+    for weight in (0.5, 0.25):
+        expected = weight * shifted + (1 - weight) * np.c_[np.minimum(along, 2.0), np.zeros(8)]
+        assert np.allclose(blend(executed, shifted, pose, weight), expected, atol=1e-9)
+    # Driven 0.5 m along the last plan: its rest is taken from the robot, and where it ends
+    # before the new plan does, its last point stands in.
+    ahead = pose + [0.5 * np.cos(0.7), 0.5 * np.sin(0.7), 0.0]
+    mixed = blend(executed, line, ahead, 0.5)
+    assert np.allclose(mixed[:6], line[:6], atol=1e-9)
+    assert np.allclose(mixed[6:, 0], 0.5 * line[6:, 0] + 0.5 * 1.5) and np.allclose(mixed[:, 1], 0)
+
+
+def _world(points, pose):
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    return points @ np.array([[c, s], [-s, c]]) + pose[:2]
+
+
+def test_blending_damps_a_swinging_policy_in_closed_loop(flat):
+    def drive(weight):
+        flat.reset((0.0, 0.0, 0.0))
+        trace = Navigator(flat, Swinging(), NavigatorConfig(plan_weight=weight)).run(
+            [Waypoint(np.array([6.0, 0.0]))])
+        x, lateral = trace.positions[:, 0], np.abs(trace.positions[:, 1])
+        turned = np.abs(np.diff(np.unwrap([pose[2] for pose in trace.poses]))).sum()
+        # past the start, and short of where plans end on the goal itself (never blended)
+        return trace.outcome, lateral[(x > 1.0) & (x < 3.5)].max(), turned
+
+    outcome_raw, raw, turned_raw = drive(1.0)
+    outcome_blended, blended, turned_blended = drive(0.3)
+    assert outcome_raw == outcome_blended == "success"
+    assert raw > 0.3 and turned_raw > 10.0  # the robot swings with the plans (rad turned)
+    assert blended < 0.2 and turned_blended < 0.25 * turned_raw  # and hardly, averaged
+
+
 def test_plans_end_on_a_goal_within_reach():
     waypoints = np.c_[np.linspace(0.25, 2.0, 8), np.zeros(8)]
     cut, final = _end_at_goal(waypoints, np.array([1.1, 0.1]), final=True)
@@ -123,5 +177,8 @@ def test_bad_configuration():
         NavigatorConfig(latency="guess")
     with pytest.raises(ValueError, match="plan_hz"):
         NavigatorConfig(plan_hz=-1)
+    for weight in (0.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="plan_weight"):
+            NavigatorConfig(plan_weight=weight)
     with pytest.raises(ValueError, match="route"):
         Navigator(None, StraightLine()).run([])
