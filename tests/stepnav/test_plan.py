@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from stepnav.geometry import resample_arclength, to_robot_frame
+from stepnav.geometry import remainder, resample_arclength, sample_arclength, to_robot_frame
 from stepnav.plan import Plan, PlanSpec, PolicyObservation
 
 
@@ -48,3 +48,15 @@ def test_robot_frame_and_arclength_resampling():
     # shorter than the horizon: the end repeats
     assert np.allclose(resample_arclength(path, 6, 0.5, start=[0, 0])[-2:], [[1, 1], [1, 1]])
     assert np.allclose(resample_arclength([[0, 0]], 3, 0.5), 0)
+
+
+def test_arclength_sampling_and_the_rest_of_a_polyline():
+    path = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    got = sample_arclength(path, [0.0, 0.3, 1.5, 9.0])
+    assert np.allclose(got, [[0, 0], [0.3, 0], [1, 0.5], [1, 1]])  # beyond the end: the end
+    with pytest.raises(ValueError, match="points"):
+        sample_arclength(np.zeros((0, 2)), [0.5])
+    # The rest starts at the nearest point on a segment, not at the nearest vertex.
+    assert np.allclose(remainder(path, [0.6, -0.2]), [[0.6, 0], [1, 0], [1, 1]])
+    assert np.allclose(remainder(path, [1.3, 0.7]), [[1, 0.7], [1, 1]])
+    assert np.allclose(remainder(path, [5.0, 5.0]), [[1, 1]])
