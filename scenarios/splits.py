@@ -2,7 +2,7 @@
 
 A seed's split is a hash of the seed alone (SplitMix64, the same on every machine and numpy
 version), so the partition never changes when more seeds are drawn, and collection and training
-can refuse test seeds while the evaluation refuses everything else.
+can refuse test seeds while the evaluation draws from test (or, for tuning, val) only.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Closed-loop evaluation: any registered method, in procedural scenes, with the paper's metrics.
 
-A cell is (method, steps, task, kind); each holds the same test seeds for every method, so the
-comparison is paired. Episode i of a cell belongs to seed group i mod ``groups``; a metric is
+A cell is (method, steps, task, kind); each holds the same seeds for every method (the test
+split's; the val split's to tune a setting), so the comparison is paired. Episode i of a cell belongs to seed group i mod ``groups``; a metric is
 reported as the mean +- std of its per-group means. Every finished episode is one line of
 ``episodes.jsonl``; a rerun skips those, and since an episode depends on its seed alone, the
 results do not depend on the number of workers or on interruptions. They do depend on the
@@ -43,6 +43,7 @@ class EvalSpec:
     first_seed: int = 0
     max_plans: int = 500  # the paper's limit of planning steps per episode
     plan_weight: float = 1.0  # NavigatorConfig.plan_weight of the learned methods
+    split: str = "test"  # "val" to tune a setting without looking at the test seeds
 
     def __post_init__(self) -> None:
         import scenarios
@@ -62,6 +63,9 @@ class EvalSpec:
             raise ValueError(f"steps must be positive integers, got {self.steps!r}")
         if self.latency not in ("fixed", "measured"):
             raise ValueError(f"latency must be fixed or measured, got {self.latency!r}")
+        if self.split not in ("val", "test"):
+            raise ValueError(f"split must be val or test (train seeds are for training), got "
+                             f"{self.split!r}")
         if isinstance(self.plan_weight, bool) or not isinstance(self.plan_weight, (int, float)) \
                 or not 0 < self.plan_weight <= 1:
             raise ValueError(f"plan_weight must be a number in (0, 1], got {self.plan_weight!r}")
@@ -92,11 +96,11 @@ class Job:
 def jobs_of(spec: EvalSpec) -> list[Job]:
     from scenarios.splits import seeds
 
-    test_seeds = seeds("test", spec.episodes, spec.first_seed)
+    chosen = seeds(spec.split, spec.episodes, spec.first_seed)
     return [Job(m, s, task, kind, seed, i % spec.groups, spec.latency, spec.checkpoints,
                 spec.device, spec.max_plans, 1.0 if m == "expert" else float(spec.plan_weight))
             for m in spec.methods for s in spec.steps for task in spec.tasks
-            for kind in spec.kinds for i, seed in enumerate(test_seeds)]
+            for kind in spec.kinds for i, seed in enumerate(chosen)]
 
 
 _POLICIES: dict = {}  # per worker process: a policy is loaded once per (method, steps)

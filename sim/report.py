@@ -172,7 +172,7 @@ def write_reports(records: list[dict], spec, out: Path) -> dict:
     n = {len({r["seed"] for r in records if r["method"] == m}) for m in spec.methods}
     text = [f"# Closed-loop evaluation\n",
             f"SR, SPL and collision rate in %, minimum snap in m²/s⁷; mean ± std over "
-            f"{spec.groups} disjoint seed groups; {max(n)} test seeds per cell; "
+            f"{spec.groups} disjoint seed groups; {max(n)} {spec.split} seeds per cell; "
             f"{steps} refinement steps; latency {spec.latency}"
             f"{_weight_clause(spec)}.\n",
             machines_line(ran_on),

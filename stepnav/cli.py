@@ -282,7 +282,7 @@ def _eval(args: argparse.Namespace) -> int:
     spec = EvalSpec(methods=_csv(args.methods, "methods"), tasks=_csv(args.tasks, "tasks"),
                     kinds=_csv(args.kinds, "kinds"), episodes=args.episodes, groups=args.groups,
                     steps=steps, latency=args.latency, checkpoints=args.checkpoints,
-                    device=args.device, plan_weight=args.plan_weight)
+                    device=args.device, plan_weight=args.plan_weight, split=args.split)
     run(spec, Path(args.out), workers=args.workers, progress=not args.no_progress,
         rerun=args.rerun, backend=args.backend, address=args.address)
     print((Path(args.out) / "table.md").read_text())
@@ -314,7 +314,9 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--methods", default="stepnav,flownav", help="(default: stepnav,flownav)")
     p.add_argument("--tasks", default="basic,adaptation", help="(default: basic,adaptation)")
     p.add_argument("--kinds", default="indoor,urban", help="(default: indoor,urban)")
-    p.add_argument("--episodes", type=int, default=3, help="test seeds per cell (default: 3)")
+    p.add_argument("--episodes", type=int, default=3, help="seeds per cell (default: 3)")
+    p.add_argument("--split", default="test",
+                   help="test, or val to tune a setting on other seeds (default: test)")
     p.add_argument("--groups", type=int, default=3, help="disjoint seed groups (default: 3)")
     p.add_argument("--steps", default="5", help="refinement steps, e.g. 1,2,3,5,10 (default: 5)")
     p.add_argument("--latency", default="fixed", help="fixed or measured (default: fixed)")

@@ -77,6 +77,8 @@ def test_cells_use_the_same_test_seeds_for_every_method():
     assert len({tuple(v) for v in seeds.values()}) == 1
     assert all(split_of(s) == "test" for v in seeds.values() for s in v)
     assert {j.group for j in jobs} == {0, 1, 2}
+    tuning = jobs_of(EvalSpec(methods=("expert",), episodes=4, split="val"))
+    assert all(split_of(j.seed) == "val" for j in tuning)
 
 
 def test_summary_reports_mean_and_std_over_groups():
@@ -95,7 +97,8 @@ def test_summary_reports_mean_and_std_over_groups():
     (dict(tasks=("hard",)), "tasks"), (dict(kinds=("forest",)), "kind"),
     (dict(episodes=0), "episodes"), (dict(steps=(0,)), "steps"), (dict(latency="x"), "latency"),
     (dict(methods=()), "methods"), (dict(plan_weight=0.0), "plan_weight"),
-    (dict(plan_weight=1.5), "plan_weight"), (dict(plan_weight=True), "plan_weight")])
+    (dict(plan_weight=1.5), "plan_weight"), (dict(plan_weight=True), "plan_weight"),
+    (dict(split="train"), "split")])
 def test_bad_specs(kwargs, match):
     with pytest.raises(ValueError, match=match):
         EvalSpec(**kwargs)
