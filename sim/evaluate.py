@@ -19,6 +19,7 @@ import numpy as np
 
 from sim.jobs import read_jsonl, run_logged
 from sim.provenance import machine
+from stepnav.navigator import LEARNED_PLAN_WEIGHT
 
 TASKS = {"basic": "basic", "adaptation": "adaptation"}  # task -> randomisation
 KINDS = ("indoor", "urban")
@@ -42,7 +43,7 @@ class EvalSpec:
     device: str = "cpu"
     first_seed: int = 0
     max_plans: int = 500  # the paper's limit of planning steps per episode
-    plan_weight: float = 1.0  # NavigatorConfig.plan_weight of the learned methods
+    plan_weight: float = LEARNED_PLAN_WEIGHT  # NavigatorConfig.plan_weight, learned methods
     split: str = "test"  # "val" to tune a setting without looking at the test seeds
 
     def __post_init__(self) -> None:

@@ -10,6 +10,10 @@ import argparse
 import sys
 from pathlib import Path
 
+PLAN_WEIGHT_HELP = ("share of each new plan in the executed one, the rest the last executed plan "
+                    "(default: 0.3, stepnav.navigator.LEARNED_PLAN_WEIGHT; 1 executes plans as "
+                    "they come)")
+
 
 def _demo(args: argparse.Namespace) -> int:
     from sim.demo import run_demo
@@ -93,8 +97,7 @@ def _add_hil(sub: argparse._SubParsersAction) -> None:
                    help="start: relative to the robot's pose at start; odom: the odometry frame, ENU")
     q.add_argument("--max-plans", type=int, default=500,
                    help="give up after this many plans, 4 a second (default: 500, the paper's budget)")
-    q.add_argument("--plan-weight", type=float, default=1.0,
-                   help="share of each new plan in the executed one (default: 1, plans as they come)")
+    q.add_argument("--plan-weight", type=float, default=None, help=PLAN_WEIGHT_HELP)
     q.add_argument("--out", default=None, help="write the run's summary here as JSON")
     q.add_argument("--arm", action="store_true", help="switch to GUIDED and arm (never done without it)")
 
@@ -274,15 +277,17 @@ def _csv(text: str, what: str) -> tuple[str, ...]:
 
 def _eval(args: argparse.Namespace) -> int:
     from sim.evaluate import EvalSpec, run
+    from stepnav.navigator import LEARNED_PLAN_WEIGHT
 
     try:
         steps = tuple(int(s) for s in _csv(args.steps, "steps"))
     except ValueError:
         raise ValueError(f"--steps must list integers like 1,2,5,10, got {args.steps!r}") from None
+    weight = LEARNED_PLAN_WEIGHT if args.plan_weight is None else args.plan_weight
     spec = EvalSpec(methods=_csv(args.methods, "methods"), tasks=_csv(args.tasks, "tasks"),
                     kinds=_csv(args.kinds, "kinds"), episodes=args.episodes, groups=args.groups,
                     steps=steps, latency=args.latency, checkpoints=args.checkpoints,
-                    device=args.device, plan_weight=args.plan_weight, split=args.split)
+                    device=args.device, plan_weight=weight, split=args.split)
     run(spec, Path(args.out), workers=args.workers, progress=not args.no_progress,
         rerun=args.rerun, backend=args.backend, address=args.address)
     print((Path(args.out) / "table.md").read_text())
@@ -320,9 +325,8 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--groups", type=int, default=3, help="disjoint seed groups (default: 3)")
     p.add_argument("--steps", default="5", help="refinement steps, e.g. 1,2,3,5,10 (default: 5)")
     p.add_argument("--latency", default="fixed", help="fixed or measured (default: fixed)")
-    p.add_argument("--plan-weight", type=float, default=1.0,
-                   help="share of each new plan in the executed one, the rest the last executed "
-                        "plan; the learned methods only (default: 1, plans as they come)")
+    p.add_argument("--plan-weight", type=float, default=None,
+                   help=PLAN_WEIGHT_HELP + "; the expert's plans always run as they come")
     p.add_argument("--checkpoints", default="checkpoints", help="(default: checkpoints)")
     p.add_argument("--device", default="cpu", help="auto, cpu or cuda (default: cpu)")
     p.add_argument("--workers", type=int, default=1,

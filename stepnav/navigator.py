@@ -24,6 +24,9 @@ from stepnav.robot_base import Observation, RobotBase
 
 LATENCY_MODES = ("fixed", "measured")
 SNAP_DISTANCE = 0.5  # m: a plan passing this close to the final goal is ended on it
+# plan_weight for a learned policy's plans, chosen on val seeds (results/tuning): StepNav on
+# basic indoor reached 9, 13, 15 and 14 of 30 goals at weights 1, 0.5, 0.3 and 0.2
+LEARNED_PLAN_WEIGHT = 0.3
 
 
 @dataclass(frozen=True)
@@ -31,7 +34,8 @@ class NavigatorConfig:
     """``subgoal_radius``: an intermediate subgoal counts as passed this close (the final goal
     needs ``goal_radius``, the paper's 0.2 m). ``max_plans``: the paper's 500 planning steps.
     ``plan_weight``: the share of each new plan in the plan executed, the rest being the last
-    executed plan from where the robot is now (see ``blend``); 1 executes plans as they come."""
+    executed plan from where the robot is now (see ``blend``); 1 executes plans as they come,
+    as is right for exact plans (the expert's); learned ones get ``LEARNED_PLAN_WEIGHT``."""
 
     plan_hz: float = 4.0
     context: int = 4  # frames given to the policy, oldest first, at the camera's rate

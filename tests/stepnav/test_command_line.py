@@ -44,3 +44,14 @@ def test_bad_arguments_exit_with_a_message(tmp_path):
     assert r.returncode == 2 and "seconds must be a positive number" in r.stderr
     r = _run("nonsense")
     assert r.returncode == 2 and "invalid choice" in r.stderr
+
+
+def test_plan_weight_default_is_the_navigators_and_bad_weights_are_refused(tmp_path):
+    from stepnav.cli import PLAN_WEIGHT_HELP
+    from stepnav.navigator import LEARNED_PLAN_WEIGHT
+
+    assert f"default: {LEARNED_PLAN_WEIGHT:g}," in PLAN_WEIGHT_HELP  # the help states the value
+    r = _run("eval", "--methods", "expert", "--episodes", "1", "--plan-weight", "1.5",
+             "--out", str(tmp_path))
+    assert r.returncode == 2 and "plan_weight must be a number in (0, 1]" in r.stderr
+    assert not list(tmp_path.iterdir())  # refused before anything ran
