@@ -1,8 +1,9 @@
 """Closed-loop evaluation: any registered method, in procedural scenes, with the paper's metrics.
 
 A cell is (method, steps, task, kind); each holds the same seeds for every method (the test
-split's; the val split's to tune a setting), so the comparison is paired. Episode i of a cell belongs to seed group i mod ``groups``; a metric is
-reported as the mean +- std of its per-group means. Every finished episode is one line of
+split's; the val split's to tune a setting), so the comparison is paired. Episode i of a cell
+belongs to seed group i mod ``groups``; a metric is reported as the mean +- std of its
+per-group means. Every finished episode is one line of
 ``episodes.jsonl``; a rerun skips those, and since an episode depends on its seed alone, the
 results do not depend on the number of workers or on interruptions. They do depend on the
 machine (sim/provenance.py): every row records its own, and a resumed folder warns of rows

@@ -5,7 +5,8 @@ policy for a plan at the planning rate, hands plans to the tracker once their co
 has passed, and sends the tracker's command. A plan computed at robot time t from the view at
 t takes effect at t + latency, where latency is a configured constant per method (``fixed``,
 deterministic) or the wall time the policy took (``measured``). A slow method thus pays for its
-slowness in closed loop, as it would on the robot.
+slowness in closed loop, as it would on the robot. With ``plan_weight`` below 1 each new plan is
+averaged with the rest of the last one before the tracker gets it (``blend``).
 """
 
 from __future__ import annotations
@@ -201,12 +202,11 @@ def blend(executed: np.ndarray, waypoints: np.ndarray, pose: np.ndarray,
     frame, station by station along each from the robot (waypoint ``k`` of each at the same arc
     length), back in the robot frame.
 
-    A learned plan is one noisy guess per view; where a door leaves the base a hand's width on
-    either side, the scatter between consecutive guesses decides whether it clips a jamb.
-    Averaging each plan with the last executed one is an exponential average over the
+    A learned plan is one noisy guess per view, and where a door leaves the base a hand's width
+    on either side, a guess off by that much clips a jamb. Averaging each plan with the last executed one is an exponential average over the
     views, with a lag of (1 - weight) / weight plans. ``executed`` (N, 2) starts at the pose it
     was planned from; its rest is taken from the point nearest to the robot. Where it is
-    shorter than the new plan its last point repeats, which shortens the plan at most by the
+    shorter than the new plan its last point repeats, which shortens the plan by about the
     share ``1 - weight`` of the distance driven since.
     """
     here = pose[:2]
