@@ -145,6 +145,7 @@ def test_steps_table_pools_each_cell_over_its_episodes():
 
 
 def test_plan_weight_applies_to_the_learned_methods_and_keys_their_rows():
+    from dataclasses import replace
     from pathlib import Path
 
     from sim.evaluate import run_job
@@ -156,9 +157,8 @@ def test_plan_weight_applies_to_the_learned_methods_and_keys_their_rows():
     assert expert.plan_weight == 1.0 and expert.key.endswith(f"|{expert.seed}")
     assert learned.plan_weight == 0.3 and learned.key.endswith(f"|{learned.seed}|w0.3")
     shipped = Path(__file__).resolve().parents[2] / "checkpoints"
-    smoothed = run_job(type(learned)(**{**learned.__dict__, "checkpoints": str(shipped)}))
-    raw = run_job(type(learned)(**{**learned.__dict__, "checkpoints": str(shipped),
-                                   "plan_weight": 1.0}))
+    smoothed = run_job(replace(learned, checkpoints=str(shipped)))
+    raw = run_job(replace(learned, checkpoints=str(shipped), plan_weight=1.0))
     assert smoothed["plan_weight"] == 0.3 and raw["plan_weight"] == 1.0
     assert smoothed["plans"] == raw["plans"] == 6
     assert smoothed["path_length"] != raw["path_length"]  # the same views, another drive
