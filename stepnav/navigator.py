@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controllers.frames import to_world
+from controllers.plan import validate_plan
 from controllers.tracker import Tracker, TrackerConfig
 from stepnav.geometry import polyline_length, remainder, sample_arclength, to_robot_frame
 from stepnav.plan import Plan, Policy, PolicyObservation
@@ -176,15 +177,19 @@ class Navigator:
         latency = compute if self.config.latency == "measured" else self.config.fixed_latency
         waypoints, reaches_goal = _end_at_goal(np.asarray(plan.waypoints, float), goal_robot,
                                                final)
-        pose = np.asarray(obs.pose, float)
-        usable = waypoints.ndim == 2 and waypoints.shape[1:] == (2,) and np.isfinite(waypoints).all()
+        pose = np.asarray(obs.pose, float).copy()
+        tracker = self.config.tracker
+        try:
+            validate_plan(waypoints, tracker.max_plan_range, tracker.max_waypoints)
+            usable = True
+        except ValueError:  # the tracker refuses it and says why; the next plan starts afresh
+            usable = False
         if usable and not reaches_goal and self._executed is not None \
                 and self.config.plan_weight < 1:
             waypoints = blend(self._executed, waypoints, pose, self.config.plan_weight)
-        # an unusable plan is the tracker's to refuse; the next one starts afresh
         self._executed = to_world(np.vstack([[0.0, 0.0], waypoints]), pose) if usable else None
         plan.waypoints = waypoints
-        return obs.stamp + latency, np.asarray(obs.pose, float).copy(), plan, reaches_goal
+        return obs.stamp + latency, pose, plan, reaches_goal
 
     def _apply(self, item, trace: Trace) -> None:
         stamp, pose, plan, reaches_goal = item
