@@ -34,6 +34,7 @@ from sim.jobs import read_jsonl, run_logged
 from stepnav import atomic
 from stepnav.field_grid import FieldGrid
 from stepnav.geometry import resample_arclength, to_robot_frame
+from stepnav.navigator import LEARNED_PLAN_WEIGHT, NavigatorConfig
 
 LOG = "collect_log.jsonl"
 SPLIT_DIRS = {"train": "train", "val": "test"}  # the GNM format knows train and test only
@@ -52,6 +53,7 @@ class CollectJob:
     driver: str = "expert"  # or a registered method, which drives while the expert labels
     beta: float = 0.0  # driven runs: the share of plan slots where the expert's plan is executed
     checkpoints: str = "checkpoints"
+    plan_weight: float = 1.0  # driven runs: NavigatorConfig.plan_weight, as in closed loop
 
     @property
     def name(self) -> str:
@@ -164,11 +166,12 @@ def _run_driven(job: CollectJob) -> dict:
                          np.asarray(obs.goal_position, float), float(obs.speed), target))
             return label if rng.random() < job.beta else mine
 
-    trace = Navigator(episode.base, Labelled()).run(episode.route)
+    config = NavigatorConfig(plan_weight=job.plan_weight)
+    trace = Navigator(episode.base, Labelled(), config).run(episode.route)
     episode.close()
     record_ = {"name": job.name, "kind": job.kind, "seed": job.seed, "outcome": trace.outcome,
                "frames": len(rows), "sim_seconds": round(trace.stamps[-1], 3),
-               "driver": job.driver, "beta": job.beta,
+               "driver": job.driver, "beta": job.beta, "plan_weight": job.plan_weight,
                "checkpoint": str(Path(job.checkpoints) / f"{methods.get(job.driver).base}-sim.pt")}
     if len(rows) < 2:
         return record_
@@ -220,12 +223,14 @@ def collect(kinds: list[str], split: str, episodes: int, out: Path | str, worker
             randomization: str = "basic", start: int = 0, progress: bool = True,
             replicas: int = 0, noise: float = 0.3, backend: str = "local",
             address: str | None = None, driver: str = "expert", beta: float = 0.0,
-            checkpoints: str = "checkpoints") -> dict:
+            checkpoints: str = "checkpoints", plan_weight: float = LEARNED_PLAN_WEIGHT) -> dict:
     """Collect ``episodes`` seeds of ``split`` per kind (seeds in order, from ``start``), and
     ``replicas`` more drives of each seed with ``noise`` rad/s of turn-rate noise.
     With a learned ``driver`` (a registered method, loaded from ``checkpoints``), ``replicas``
     drives of each seed by it instead, labelled by the expert, which drives a ``beta`` share of
-    the plan slots. ``backend``/``address``: where the episodes run (sim.jobs.run_logged)."""
+    the plan slots, its plans averaged with ``plan_weight`` as in closed loop (the navigator's
+    ``blend``), so that the states labelled are those an evaluation reaches.
+    ``backend``/``address``: where the episodes run (sim.jobs.run_logged)."""
     import scenarios
     from scenarios.splits import check_split, seeds
 
@@ -248,12 +253,13 @@ def collect(kinds: list[str], split: str, episodes: int, out: Path | str, worker
             raise ValueError(f"replicas must be at least 1 with driver {driver!r}, got {replicas}")
         if not (isinstance(beta, (int, float)) and 0.0 <= beta <= 1.0):
             raise ValueError(f"beta must be a share in [0, 1], got {beta!r}")
+        NavigatorConfig(plan_weight=plan_weight)  # refuses a weight outside (0, 1], naming it
         jobs_of = [(r, 0.0) for r in range(1, replicas + 1)]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     log = _read_log(out)
     jobs = [CollectJob(kind, seed, str(out), randomization, r, n, driver, float(beta),
-                       str(checkpoints))
+                       str(checkpoints), float(plan_weight))
             for kind in kinds for seed in seeds(split, episodes, start) for r, n in jobs_of]
     todo = [j for j in jobs if j.name not in log and not (out / j.name).is_dir()]
     for rec in run_logged(run_job, todo, out / LOG, workers, len(jobs), f"collect {split}",

@@ -227,7 +227,7 @@ def _collect(args: argparse.Namespace) -> int:
                       randomization=args.randomization, start=args.start,
                       progress=not args.no_progress, replicas=args.replicas, noise=args.noise,
                       backend=args.backend, address=args.address, driver=args.driver,
-                      beta=args.beta, checkpoints=args.checkpoints)
+                      beta=args.beta, checkpoints=args.checkpoints, plan_weight=_plan_weight(args))
     print(f"{summary['trajectories']} of {summary['episodes']} episodes are trajectories in "
           f"{args.out}; failed: {summary['failed'] or 'none'}")
     return 0
@@ -254,6 +254,8 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
                    help="with a learned driver: share of plan slots the expert drives (default: 0)")
     p.add_argument("--checkpoints", default="checkpoints",
                    help="the learned driver's checkpoint folder (default: checkpoints)")
+    p.add_argument("--plan-weight", type=float, default=None,
+                   help="with a learned driver: " + PLAN_WEIGHT_HELP)
     _backend_args(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=_collect)
@@ -268,6 +270,12 @@ def _backend_args(p: argparse.ArgumentParser) -> None:
                         "instance of --workers CPUs)")
 
 
+def _plan_weight(args: argparse.Namespace) -> float:
+    from stepnav.navigator import LEARNED_PLAN_WEIGHT
+
+    return LEARNED_PLAN_WEIGHT if args.plan_weight is None else args.plan_weight
+
+
 def _csv(text: str, what: str) -> tuple[str, ...]:
     items = tuple(x.strip() for x in text.split(",") if x.strip())
     if not items:
@@ -277,17 +285,15 @@ def _csv(text: str, what: str) -> tuple[str, ...]:
 
 def _eval(args: argparse.Namespace) -> int:
     from sim.evaluate import EvalSpec, run
-    from stepnav.navigator import LEARNED_PLAN_WEIGHT
 
     try:
         steps = tuple(int(s) for s in _csv(args.steps, "steps"))
     except ValueError:
         raise ValueError(f"--steps must list integers like 1,2,5,10, got {args.steps!r}") from None
-    weight = LEARNED_PLAN_WEIGHT if args.plan_weight is None else args.plan_weight
     spec = EvalSpec(methods=_csv(args.methods, "methods"), tasks=_csv(args.tasks, "tasks"),
                     kinds=_csv(args.kinds, "kinds"), episodes=args.episodes, groups=args.groups,
                     steps=steps, latency=args.latency, checkpoints=args.checkpoints,
-                    device=args.device, plan_weight=weight, split=args.split)
+                    device=args.device, plan_weight=_plan_weight(args), split=args.split)
     run(spec, Path(args.out), workers=args.workers, progress=not args.no_progress,
         rerun=args.rerun, backend=args.backend, address=args.address)
     print((Path(args.out) / "table.md").read_text())

@@ -128,11 +128,12 @@ def test_bad_requests(tmp_path):
 
 
 def test_driven_by_the_expert_itself_is_the_expert_drive(dataset, tmp_path):
-    """With beta 1 every executed plan is the expert's: the on-policy drive must be the expert's
-    own, frame for frame, and its labels the expert's plans from those poses."""
+    """With beta 1 and plans as they come every executed plan is the expert's: the on-policy
+    drive must be the expert's own, frame for frame, and its labels the expert's plans from those
+    poses."""
     out, _ = dataset
     summary = collect(out=tmp_path, workers=1, progress=False, driver="stepnav", beta=1.0,
-                      replicas=1, **SEEDS)
+                      replicas=1, plan_weight=1.0, **SEEDS)
     assert summary == {"episodes": 1, "trajectories": 1, "failed": {}}
     clean = pickle.loads((out / "indoor_000008" / "traj_data.pkl").read_bytes())["position"]
     driven = pickle.loads((tmp_path / "indoor_000008_d1" / "traj_data.pkl").read_bytes())
@@ -147,6 +148,23 @@ def test_driven_by_the_expert_itself_is_the_expert_drive(dataset, tmp_path):
     assert step.max() < 0.25 + 1e-5 and np.median(step) == pytest.approx(0.25, abs=1e-4)
     index = side["goal_index"]
     assert index[0] == 0 and (np.diff(index) >= 0).all() and index[-1] == len(side["goal_images"]) - 1
+
+
+def test_driven_plans_are_averaged_as_in_closed_loop(dataset, tmp_path):
+    """By default a driven collection averages plans like an evaluation of a learned method
+    (LEARNED_PLAN_WEIGHT): even the expert's own plans, averaged, leave its clean drive, and the
+    log says with which weight the states were reached."""
+    from stepnav.navigator import LEARNED_PLAN_WEIGHT
+
+    out, _ = dataset
+    collect(out=tmp_path, workers=1, progress=False, driver="stepnav", beta=1.0, replicas=1,
+            **SEEDS)
+    rec = json.loads((tmp_path / "collect_log.jsonl").read_text().splitlines()[0])
+    assert rec["plan_weight"] == LEARNED_PLAN_WEIGHT < 1
+    clean = pickle.loads((out / "indoor_000008" / "traj_data.pkl").read_bytes())["position"]
+    driven = pickle.loads((tmp_path / "indoor_000008_d1" / "traj_data.pkl").read_bytes())
+    n = min(len(clean), len(driven["position"]))
+    assert np.linalg.norm(driven["position"][:n] - clean[:n], axis=1).max() > 0.05
 
 
 def test_a_learned_driver_keeps_its_collisions_with_the_expert_labels(tmp_path):
@@ -193,3 +211,6 @@ def test_bad_driven_requests(tmp_path):
                 progress=False)
     with pytest.raises(ValueError, match="method"):
         collect(["indoor"], "train", 1, tmp_path, driver="nosuch", replicas=1, progress=False)
+    with pytest.raises(ValueError, match="plan_weight"):
+        collect(["indoor"], "train", 1, tmp_path, driver="stepnav", replicas=1, plan_weight=0.0,
+                progress=False)
