@@ -167,8 +167,9 @@ def test_driven_plans_are_averaged_as_in_closed_loop(dataset, tmp_path):
     assert np.linalg.norm(driven["position"][:n] - clean[:n], axis=1).max() > 0.05
 
 
-def test_a_learned_driver_keeps_its_collisions_with_the_expert_labels(tmp_path):
+def test_a_learned_drive_is_labelled_by_the_expert(tmp_path):
     from stepnav.data import TrajectoryDataset
+    from stepnav.field_grid import FieldGrid
 
     summary = collect(out=tmp_path, workers=1, progress=False, driver="stepnav", beta=0.0,
                       replicas=1, **SEEDS)
@@ -183,8 +184,24 @@ def test_a_learned_driver_keeps_its_collisions_with_the_expert_labels(tmp_path):
         np.testing.assert_array_equal(sample["goal_position"], side["goal_position"][i])
         np.testing.assert_array_equal(sample["goal_image"],
                                       side["goal_images"][side["goal_index"][i]])
-        # channel 1 is the expert's plan on the grid
-        assert sample["field_label"][1].sum() >= 2
+        # channel 1 is the expert's plan on the grid (one cell once the plan is at the goal)
+        plan = FieldGrid().splat(side["expert_waypoints"][i]) > 0
+        np.testing.assert_array_equal(sample["field_label"][1], plan)
+        assert plan.sum() >= 1
+
+
+def test_a_learned_driver_keeps_its_collisions(tmp_path):
+    """The shipped model hits a wall on train seed 42 within three seconds: that drive is kept
+    as a trajectory, every frame up to the collision, since those states are what the
+    demonstrations lack."""
+    from stepnav.data import TrajectoryDataset
+
+    summary = collect(["indoor"], "train", 1, tmp_path, workers=1, progress=False,
+                      driver="stepnav", beta=0.0, replicas=1, start=42)
+    rec = json.loads((tmp_path / "collect_log.jsonl").read_text().splitlines()[0])
+    assert rec["name"] == "indoor_000042_d1" and rec["outcome"] == "collision"
+    assert summary == {"episodes": 1, "trajectories": 1, "failed": {}}
+    assert len(TrajectoryDataset(tmp_path, "train")) == rec["frames"] >= 5
 
 
 def test_on_policy_sidecars_are_checked(tmp_path):
