@@ -114,12 +114,12 @@ def run(args: argparse.Namespace) -> int:
     policy = load_run_policy(args)  # before connecting: a missing checkpoint never arms the robot
     from hil.bridge import CommandRejected, MavlinkBase, install_signal_stop
     from hil.link import MODE_GUIDED
-    from stepnav.navigator import LEARNED_PLAN_WEIGHT, Navigator, NavigatorConfig, Waypoint
+    from stepnav.cli import plan_weight
+    from stepnav.navigator import Navigator, NavigatorConfig, Waypoint
 
     # On hardware a plan takes effect when it is ready, so its latency is the time it took.
     config = NavigatorConfig(latency="measured", max_plans=args.max_plans,
-                             plan_weight=LEARNED_PLAN_WEIGHT if args.plan_weight is None
-                             else args.plan_weight)
+                             plan_weight=plan_weight(args))
     with MavlinkBase(bridge_config(args), camera_config(args)) as base:
         install_signal_stop(base)
         start = base.reset()

@@ -227,7 +227,8 @@ def _collect(args: argparse.Namespace) -> int:
                       randomization=args.randomization, start=args.start,
                       progress=not args.no_progress, replicas=args.replicas, noise=args.noise,
                       backend=args.backend, address=args.address, driver=args.driver,
-                      beta=args.beta, checkpoints=args.checkpoints, plan_weight=_plan_weight(args))
+                      beta=args.beta, checkpoints=args.checkpoints,
+                      plan_weight=plan_weight(args))
     print(f"{summary['trajectories']} of {summary['episodes']} episodes are trajectories in "
           f"{args.out}; failed: {summary['failed'] or 'none'}")
     return 0
@@ -270,7 +271,9 @@ def _backend_args(p: argparse.ArgumentParser) -> None:
                         "instance of --workers CPUs)")
 
 
-def _plan_weight(args: argparse.Namespace) -> float:
+def plan_weight(args: argparse.Namespace) -> float:
+    """``--plan-weight``, or the navigator's default for learned plans (the argument's default
+    is None so that parsing needs no import of the navigator)."""
     from stepnav.navigator import LEARNED_PLAN_WEIGHT
 
     return LEARNED_PLAN_WEIGHT if args.plan_weight is None else args.plan_weight
@@ -293,7 +296,7 @@ def _eval(args: argparse.Namespace) -> int:
     spec = EvalSpec(methods=_csv(args.methods, "methods"), tasks=_csv(args.tasks, "tasks"),
                     kinds=_csv(args.kinds, "kinds"), episodes=args.episodes, groups=args.groups,
                     steps=steps, latency=args.latency, checkpoints=args.checkpoints,
-                    device=args.device, plan_weight=_plan_weight(args), split=args.split)
+                    device=args.device, plan_weight=plan_weight(args), split=args.split)
     run(spec, Path(args.out), workers=args.workers, progress=not args.no_progress,
         rerun=args.rerun, backend=args.backend, address=args.address)
     print((Path(args.out) / "table.md").read_text())

@@ -208,11 +208,12 @@ def blend(executed: np.ndarray, waypoints: np.ndarray, pose: np.ndarray,
     length), back in the robot frame.
 
     A learned plan is one noisy guess per view, and where a door leaves the base a hand's width
-    on either side, a guess off by that much clips a jamb. Averaging each plan with the last executed one is an exponential average over the
-    views, with a lag of (1 - weight) / weight plans. ``executed`` (N, 2) starts at the pose it
-    was planned from; its rest is taken from the point nearest to the robot. Where it is
-    shorter than the new plan its last point repeats, which shortens the plan by about the
-    share ``1 - weight`` of the distance driven since.
+    on either side, a guess off by that much clips a jamb. Averaging each plan with the last
+    executed one is an exponential average over the views, with a lag of (1 - weight) / weight
+    plans. ``executed`` (N, 2) starts at the pose it was planned from; its rest is taken from
+    the point nearest to the robot. Where it is shorter than the new plan its last point
+    repeats, which shortens the plan by about the share ``1 - weight`` of the distance driven
+    since.
     """
     here = pose[:2]
     spacing = np.linalg.norm(np.diff(np.vstack([[0.0, 0.0], waypoints]), axis=0), axis=1)
