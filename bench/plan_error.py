@@ -65,8 +65,9 @@ def drive(kind: str, seed: int, policy, count: int,
 
     episode = build(kind, seed, "basic",
                     camera=CameraConfig(depth=bool(getattr(policy, "needs_depth", False))))
-    expert_of = lambda: ExpertPolicy(episode.layout, pose=episode.sim.pose,  # noqa: E731
-                                     agents=episode.agents.circles)
+    def expert_of():
+        return ExpertPolicy(episode.layout, pose=episode.sim.pose, agents=episode.agents.circles)
+
     expert, tested = expert_of(), policy if policy is not None else expert_of()
     if hasattr(tested, "reseed"):
         tested.reseed(seed)
