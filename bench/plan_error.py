@@ -65,6 +65,7 @@ def drive(kind: str, seed: int, policy, count: int,
 
     episode = build(kind, seed, "basic",
                     camera=CameraConfig(depth=bool(getattr(policy, "needs_depth", False))))
+
     def expert_of():
         return ExpertPolicy(episode.layout, pose=episode.sim.pose, agents=episode.agents.circles)
 
