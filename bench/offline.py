@@ -12,7 +12,8 @@ at each step count. A method's checkpoint is ``--checkpoint NAME=PATH``, else th
 from under ``--checkpoints`` (``checkpoints/<base>-sim.pt``), else it runs untrained (the
 table says so), which is what a smoke test uses. Without ``--data`` only latencies are
 measured, on a synthetic observation. Methods that need a depth image (stepnav-depthfield)
-get ADE n/a on datasets without depth and are timed on a synthetic one. Prints a Markdown
+get ADE n/a on datasets without depth and are timed on a synthetic one; the map-field variant
+(stepnav-mapfield) plans on each sample's label field, which has no agents in it. Prints a Markdown
 table, then the same figures as one JSON line, last.
 """
 
@@ -31,14 +32,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench._machine import describe  # noqa: E402
 
 
-def _synthetic(seed: int = 0, size: int = 96):
+def _synthetic(field_shape: tuple[int, int], seed: int = 0, size: int = 96):
     from stepnav.plan import PolicyObservation
 
     rng = np.random.default_rng(seed)
     return PolicyObservation(rng.integers(0, 255, (4, size, size, 3), dtype=np.uint8),
                              goal_image=rng.integers(0, 255, (size, size, 3), dtype=np.uint8),
                              goal_position=np.array([3.0, 0.5]), speed=0.3,
-                             depth=np.full((size, size), 3.0, np.float32))
+                             depth=np.full((size, size), 3.0, np.float32),
+                             field=np.ones(field_shape, np.float32))
 
 
 def _needs_depth(policy) -> bool:
@@ -61,7 +63,7 @@ def _observations(ds, count):
         s = ds[i]
         ob = PolicyObservation(np.asarray(s["context"]), goal_image=np.asarray(s["goal_image"]),
                                goal_position=np.asarray(s["goal_position"], np.float64),
-                               speed=float(s["speed"]))
+                               speed=float(s["speed"]), field=np.asarray(s["clearance"]))
         out.append((ob, np.asarray(s["waypoints"]), ds.occupancy(i),
                     np.asarray(s["field_label"])[0].astype(bool)))
     return out
@@ -111,7 +113,8 @@ def evaluate(name, policy, samples, steps_list, repeats):
         row["collision"] = row[f"collision_{steps_list[-1]}"]
         row["field_iou"] = float(np.mean(ious)) if ious else None
         row["samples"] = len(samples)
-    ob = samples[0][0] if samples and not _needs_depth(policy) else _synthetic()
+    ob = (samples[0][0] if samples and not _needs_depth(policy)
+          else _synthetic(policy.cfg.grid.shape))  # every method's config has its FieldGrid
     policy.plan(ob)  # warm up
     for n in steps_list:
         times = []

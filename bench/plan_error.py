@@ -61,6 +61,7 @@ def drive(kind: str, seed: int, policy, count: int,
     from sim.episode import build
     from sim.evaluate import FIXED_LATENCY_S
     from sim.expert import ExpertPolicy
+    from sim.map_field import base_for
     from stepnav.navigator import Navigator, NavigatorConfig
 
     episode = build(kind, seed, "basic",
@@ -83,7 +84,7 @@ def drive(kind: str, seed: int, policy, count: int,
 
     cfg = NavigatorConfig(fixed_latency=FIXED_LATENCY_S["expert"], max_plans=max_plans)
     try:
-        trace = Navigator(episode.base, Paired(), cfg).run(episode.route)
+        trace = Navigator(base_for(episode, tested), Paired(), cfg).run(episode.route)
     finally:
         episode.close()
     return trace.outcome, errors

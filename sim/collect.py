@@ -27,10 +27,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from controllers.plan import to_world
 from sim.jobs import read_jsonl, run_logged
+from sim.map_field import connected_free
 from stepnav import atomic
 from stepnav.field_grid import FieldGrid
 from stepnav.geometry import resample_arclength, to_robot_frame
@@ -66,18 +66,12 @@ class CollectJob:
 def field_labels(layout, poses: np.ndarray, grid: FieldGrid = FieldGrid()) -> tuple[np.ndarray, np.ndarray]:
     """(N, 2, H, W) labels and (N, H, W) occupancy for frames at ``poses`` (N, 3)."""
     centres = grid.centres().reshape(-1, 2)
-    robot = tuple(grid.robot_cell())
     n = len(poses)
     labels = np.zeros((n, 2) + grid.shape, np.uint8)
     occupancy = np.zeros((n,) + grid.shape, np.uint8)
-    eight = np.ones((3, 3), bool)
     for i, pose in enumerate(poses):
-        world = to_world(centres, pose)
-        free = layout.grid.is_traversable(world).reshape(grid.shape)
-        occupancy[i] = layout.grid.is_occupied(world).reshape(grid.shape)
-        comp, _ = ndimage.label(free, structure=eight)
-        if comp[robot] > 0:
-            labels[i, 0] = comp == comp[robot]
+        occupancy[i] = layout.grid.is_occupied(to_world(centres, pose)).reshape(grid.shape)
+        labels[i, 0] = connected_free(layout, pose, grid)
         labels[i, 1] = grid.splat(to_robot_frame(pose, poses[i:, :2])) > 0
     return labels, occupancy
 

@@ -125,6 +125,7 @@ def run_job(job: Job) -> dict:
     from sim.camera import CameraConfig
     from sim.episode import build
     from sim.expert import ExpertPolicy
+    from sim.map_field import base_for
     from sim.metrics import EpisodeRecord, evaluate
     from stepnav.navigator import Navigator, NavigatorConfig
 
@@ -142,7 +143,7 @@ def run_job(job: Job) -> dict:
         from sim.record import EpisodeRecorder
 
         recorder = EpisodeRecorder(job.rerun, episode)
-    trace = Navigator(episode.base, policy, cfg).run(
+    trace = Navigator(base_for(episode, policy), policy, cfg).run(
         episode.route, on_tick=recorder.tick if recorder else None)
     layout = episode.layout
     record = EpisodeRecord(trace.positions, 1.0 / cfg.tracker.control_period,

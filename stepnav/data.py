@@ -66,7 +66,7 @@ from stepnav.field_grid import FieldGrid
 from stepnav.geometry import resample_arclength, to_robot_frame
 from stepnav.images import resize_frames
 from stepnav.plan import PlanSpec
-from stepnav.prior import PriorConfig, PriorExtractor
+from stepnav.prior import PriorConfig, PriorExtractor, label_field
 
 SIDECAR = "sidecar.npz"
 TRAJ_DATA = "traj_data.pkl"
@@ -317,8 +317,6 @@ class TrajectoryDataset:
         return lab
 
     def __getitem__(self, i: int) -> dict:
-        from scipy.ndimage import uniform_filter
-
         if not 0 <= i < len(self):
             raise IndexError(i)
         ti, t, g = (int(v) for v in self._index[i])
@@ -335,7 +333,7 @@ class TrajectoryDataset:
             speed = (np.linalg.norm(tr["position"][t] - tr["position"][t - 1]) * cfg.frame_rate
                      if t > 0 else 0.0)
         lab = self.label(i)
-        clearance = uniform_filter(lab[0].astype(np.float32), size=3, mode="nearest")
+        clearance = label_field(lab[0])
         if i not in self._prior_cache:
             res = self._extractor.extract(clearance, goal)
             self._prior_cache[i] = (res.priors, res.weights)

@@ -152,6 +152,10 @@ def _register_builtin() -> None:
     variant("stepnav-depthfield", "structured prior on a traversability field from the depth "
             "camera (PolicyObservation.depth) instead of the learned field",
             checkpoint_of="stepnav", runtime={"field_source": "depth"}, trainable=False)
+    variant("stepnav-mapfield", "structured prior on the privileged map field (the learned "
+            "field's training label, with the moving agents; simulation only) instead of the "
+            "learned field", checkpoint_of="stepnav", runtime={"field_source": "map"},
+            trainable=False)
     # training-time variants: a checkpoint each
     variant("stepnav-regress", "direct waypoint regression instead of a field, refined by "
             "Reg-CFM", field_kind="regress")

@@ -166,10 +166,13 @@ class Navigator:
             pad = np.repeat(context[:1], self.config.context - len(context), axis=0)
             context = np.concatenate([pad, context])
         goal_robot = to_robot_frame(obs.pose, goal.position)
-        depth = obs.extras.get("depth")  # for depth-based methods, when the base renders it
+        # a depth image or a privileged field, for the methods that read them, when the base
+        # provides them
+        depth, field = (obs.extras.get(k) for k in ("depth", "field"))
         request = PolicyObservation(context=context, goal_image=goal.image,
                                     goal_position=goal_robot, speed=float(obs.velocity[0]),
-                                    depth=depth if isinstance(depth, np.ndarray) else None)
+                                    depth=depth if isinstance(depth, np.ndarray) else None,
+                                    field=field if isinstance(field, np.ndarray) else None)
         start = self._clock()
         plan = self.policy.plan(request)
         compute = self._clock() - start

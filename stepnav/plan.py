@@ -65,7 +65,9 @@ class PolicyObservation:
     frame, or None. At least one goal must be given. ``speed``: current forward speed, m/s.
     ``depth``: optional (H, W) float metres along the optical axis from a depth camera aligned
     with the newest frame (NaN or inf where there is no return); only depth-based methods
-    read it.
+    read it. ``field``: optional (rows, cols) success field in [0, 1] on the policy's FieldGrid
+    at the current pose, from a privileged source (the simulator's map); only methods that plan
+    on the map field read it.
     """
 
     context: np.ndarray
@@ -73,6 +75,7 @@ class PolicyObservation:
     goal_position: np.ndarray | None = None
     speed: float = 0.0
     depth: np.ndarray | None = None
+    field: np.ndarray | None = None
 
     def __post_init__(self):
         ctx = self.context
@@ -111,6 +114,14 @@ class PolicyObservation:
                                  f"{getattr(d, 'shape', type(d).__name__)}")
             if not np.issubdtype(d.dtype, np.floating):
                 raise ValueError(f"depth must be float metres, got dtype {d.dtype}")
+        if self.field is not None:
+            f = self.field
+            if not isinstance(f, np.ndarray) or f.ndim != 2 or min(f.shape) < 2:
+                raise ValueError(f"field must be a (rows, cols) numpy array, got "
+                                 f"{getattr(f, 'shape', type(f).__name__)}")
+            if not np.issubdtype(f.dtype, np.floating) or not np.isfinite(f).all() \
+                    or f.min() < 0 or f.max() > 1:
+                raise ValueError("field must hold finite floats in [0, 1]")
         try:
             speed = float(self.speed)
         except (TypeError, ValueError):

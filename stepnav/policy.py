@@ -32,7 +32,7 @@ from stepnav.peaks import PeaksConfig, peaks_prior
 from stepnav.prior import PriorExtractor
 
 PRIOR_KINDS = ("structured", "gaussian", "peaks")
-FIELD_SOURCES = ("learned", "depth")
+FIELD_SOURCES = ("learned", "depth", "map")
 
 
 def resolve_device(device: str | torch.device = "auto") -> torch.device:
@@ -107,10 +107,10 @@ class StepNavPolicy:
         if self.field_source not in FIELD_SOURCES:
             raise ValueError(f"field_source must be one of {FIELD_SOURCES}, got "
                              f"{self.field_source!r}")
-        if self.cfg.field_kind == "regress" and (self.field_source == "depth"
+        if self.cfg.field_kind == "regress" and (self.field_source != "learned"
                                                  or self.prior_kind == "peaks"):
             raise ValueError("a model with field_kind='regress' has no field: field_source "
-                             "'depth' and prior_kind 'peaks' need one")
+                             "'depth' or 'map' and prior_kind 'peaks' need one")
         if difp is not None:
             self.model.difp.enabled = bool(difp)
         self.depth_config = depth_config or DepthFieldConfig()
@@ -141,6 +141,19 @@ class StepNavPolicy:
 
     def plan(self, observation: PolicyObservation, steps: int | None = None) -> Plan:
         return self.plan_batch([observation], steps)[0]
+
+    @property
+    def needs_map_field(self) -> bool:
+        """Whether ``plan`` needs ``PolicyObservation.field`` (sim.map_field provides it)."""
+        return self.field_source == "map"
+
+    def _map_field(self, ob: PolicyObservation) -> np.ndarray:
+        if ob.field is None or ob.field.shape != self.cfg.grid.shape:
+            raise ValueError(f"field_source 'map' needs PolicyObservation.field, a "
+                             f"{self.cfg.grid.shape} field on the policy's FieldGrid (a simulated "
+                             f"base gives it through sim.map_field.MapFieldBase); this "
+                             f"observation has {None if ob.field is None else ob.field.shape}")
+        return ob.field.astype(np.float32)
 
     def _depth_field(self, ob: PolicyObservation) -> np.ndarray:
         if ob.depth is None:
@@ -180,6 +193,8 @@ class StepNavPolicy:
             b, k = len(observations), cfg.plan.waypoints
             if self.field_source == "depth":
                 fields = np.stack([self._depth_field(ob) for ob in observations])
+            elif self.field_source == "map":
+                fields = np.stack([self._map_field(ob) for ob in observations])
             elif cfg.field_kind == "learned":
                 fields = torch.sigmoid(model.field_logits(cond, batch)).float().cpu().numpy()
             else:

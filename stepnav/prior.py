@@ -42,6 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.ndimage import uniform_filter
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial.distance import cdist
 
@@ -86,6 +87,14 @@ class PriorResult:
     paths: list  # the M selected candidates as full polylines (n_i, 2) metres
     costs: np.ndarray  # (M,) path energies
     n_candidates: int  # before the diversity selection
+
+
+def label_field(free: np.ndarray) -> np.ndarray:
+    """The field that priors are drawn from when the free space is known exactly (a training
+    label, or the map itself): the 0/1 free space on the FieldGrid, box-filtered over 3 x 3
+    cells, float32, so that the cost rises over a cell's width towards an edge instead of
+    stepping there."""
+    return uniform_filter(np.asarray(free, dtype=np.float32), size=3, mode="nearest")
 
 
 class GridGraph:

@@ -45,6 +45,22 @@ def test_an_untrained_policy_is_measured_on_every_plan():
     assert summary["plans"] == 30 and summary["median_m"] <= summary["p90_m"]
 
 
+def test_a_map_field_policy_plans_on_the_map_field_of_the_expert_drive():
+    policy = methods.untrained_policy("stepnav-mapfield", device="cpu")
+    fields = []
+    plan = policy.plan
+
+    def recording(observation, steps=None):
+        fields.append(observation.field)
+        return plan(observation, steps)
+
+    policy.plan = recording
+    outcome, errors = plan_error.drive("indoor", 1, policy, 4, max_plans=10)
+    assert outcome == "timeout" and len(errors) == 10 and np.isfinite(errors).all()
+    assert all(f is not None and f.shape == policy.cfg.grid.shape for f in fields)
+    assert fields[0][tuple(policy.cfg.grid.robot_cell())] > 0.5  # the robot stands in free space
+
+
 @pytest.mark.parametrize("argv, name", [
     (["--splits", "test"], "--splits"),
     (["--kinds", "indoor,moon"], "--kinds"),

@@ -124,6 +124,19 @@ def test_a_depth_field_method_gets_depth_images_in_closed_loop():
     assert rec["path_length"] > 0.02
 
 
+def test_a_map_field_method_gets_the_privileged_field_in_closed_loop():
+    from pathlib import Path
+
+    from sim.evaluate import Job, run_job
+
+    shipped = Path(__file__).resolve().parents[2] / "checkpoints"
+    rec = run_job(Job("stepnav-mapfield", 5, "basic", "indoor", seed=jobs_of(SPEC)[0].seed,
+                      group=0, checkpoints=str(shipped), max_plans=6))
+    # every plan slot planned (a missing field raises) and the robot moved off
+    assert rec["outcome"] == "timeout" and rec["plans"] == 6 and rec["rejected_plans"] == 0
+    assert rec["path_length"] > 0.02
+
+
 def test_paired_table_counts_the_seeds_one_method_alone_succeeds_on():
     def row(method, seed, won):
         return dict(method=method, steps=5, task="basic", kind="indoor", seed=seed,

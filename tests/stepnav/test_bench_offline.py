@@ -28,13 +28,16 @@ def test_collision_fraction_counts_waypoints_in_occupied_cells():
 
 def test_offline_table_with_untrained_models(tmp_path, capsys):
     write_dataset(tmp_path, n_traj=3, frames=12, test_names=1)
-    assert offline.main(["--data", str(tmp_path), "--methods", "vint,stepnav-depthfield",
-                         "--max-samples", "2", "--steps", "1,2", "--repeats", "1"]) == 0
+    assert offline.main(["--data", str(tmp_path), "--methods",
+                         "vint,stepnav-depthfield,stepnav-mapfield", "--max-samples", "2",
+                         "--steps", "1,2", "--repeats", "1"]) == 0
     out = capsys.readouterr().out.strip().splitlines()
     assert out[2].startswith("| method |") and len([l for l in out if l.startswith("| vint")]) == 1
     rows = {r["method"]: r for r in json.loads(out[-1])["rows"]}
     assert rows["vint"]["ade_m"] > 0 and rows["vint"]["checkpoint"] == "untrained"
     assert rows["stepnav-depthfield"]["ade_m"] is None and rows["stepnav-depthfield"]["ms_2"] > 0
+    # the map field is each sample's label, smoothed: nearly the free space itself
+    assert rows["stepnav-mapfield"]["ade_m"] > 0 and rows["stepnav-mapfield"]["field_iou"] > 0.8
 
 
 def test_field_iou():

@@ -31,7 +31,8 @@ def policy(name, seed=0, **kw):
 
 def test_the_registry_holds_the_baselines_and_the_ablations():
     assert set(NAMES) >= {"stepnav", "vint", "nomad", "navibridger", "flownav", "stepnav-peaks",
-                          "stepnav-regress", "stepnav-depthfield", "stepnav-ddim",
+                          "stepnav-regress", "stepnav-depthfield", "stepnav-mapfield",
+                          "stepnav-ddim",
                           "stepnav-gaussian", "stepnav-nodifp", "stepnav-cfm",
                           "stepnav-cfm-smooth", "stepnav-cfm-safe"}
     assert methods.get("stepnav-regress").default_config().field_kind == "regress"
@@ -99,6 +100,31 @@ def test_depth_variant_needs_depth_and_the_nodifp_variant_turns_difp_off():
     assert policy("stepnav-nodifp").model.difp.enabled is False
     with pytest.raises(ValueError, match="field_kind='regress'"):
         policy("stepnav-regress", field_source="depth")
+
+
+def test_map_field_variant_plans_on_the_field_it_is_given():
+    import dataclasses
+
+    pol = policy("stepnav-mapfield")
+    assert pol.needs_map_field and not policy("stepnav").needs_map_field
+    with pytest.raises(ValueError, match="PolicyObservation.field"):
+        pol.plan(observation())
+    grid = pol.cfg.grid
+    with pytest.raises(ValueError, match="PolicyObservation.field"):
+        pol.plan(dataclasses.replace(observation(), field=np.ones((5, 5), np.float32)))
+    # free only in a corridor that leaves the robot to the left and then runs ahead
+    centres = grid.centres()
+    x, y = centres[..., 0], centres[..., 1]
+    corridor = ((np.abs(x) < 0.4) & (y > -0.4) & (y < 1.6)) | ((np.abs(y - 1.2) < 0.4) & (x > -0.4))
+    field = corridor.astype(np.float32)
+    ob = dataclasses.replace(observation(), goal_position=np.array([3.0, 1.2]), field=field)
+    plan = pol.plan(ob)
+    assert np.array_equal(plan.field, field)  # planned on the given field, not the learned one
+    # the chosen prior goes left before it goes ahead: every waypoint lies in the corridor
+    assert (grid.sample(field, plan.chosen_prior) > 0.5).all()
+    assert plan.chosen_prior[1, 1] > 0.3 and plan.chosen_prior[-1, 0] > 1.0
+    with pytest.raises(ValueError, match="'map'"):
+        policy("stepnav-regress", field_source="map")
 
 
 def _losses_on_one_batch(name, batch, steps=6):

@@ -22,6 +22,10 @@ def test_observation_accepts_either_goal_and_names_bad_fields():
         (dict(context=_ctx(), goal_position=[1, 2, 3]), "goal_position"),
         (dict(context=_ctx(), goal_image=np.zeros((32, 32, 3), np.float64)), "goal_image"),
         (dict(context=_ctx(), goal_position=[1, 0], speed=float("inf")), "speed"),
+        (dict(context=_ctx(), goal_position=[1, 0], field=np.zeros(64, np.float32)), "field"),
+        (dict(context=_ctx(), goal_position=[1, 0], field=np.ones((8, 8), np.uint8)), "field"),
+        (dict(context=_ctx(), goal_position=[1, 0], field=np.full((8, 8), 1.5)), "field"),
+        (dict(context=_ctx(), goal_position=[1, 0], field=np.full((8, 8), np.nan)), "field"),
     ]
     for kwargs, name in cases:
         with pytest.raises(ValueError, match=name):
