@@ -11,17 +11,18 @@ from stepnav.plan import PolicyObservation
 from stepnav.train import TrainConfig, train
 
 from fixture_data import write_dataset
-from tiny_methods import tiny_config
+from tiny_methods import GRID, tiny_config
 
 NAMES = methods.names()
 
 
-def observation(seed=0, depth=True):
+def observation(seed=0, depth=True, field=True):
     rng = np.random.default_rng(seed)
     return PolicyObservation(rng.integers(0, 255, (4, 60, 80, 3), dtype=np.uint8),
                              goal_image=rng.integers(0, 255, (60, 80, 3), dtype=np.uint8),
                              goal_position=np.array([3.0, 0.5]), speed=0.3,
-                             depth=np.full((24, 32), 4.0, np.float32) if depth else None)
+                             depth=np.full((24, 32), 4.0, np.float32) if depth else None,
+                             field=np.ones(GRID.shape, np.float32) if field else None)
 
 
 def policy(name, seed=0, **kw):
@@ -108,7 +109,7 @@ def test_map_field_variant_plans_on_the_field_it_is_given():
     pol = policy("stepnav-mapfield")
     assert pol.needs_map_field and not policy("stepnav").needs_map_field
     with pytest.raises(ValueError, match="PolicyObservation.field"):
-        pol.plan(observation())
+        pol.plan(observation(field=False))
     grid = pol.cfg.grid
     with pytest.raises(ValueError, match="PolicyObservation.field"):
         pol.plan(dataclasses.replace(observation(), field=np.ones((5, 5), np.float32)))

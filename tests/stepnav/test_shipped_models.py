@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from stepnav import checkpoint, methods
+from stepnav.field_grid import FieldGrid
 from stepnav.plan import PolicyObservation
 
 ROOT = Path(__file__).resolve().parents[2] / "checkpoints"
@@ -18,7 +19,8 @@ def observation(seed=0):
     return PolicyObservation(rng.integers(0, 255, (4, 96, 96, 3), dtype=np.uint8),
                              goal_image=rng.integers(0, 255, (96, 96, 3), dtype=np.uint8),
                              goal_position=np.array([3.0, -0.5]), speed=0.5,
-                             depth=np.full((24, 32), 4.0, np.float32))
+                             depth=np.full((24, 32), 4.0, np.float32),
+                             field=np.ones(FieldGrid().shape, np.float32))
 
 
 def test_every_trained_method_ships_one_checkpoint_with_a_card_within_the_budget():
