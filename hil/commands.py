@@ -53,7 +53,12 @@ def sim_vehicle(args: argparse.Namespace) -> int:
 def load_run_policy(args: argparse.Namespace):
     from stepnav import loading, methods
 
-    methods.get(args.method)  # an unknown name fails before any file is looked for
+    spec = methods.get(args.method)  # an unknown name fails before any file is looked for
+    source = spec.runtime.get("field_source")
+    if source in ("depth", "map"):
+        raise ValueError(f"--method {args.method} plans on the simulator's "
+                         f"{'depth camera' if source == 'depth' else 'map'}, which a MAVLink "
+                         f"base with an RGB camera does not give; evaluate it with stepnav eval")
     runtime = {"device": args.device}
     if args.steps is not None:
         runtime["steps"] = args.steps

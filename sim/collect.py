@@ -30,7 +30,7 @@ import numpy as np
 
 from controllers.plan import to_world
 from sim.jobs import read_jsonl, run_logged
-from sim.map_field import connected_free
+from sim.map_field import base_for, connected_free
 from stepnav import atomic
 from stepnav.field_grid import FieldGrid
 from stepnav.geometry import resample_arclength, to_robot_frame
@@ -161,7 +161,7 @@ def _run_driven(job: CollectJob) -> dict:
             return label if rng.random() < job.beta else mine
 
     config = NavigatorConfig(plan_weight=job.plan_weight)
-    trace = Navigator(episode.base, Labelled(), config).run(episode.route)
+    trace = Navigator(base_for(episode, driver), Labelled(), config).run(episode.route)
     episode.close()
     record_ = {"name": job.name, "kind": job.kind, "seed": job.seed, "outcome": trace.outcome,
                "frames": len(rows), "sim_seconds": round(trace.stamps[-1], 3),
