@@ -111,28 +111,16 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
         run(spec, tmp_path / "out", progress=False)
 
 
-def test_a_depth_field_method_gets_depth_images_in_closed_loop():
+@pytest.mark.parametrize("method", ["stepnav-depthfield", "stepnav-mapfield"])
+def test_a_method_on_a_simulated_sensor_gets_it_in_closed_loop(method):
     from pathlib import Path
 
     from sim.evaluate import Job, run_job
 
     shipped = Path(__file__).resolve().parents[2] / "checkpoints"
-    rec = run_job(Job("stepnav-depthfield", 5, "basic", "indoor", seed=jobs_of(SPEC)[0].seed,
+    rec = run_job(Job(method, 5, "basic", "indoor", seed=jobs_of(SPEC)[0].seed,
                       group=0, checkpoints=str(shipped), max_plans=6))
-    # every plan slot planned (a missing depth image raises) and the robot moved off
-    assert rec["outcome"] == "timeout" and rec["plans"] == 6 and rec["rejected_plans"] == 0
-    assert rec["path_length"] > 0.02
-
-
-def test_a_map_field_method_gets_the_privileged_field_in_closed_loop():
-    from pathlib import Path
-
-    from sim.evaluate import Job, run_job
-
-    shipped = Path(__file__).resolve().parents[2] / "checkpoints"
-    rec = run_job(Job("stepnav-mapfield", 5, "basic", "indoor", seed=jobs_of(SPEC)[0].seed,
-                      group=0, checkpoints=str(shipped), max_plans=6))
-    # every plan slot planned (a missing field raises) and the robot moved off
+    # every plan slot planned (a missing depth image or map field raises) and the robot moved
     assert rec["outcome"] == "timeout" and rec["plans"] == 6 and rec["rejected_plans"] == 0
     assert rec["path_length"] > 0.02
 
