@@ -54,8 +54,8 @@ def load_run_policy(args: argparse.Namespace):
     from stepnav import loading, methods
 
     spec = methods.get(args.method)  # an unknown name fails before any file is looked for
-    source = spec.runtime.get("field_source")
-    if source in ("depth", "map"):
+    source = spec.runtime.get("field_source", "learned")
+    if source != "learned":
         raise ValueError(f"--method {args.method} plans on the simulator's "
                          f"{'depth camera' if source == 'depth' else 'map'}, which a MAVLink "
                          f"base with an RGB camera does not give; evaluate it with stepnav eval")

@@ -7,7 +7,9 @@ loader smooths the label before it draws training priors from it (``stepnav.prio
 
 The ``stepnav-mapfield`` ablation plans on it instead of on the learned field: StepNav's
 structured prior and Reg-CFM with a perfect field, an upper bound on what a better field would
-give. It reads the map and the agents, so it exists in simulation only.
+give. ``stepnav-mapfield-static`` plans on the static map only, the training label itself, so
+that the two apart tell the static scene's share from the agents'. Both read the map, so they
+exist in simulation only.
 """
 
 from __future__ import annotations
@@ -45,9 +47,10 @@ def connected_free(layout: SceneLayout, pose, grid: FieldGrid = FieldGrid(),
 
 class MapFieldBase:
     """A base whose observations carry ``extras["field"]``: the map field at the pose of each
-    new camera frame, as a sensor aligned with that frame would give it."""
+    new camera frame, as a sensor aligned with that frame would give it. ``agents`` None: the
+    static map only."""
 
-    def __init__(self, base, layout: SceneLayout, agents, grid: FieldGrid = FieldGrid()):
+    def __init__(self, base, layout: SceneLayout, agents=None, grid: FieldGrid = FieldGrid()):
         self.base, self.layout, self.agents, self.grid = base, layout, agents, grid
         self._frame: tuple[float, np.ndarray] | None = None
 
@@ -57,7 +60,8 @@ class MapFieldBase:
     def observe(self) -> Observation:
         obs = self.base.observe()
         if self._frame is None or self._frame[0] != obs.image_stamp:
-            free = connected_free(self.layout, obs.pose, self.grid, self.agents.circles())
+            circles = None if self.agents is None else self.agents.circles()
+            free = connected_free(self.layout, obs.pose, self.grid, circles)
             self._frame = (obs.image_stamp, label_field(free))
         return replace(obs, extras={**obs.extras, "field": self._frame[1]})
 
@@ -67,4 +71,5 @@ def base_for(episode, policy):
     field added for a policy that plans on it."""
     if not getattr(policy, "needs_map_field", False):
         return episode.base
-    return MapFieldBase(episode.base, episode.layout, episode.agents, policy.cfg.grid)
+    agents = episode.agents if policy.map_agents else None
+    return MapFieldBase(episode.base, episode.layout, agents, policy.cfg.grid)

@@ -32,7 +32,8 @@ from stepnav.peaks import PeaksConfig, peaks_prior
 from stepnav.prior import PriorExtractor
 
 PRIOR_KINDS = ("structured", "gaussian", "peaks")
-FIELD_SOURCES = ("learned", "depth", "map")
+FIELD_SOURCES = ("learned", "depth", "map", "static-map")
+MAP_SOURCES = ("map", "static-map")  # the privileged map field, with and without the agents
 
 
 def resolve_device(device: str | torch.device = "auto") -> torch.device:
@@ -109,8 +110,8 @@ class StepNavPolicy:
                              f"{self.field_source!r}")
         if self.cfg.field_kind == "regress" and (self.field_source != "learned"
                                                  or self.prior_kind == "peaks"):
-            raise ValueError("a model with field_kind='regress' has no field: field_source "
-                             "'depth' or 'map' and prior_kind 'peaks' need one")
+            raise ValueError("a model with field_kind='regress' has no field: a field_source "
+                             "other than 'learned' and prior_kind 'peaks' need one")
         if difp is not None:
             self.model.difp.enabled = bool(difp)
         self.depth_config = depth_config or DepthFieldConfig()
@@ -145,13 +146,19 @@ class StepNavPolicy:
     @property
     def needs_map_field(self) -> bool:
         """Whether ``plan`` needs ``PolicyObservation.field`` (sim.map_field provides it)."""
+        return self.field_source in MAP_SOURCES
+
+    @property
+    def map_agents(self) -> bool:
+        """Whether the map field it plans on holds the moving agents ('map') or the static map
+        only ('static-map')."""
         return self.field_source == "map"
 
     def _map_field(self, ob: PolicyObservation) -> np.ndarray:
         if ob.field is None or ob.field.shape != self.cfg.grid.shape:
-            raise ValueError(f"field_source 'map' needs PolicyObservation.field, a "
-                             f"{self.cfg.grid.shape} field on the policy's FieldGrid (a simulated "
-                             f"base gives it through sim.map_field.MapFieldBase); this "
+            raise ValueError(f"field_source {self.field_source!r} needs PolicyObservation.field, "
+                             f"a {self.cfg.grid.shape} field on the policy's FieldGrid (a "
+                             f"simulated base gives it through sim.map_field.MapFieldBase); this "
                              f"observation has {None if ob.field is None else ob.field.shape}")
         return ob.field.astype(np.float32)
 
@@ -193,7 +200,7 @@ class StepNavPolicy:
             b, k = len(observations), cfg.plan.waypoints
             if self.field_source == "depth":
                 fields = np.stack([self._depth_field(ob) for ob in observations])
-            elif self.field_source == "map":
+            elif self.field_source in MAP_SOURCES:
                 fields = np.stack([self._map_field(ob) for ob in observations])
             elif cfg.field_kind == "learned":
                 fields = torch.sigmoid(model.field_logits(cond, batch)).float().cpu().numpy()

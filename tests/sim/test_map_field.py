@@ -67,5 +67,8 @@ def test_the_base_gives_one_field_per_camera_frame():
             base.advance(0.02)
         later = base.observe()
         assert later.extras["field"] is not field and later.pose[0] != first.pose[0]
+        static = MapFieldBase(episode.base, episode.layout, None, GRID).observe()
+        assert np.array_equal(static.extras["field"],
+                              label_field(connected_free(episode.layout, later.pose, GRID)))
     finally:
         episode.close()

@@ -33,7 +33,7 @@ def policy(name, seed=0, **kw):
 def test_the_registry_holds_the_baselines_and_the_ablations():
     assert set(NAMES) >= {"stepnav", "vint", "nomad", "navibridger", "flownav", "stepnav-peaks",
                           "stepnav-regress", "stepnav-depthfield", "stepnav-mapfield",
-                          "stepnav-ddim",
+                          "stepnav-mapfield-static", "stepnav-ddim",
                           "stepnav-gaussian", "stepnav-nodifp", "stepnav-cfm",
                           "stepnav-cfm-smooth", "stepnav-cfm-safe"}
     assert methods.get("stepnav-regress").default_config().field_kind == "regress"
@@ -107,7 +107,9 @@ def test_map_field_variant_plans_on_the_field_it_is_given():
     import dataclasses
 
     pol = policy("stepnav-mapfield")
-    assert pol.needs_map_field and not policy("stepnav").needs_map_field
+    assert pol.needs_map_field and pol.map_agents and not policy("stepnav").needs_map_field
+    static = policy("stepnav-mapfield-static")
+    assert static.needs_map_field and not static.map_agents
     with pytest.raises(ValueError, match="PolicyObservation.field"):
         pol.plan(observation(field=False))
     grid = pol.cfg.grid
@@ -124,7 +126,7 @@ def test_map_field_variant_plans_on_the_field_it_is_given():
     # the chosen prior goes left before it goes ahead: every waypoint lies in the corridor
     assert (grid.sample(field, plan.chosen_prior) > 0.5).all()
     assert plan.chosen_prior[1, 1] > 0.3 and plan.chosen_prior[-1, 0] > 1.0
-    with pytest.raises(ValueError, match="'map'"):
+    with pytest.raises(ValueError, match="other than 'learned'"):
         policy("stepnav-regress", field_source="map")
 
 
