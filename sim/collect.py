@@ -12,8 +12,10 @@ labels every plan from the state reached (DAgger); such a drive is kept whatever
 as ``<kind>_<seed>_d<r>/`` with the on-policy sidecar arrays (stepnav/data.py).
 
 Success-field labels on the FieldGrid at each frame's pose: channel 0 is the inflated free space
-(the scene's traversability map) connected (8-neighbour) to the robot's cell, channel 1 the
-expert's executed future path. The loader and the offline metrics read these same arrays.
+(the scene's traversability map, less the moving agents' discs at that frame grown by the
+robot's radius) connected (8-neighbour) to the robot's cell, channel 1 the expert's executed
+future path. The loader and the offline metrics read these same arrays. Data collected before
+the agents were left out of channel 0 (the shipped models') holds the static map only.
 """
 
 from __future__ import annotations
@@ -63,15 +65,18 @@ class CollectJob:
         return base if self.replica == 0 else f"{base}_n{self.replica}"
 
 
-def field_labels(layout, poses: np.ndarray, grid: FieldGrid = FieldGrid()) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 2, H, W) labels and (N, H, W) occupancy for frames at ``poses`` (N, 3)."""
+def field_labels(layout, poses: np.ndarray, grid: FieldGrid = FieldGrid(),
+                 agents=None) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2, H, W) labels and (N, H, W) occupancy for frames at ``poses`` (N, 3); ``agents``,
+    when given, holds each frame's agent discs ((M, 3) world x, y, radius), which channel 0
+    leaves out as the map field does (sim.map_field.connected_free)."""
     centres = grid.centres().reshape(-1, 2)
     n = len(poses)
     labels = np.zeros((n, 2) + grid.shape, np.uint8)
     occupancy = np.zeros((n,) + grid.shape, np.uint8)
     for i, pose in enumerate(poses):
         occupancy[i] = layout.grid.is_occupied(to_world(centres, pose)).reshape(grid.shape)
-        labels[i, 0] = connected_free(layout, pose, grid)
+        labels[i, 0] = connected_free(layout, pose, grid, None if agents is None else agents[i])
         labels[i, 1] = grid.splat(to_robot_frame(pose, poses[i:, :2])) > 0
     return labels, occupancy
 
@@ -96,7 +101,7 @@ def _run_expert(job: CollectJob) -> dict:
 
     def record(obs, trace):
         if not frames or frames[-1][0] != obs.image_stamp:
-            frames.append((obs.image_stamp, obs.image, sim.pose()))
+            frames.append((obs.image_stamp, obs.image, sim.pose(), episode.agents.circles()))
 
     base = episode.base
     if job.replica > 0 and job.noise > 0:
@@ -109,9 +114,9 @@ def _run_expert(job: CollectJob) -> dict:
                "frames": len(frames), "sim_seconds": round(trace.stamps[-1], 3)}
     if trace.outcome != "success":
         return record_
-    poses = np.array([p for _, _, p in frames])
-    labels, occupancy = field_labels(episode.layout, poses)
-    _write_trajectory(Path(job.out) / job.name, [im for _, im, _ in frames], poses,
+    poses = np.array([p for _, _, p, _ in frames])
+    labels, occupancy = field_labels(episode.layout, poses, agents=[a for *_, a in frames])
+    _write_trajectory(Path(job.out) / job.name, [im for _, im, _, _ in frames], poses,
                       field_labels=labels, occupancy=occupancy,
                       goal_poses=_goal_poses(episode.layout, len(poses)),
                       scene_seed=np.int64(job.seed))
@@ -157,7 +162,8 @@ def _run_driven(job: CollectJob) -> dict:
             waypoints = resample_arclength(np.asarray(label.waypoints, float), spec.waypoints,
                                            spec.spacing, start=(0.0, 0.0))
             rows.append((obs.context[-1].copy(), np.asarray(sim.pose(), float), waypoints,
-                         np.asarray(obs.goal_position, float), float(obs.speed), target))
+                         np.asarray(obs.goal_position, float), float(obs.speed), target,
+                         episode.agents.circles()))
             return label if rng.random() < job.beta else mine
 
     config = NavigatorConfig(plan_weight=job.plan_weight)
@@ -169,9 +175,9 @@ def _run_driven(job: CollectJob) -> dict:
                "checkpoint": str(Path(job.checkpoints) / f"{methods.get(job.driver).base}-sim.pt")}
     if len(rows) < 2:
         return record_
-    images, poses, waypoints, goal_pos, speed, target = (list(c) for c in zip(*rows))
+    images, poses, waypoints, goal_pos, speed, target, agents = (list(c) for c in zip(*rows))
     poses, waypoints = np.array(poses), np.array(waypoints, np.float32)
-    labels, occupancy = field_labels(episode.layout, poses)
+    labels, occupancy = field_labels(episode.layout, poses, agents=agents)
     grid = FieldGrid()
     labels[:, 1] = [grid.splat(w) > 0 for w in waypoints]  # the expert's plan, not the drive
     _write_trajectory(Path(job.out) / job.name, images, poses, field_labels=labels,

@@ -67,6 +67,20 @@ def test_sidecar_labels(dataset):
     assert int(side["scene_seed"]) == 8 and side["goal_poses"].shape == (n, 3)
 
 
+def test_sidecar_labels_leave_the_agents_out(dataset):
+    import scenarios
+
+    out, _ = dataset
+    side = np.load(out / "indoor_000008" / "sidecar.npz")
+    traj = pickle.loads((out / "indoor_000008" / "traj_data.pkl").read_bytes())
+    poses = np.c_[traj["position"], traj["yaw"]]
+    static, _ = field_labels(scenarios.generate("indoor", 8), poses)
+    free, static = side["field_labels"][:, 0].astype(bool), static[:, 0].astype(bool)
+    assert not (free & ~static).any()  # the agents only take cells away
+    taken = (static & ~free).sum(axis=(1, 2))
+    assert (taken > 0).sum() >= 5  # the scene's walkers come within the grid on several frames
+
+
 def test_labels_follow_the_connected_free_space():
     import scenarios
 
