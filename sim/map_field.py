@@ -1,15 +1,15 @@
 """The privileged success field: what the learned field is trained to be, read off the map.
 
-The success field's training label (``sim.collect.field_labels``, channel 0) is the inflated
-free space connected to the robot's cell. The map field is that label at the robot's pose with
-the moving agents' discs, grown by the robot's radius, taken out as well, and smoothed as the
-loader smooths the label before it draws training priors from it (``stepnav.prior.label_field``).
+The map field is the success field's training label (``sim.collect.field_labels``, channel 0)
+at the robot's pose: the inflated free space, less the moving agents' discs grown by the robot's
+radius, connected to the robot's cell, and smoothed as the loader smooths the label before it
+draws training priors from it (``stepnav.prior.label_field``).
 
 The ``stepnav-mapfield`` ablation plans on it instead of on the learned field: StepNav's
 structured prior and Reg-CFM with a perfect field, an upper bound on what a better field would
-give. ``stepnav-mapfield-static`` plans on the static map only, the training label itself, so
-that the two apart tell the static scene's share from the agents'. Both read the map, so they
-exist in simulation only.
+give. ``stepnav-mapfield-static`` plans on the static map only, the label of the data collected
+before the agents were in it (the shipped model's), so that the two apart tell the static
+scene's share from the agents'. Both read the map, so they exist in simulation only.
 """
 
 from __future__ import annotations

@@ -156,8 +156,8 @@ def _register_builtin() -> None:
             "field's training label, with the moving agents; simulation only) instead of the "
             "learned field", checkpoint_of="stepnav", runtime={"field_source": "map"},
             trainable=False)
-    variant("stepnav-mapfield-static", "the map-field variant on the static map only (the "
-            "training label itself, no agents)", checkpoint_of="stepnav",
+    variant("stepnav-mapfield-static", "the map-field variant on the static map only, without "
+            "the agents (the label of the shipped model's data)", checkpoint_of="stepnav",
             runtime={"field_source": "static-map"}, trainable=False)
     # training-time variants: a checkpoint each
     variant("stepnav-regress", "direct waypoint regression instead of a field, refined by "
