@@ -15,7 +15,7 @@ Success-field labels on the FieldGrid at each frame's pose: channel 0 is the inf
 (the scene's traversability map, less the moving agents' discs at that frame grown by the
 robot's radius) connected (8-neighbour) to the robot's cell, channel 1 the expert's executed
 future path. The loader and the offline metrics read these same arrays. Data collected before
-the agents were left out of channel 0 (the shipped models') holds the static map only.
+the current definition of channel 0 (``LABEL_VERSION``) is brought up to date by sim.relabel.
 """
 
 from __future__ import annotations
@@ -41,6 +41,11 @@ from stepnav.navigator import LEARNED_PLAN_WEIGHT, NavigatorConfig
 LOG = "collect_log.jsonl"
 SPLIT_DIRS = {"train": "train", "val": "test"}  # the GNM format knows train and test only
 JPEG_QUALITY = 95
+# What channel 0 of the field labels holds, in the sidecar as ``label_version`` (none: 1).
+# 1: the static map, empty where the robot's own cell is not free; 2: less the agents' discs,
+# and the nearest free component there (sim.map_field.connected_free). sim.relabel brings
+# older data up to date.
+LABEL_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -211,7 +216,7 @@ def _write_trajectory(final: Path, images, poses: np.ndarray, **sidecar) -> None
     g = FieldGrid()
     np.savez_compressed(tmp / "sidecar.npz",
                         grid=np.array([g.x_min, g.x_max, g.y_min, g.y_max, g.rows, g.cols], float),
-                        **sidecar)
+                        label_version=np.int64(LABEL_VERSION), **sidecar)
     os.replace(tmp, final)
 
 

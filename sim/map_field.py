@@ -33,7 +33,11 @@ def connected_free(layout: SceneLayout, pose, grid: FieldGrid = FieldGrid(),
                    circles: np.ndarray | None = None) -> np.ndarray:
     """(rows, cols) bool: the traversable cells connected (8-neighbour) to the robot's cell at
     ``pose``, without the discs ``circles`` (M, 3) world x, y, radius grown by ROBOT_RADIUS.
-    All False when the robot's own cell is not free."""
+
+    When the robot's own cell is not free (its centre is within the turning margin of a wall,
+    or an agent has come that close), the component of the nearest free cell stands in for it:
+    an empty field there would leave the planner nothing to steer back out by, at the moment
+    it most needs it. All False only when no cell is free."""
     world = to_world(grid.centres(), pose)
     free = layout.grid.is_traversable(world.reshape(-1, 2)).reshape(grid.shape)
     if circles is not None and len(circles):
@@ -41,7 +45,11 @@ def connected_free(layout: SceneLayout, pose, grid: FieldGrid = FieldGrid(),
         gap = np.hypot(world[..., 0, None] - c[:, 0], world[..., 1, None] - c[:, 1])
         free &= (gap >= c[:, 2] + ROBOT_RADIUS).all(axis=-1)
     comp, _ = ndimage.label(free, structure=_EIGHT)
-    robot = comp[tuple(grid.robot_cell())]
+    cell = tuple(grid.robot_cell())
+    if not comp[cell] and free.any():
+        _, nearest = ndimage.distance_transform_edt(~free, return_indices=True)
+        cell = tuple(nearest[:, cell[0], cell[1]])
+    robot = comp[cell]
     return comp == robot if robot > 0 else np.zeros(grid.shape, bool)
 
 

@@ -313,6 +313,26 @@ def _ship(args: argparse.Namespace) -> int:
     return 0
 
 
+def _relabel(args: argparse.Namespace) -> int:
+    from sim.relabel import relabel
+
+    t = relabel(Path(args.data), workers=args.workers, progress=not args.no_progress)
+    print(f"{t['relabelled']} of {t['trajectories']} trajectories relabelled ({t['current']} "
+          f"were current); frames with an empty label: {t['empty_before']} before, "
+          f"{t['empty_after']} after; median share of cells changed "
+          f"{t['median_cells_changed']:.4f}")
+    return 0
+
+
+def _add_relabel(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("relabel", help="a collected dataset's success-field labels, computed "
+                                       "again with today's definition (no new drives)")
+    p.add_argument("--data", default="data/sim", help="dataset folder (default: data/sim)")
+    p.add_argument("--workers", type=int, default=1, help="processes (default: 1)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=_relabel)
+
+
 def _add_ship(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("ship", help="a training checkpoint as a shipped model with its card")
     p.add_argument("--checkpoint", required=True, help="checkpoint written by stepnav train")
@@ -368,8 +388,8 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stepnav", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_demo, _add_hil, _add_scenes, _add_collect, _add_train, _add_ship, _add_eval,
-                _add_export):
+    for add in (_add_demo, _add_hil, _add_scenes, _add_collect, _add_relabel, _add_train,
+                _add_ship, _add_eval, _add_export):
         add(sub)
     return parser
 

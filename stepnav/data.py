@@ -18,8 +18,11 @@ Sidecar (``sidecar.npz``, one per trajectory, all arrays indexed by frame):
 
 * ``field_labels`` (N, 2, H, W) uint8 on the FieldGrid at that frame's pose: channel 0 is 1 on
   cells of the inflated free space, less the moving agents' discs at that frame, connected to
-  the robot's cell (older data: the static map only), channel 1 is 1 on the expert's future
+  the robot's cell (``sim.map_field.connected_free``), channel 1 is 1 on the expert's future
   path; 0 elsewhere.
+* ``label_version`` () int64, optional (absent: 1): the definition channel 0 follows
+  (``sim.collect.LABEL_VERSION``; version 1 is the static map only). ``stepnav relabel``
+  brings older data up to date.
 * ``grid`` (6,) float64: x_min, x_max, y_min, y_max, rows, cols of that FieldGrid (checked
   against the loader's).
 * ``goal_poses`` (N, 3) float64: the episode goal (x, y, yaw) in the world frame.

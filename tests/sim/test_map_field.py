@@ -9,6 +9,7 @@ from scenarios.occupancy import ROBOT_RADIUS
 from sim.collect import field_labels
 from sim.map_field import MapFieldBase, connected_free
 from stepnav.field_grid import FieldGrid
+from stepnav.geometry import to_robot_frame
 from stepnav.prior import label_field
 
 GRID = FieldGrid()
@@ -46,6 +47,27 @@ def test_an_agent_takes_its_disc_grown_by_the_robot_radius_out(layout):
 
     comp, _ = ndimage.label(static & (gap >= 0.25 + ROBOT_RADIUS), structure=np.ones((3, 3)))
     assert np.array_equal(free, comp == comp[tuple(GRID.robot_cell())])
+
+
+def test_a_robot_inside_the_margin_gets_the_nearest_free_component(layout):
+    """An agent at the robot leaves the robot's own cell unfree: the field is then the
+    component of the nearest free cell, not empty."""
+    from scipy import ndimage
+
+    pose = np.array(layout.start.as_tuple())
+    x, y = pose[:2]
+    free = connected_free(layout, pose, GRID, np.array([[x + 0.1, y, 0.1]]))
+    centres = GRID.centres()
+    robot = tuple(GRID.robot_cell())
+    gap = np.linalg.norm(centres - to_robot_frame(pose, np.array([x + 0.1, y])), axis=-1)
+    assert not free[robot] and free.sum() > 100
+    assert not free[gap < 0.1 + ROBOT_RADIUS].any()
+    comp, count = ndimage.label(free, structure=np.ones((3, 3)))
+    assert count == 1  # one component, and the one nearest the robot
+    rest = connected_free(layout, pose, GRID) & (gap >= 0.1 + ROBOT_RADIUS)
+    cells = np.argwhere(rest)
+    nearest = tuple(cells[np.argmin(np.linalg.norm(cells - np.array(robot), axis=1))])
+    assert free[nearest]
 
 
 def test_the_base_gives_one_field_per_camera_frame():

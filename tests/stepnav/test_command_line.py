@@ -42,6 +42,8 @@ def test_demo_writes_frames_and_a_recording(tmp_path):
 def test_bad_arguments_exit_with_a_message(tmp_path):
     r = _run("demo", "--out", str(tmp_path), "--seconds", "-1")
     assert r.returncode == 2 and "seconds must be a positive number" in r.stderr
+    r = _run("relabel", "--data", str(tmp_path / "none"))
+    assert r.returncode == 2 and "must hold a stepnav collect dataset" in r.stderr
     r = _run("nonsense")
     assert r.returncode == 2 and "invalid choice" in r.stderr
 
