@@ -7,9 +7,9 @@ draws training priors from it (``stepnav.prior.label_field``).
 
 The ``stepnav-mapfield`` ablation plans on it instead of on the learned field: StepNav's
 structured prior and Reg-CFM with a perfect field, an upper bound on what a better field would
-give. ``stepnav-mapfield-static`` plans on the static map only, the label of the data collected
-before the agents were in it (the shipped model's), so that the two apart tell the static
-scene's share from the agents'. Both read the map, so they exist in simulation only.
+give. ``stepnav-mapfield-static`` plans on the static map only, as the shipped model's labels
+(version 1) held it, so that the two apart tell the static scene's share from the agents'.
+Both read the map, so they exist in simulation only.
 """
 
 from __future__ import annotations

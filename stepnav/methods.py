@@ -157,7 +157,7 @@ def _register_builtin() -> None:
             "learned field", checkpoint_of="stepnav", runtime={"field_source": "map"},
             trainable=False)
     variant("stepnav-mapfield-static", "the map-field variant on the static map only, without "
-            "the agents (the label of the shipped model's data)", checkpoint_of="stepnav",
+            "the agents (as the shipped model's data labelled it)", checkpoint_of="stepnav",
             runtime={"field_source": "static-map"}, trainable=False)
     # training-time variants: a checkpoint each
     variant("stepnav-regress", "direct waypoint regression instead of a field, refined by "
