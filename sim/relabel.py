@@ -94,7 +94,11 @@ def relabel(data_dir: Path | str, workers: int = 1, progress: bool = True) -> di
     if not info_path.is_file():
         raise ValueError(f"data_dir {str(data_dir)!r} must hold a stepnav collect dataset "
                          f"(dataset.json); it does not")
-    frame_period = 1.0 / float(json.loads(info_path.read_text())["frame_rate_hz"])
+    rate = json.loads(info_path.read_text()).get("frame_rate_hz")
+    if not isinstance(rate, (int, float)) or not rate > 0:
+        raise ValueError(f"{info_path} must give frame_rate_hz, a positive number of frames a "
+                         f"second, got {rate!r}")
+    frame_period = 1.0 / float(rate)
     folders = sorted(p for p in data_dir.iterdir() if (p / "sidecar.npz").is_file())
     jobs = [RelabelJob(str(p), frame_period) for p in folders]
     totals = {"trajectories": len(jobs), "relabelled": 0, "current": 0, "frames": 0,

@@ -57,5 +57,8 @@ def test_relabelling_old_data_gives_the_drive_its_own_labels(tmp_path, driver):
 def test_relabel_refuses_a_folder_that_is_no_dataset(tmp_path):
     with pytest.raises(ValueError, match=r"data_dir .* \(dataset.json\)"):
         relabel(tmp_path / "nowhere")
+    (tmp_path / "dataset.json").write_text(json.dumps({"name": "sim"}))
+    with pytest.raises(ValueError, match="frame_rate_hz, a positive number"):
+        relabel(tmp_path)
     (tmp_path / "dataset.json").write_text(json.dumps({"frame_rate_hz": 4.0}))
     assert relabel(tmp_path, progress=False)["trajectories"] == 0
