@@ -70,7 +70,9 @@ def relabel_trajectory(job: RelabelJob) -> dict:
     poses = np.c_[np.asarray(traj["position"], float), np.asarray(traj["yaw"], float)]
     layout = scenarios.generate(folder.name.split("_")[0], int(arrays["scene_seed"]))
     discs = agent_discs(layout, poses, job.frame_period)
-    new = np.stack([connected_free(layout, pose, FieldGrid(), d) for pose, d in zip(poses, discs)])
+    x0, x1, y0, y1, rows, cols = arrays["grid"]  # the grid the labels were written on
+    grid = FieldGrid(x0, x1, y0, y1, int(rows), int(cols))
+    new = np.stack([connected_free(layout, pose, grid, d) for pose, d in zip(poses, discs)])
     old = arrays["field_labels"][:, 0].astype(bool)
     arrays["field_labels"] = arrays["field_labels"].copy()
     arrays["field_labels"][:, 0] = new
