@@ -69,6 +69,35 @@ def snap_rate_table(summary: dict, methods, steps: int, tasks, kinds) -> str:
     return "\n".join(lines)
 
 
+def collisions_table(records: list[dict], methods, steps: int, tasks, kinds) -> str:
+    """Per cell: the collisions, what each struck and with which part of the base (its first
+    contact, ``sim.collisions``), and when: the median sim seconds and the median share of the
+    route's shortest length driven by then."""
+    from sim.collisions import CLASSES, PARTS, classify
+
+    lines = ["| task | method | kind | collisions | " + " | ".join(CLASSES) + " | "
+             + " | ".join(PARTS) + " | median s | median driven / shortest |",
+             "|" + "---|" * (6 + len(CLASSES) + len(PARTS))]
+    for task in tasks:
+        for m in methods:
+            for k in kinds:
+                cell = [r for r in records if (r["method"], r["steps"], r["task"], r["kind"])
+                        == (m, steps, task, k)]
+                if not cell:
+                    continue
+                hit = [r for r in cell if r["outcome"] == "collision"]
+                found = [classify(r["contacts"][0]) if r.get("contacts") else
+                         (CLASSES[-1], PARTS[-1]) for r in hit]
+                what = [sum(x == c for x, _ in found) for c in CLASSES]
+                where = [sum(y == p for _, y in found) for p in PARTS]
+                when = (f"{np.median([r['sim_seconds'] for r in hit]):.1f} | "
+                        f"{np.median([r['path_length'] / r['shortest_path_length'] for r in hit]):.2f}"
+                        if hit else "- | -")
+                lines.append(f"| {task} | {m} | {k} | {len(hit)} of {len(cell)} | "
+                             + " | ".join(map(str, what + where)) + f" | {when} |")
+    return "\n".join(lines)
+
+
 def pooled_rate(cell: dict, outcome: str) -> float:
     """The share of a cell's episodes that ended in ``outcome``."""
     return cell["outcomes"][outcome] / cell["episodes"]
@@ -182,7 +211,14 @@ def write_reports(records: list[dict], spec, out: Path) -> dict:
             "Median of snap / sim seconds over the successful episodes (their count in "
             "brackets), m²/s⁸: the integral above grows with an episode's length, so an early "
             "collision scores low on it.\n",
-            snap_rate_table(summary, spec.methods, steps, spec.tasks, spec.kinds), ""]
+            snap_rate_table(summary, spec.methods, steps, spec.tasks, spec.kinds), "",
+            "\n## Collisions\n",
+            "What each collision struck (its first contact: structure is walls, buildings, "
+            "kerbs and fences; objects are clutter and street furniture; cars include parked "
+            "ones), with which part of the base (a front or rear corner of the hull, or the "
+            "chassis between them), and when: the median sim seconds, and the median of the "
+            "length driven over the route's shortest length.\n",
+            collisions_table(records, spec.methods, steps, spec.tasks, spec.kinds), ""]
     if len(spec.steps) > 1:
         text += ["\n## Refinement steps\n",
                  "SR / collision rate in %, pooled over the test seeds of a cell.\n",
@@ -213,26 +249,32 @@ def steps_plot(summary: dict, spec, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
-    fig, axes = plt.subplots(1, len(spec.tasks), figsize=(5 * len(spec.tasks), 3.6), squeeze=False)
+    methods = [x for x in STEP_METHODS if x in spec.methods]
+    fig, axes = plt.subplots(1, len(spec.tasks), figsize=(5 * len(spec.tasks), 4.4), squeeze=False)
     for ax, task in zip(axes[0], spec.tasks):
-        for i, m in enumerate(x for x in STEP_METHODS if x in spec.methods):
-            colour = f"C{i}"
+        for i, m in enumerate(methods):
             for name, style in (("success", "--"), ("collision", "-")):
                 ys = []
                 for s in spec.steps:
                     rates = [pooled_rate(summary[c], name) for c in
                              (f"{m}|{s}|{task}|{k}" for k in spec.kinds) if c in summary]
                     ys.append(100 * np.mean(rates) if rates else np.nan)
-                ax.plot(spec.steps, ys, style, color=colour, marker="o",
-                        label=f"{m} {'SR' if name == 'success' else 'collision'}")
+                ax.plot(spec.steps, ys, style, color=f"C{i}", marker="o")
         ax.set_xlabel("refinement steps")
         ax.set_ylabel("%")
+        ax.set_ylim(-3, 103)
         ax.set_xticks(list(spec.steps))
         ax.set_title(f"{task}: {' and '.join(spec.kinds)}, mean of the kinds")
         ax.grid(alpha=0.3)
-    axes[0][-1].legend(fontsize=7, loc="best")
-    fig.tight_layout()
+    # one entry per method (its colour) and one per line style, under the plots: a legend of
+    # every method-metric pair covered the curves at the size the README shows the figure
+    handles = [Line2D([], [], color=f"C{i}", marker="o", label=m) for i, m in enumerate(methods)]
+    handles += [Line2D([], [], color="k", linestyle="--", label="SR"),
+                Line2D([], [], color="k", linestyle="-", label="collision rate")]
+    fig.legend(handles=handles, loc="lower center", ncol=3 * len(spec.tasks), frameon=False)
+    fig.tight_layout(rect=(0, 0.14 / len(spec.tasks), 1, 1))
     with atomic.atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)

@@ -30,6 +30,7 @@ def test_outputs_and_metrics(serial):
     assert cell["episodes"] == 2 and cell["groups"] == 2
     table = (out / "table.md").read_text()
     assert "| basic | expert |" in table and "indoor SR" in table
+    assert "## Collisions" in table and "| basic | expert | indoor | " in table
     assert json.loads((out / "summary.json").read_text())["cells"] == payload["cells"]
 
 
