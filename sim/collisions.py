@@ -29,7 +29,7 @@ def struck(geom: str) -> str:
     for name, pattern in STRUCK:
         if pattern.match(geom):
             return name
-    return "unknown"
+    return CLASSES[-1]
 
 
 def part(geom: str) -> str:
@@ -38,7 +38,7 @@ def part(geom: str) -> str:
     for name in PARTS[:3]:
         if local.startswith(name):
             return name
-    return "elsewhere"
+    return PARTS[-1]
 
 
 def classify(contact) -> tuple[str, str]:

@@ -26,11 +26,17 @@ ABLATIONS = {
 STEP_METHODS = ("stepnav", "flownav", "navibridger", "nomad")
 
 
-def summarise(records: list[dict]) -> dict:
-    """{cell: {metric: [mean, std], "episodes": n, "groups": g}} with cell 'method|steps|task|kind'."""
+def by_cell(records: list[dict]) -> dict[str, list[dict]]:
+    """Records grouped by cell, 'method|steps|task|kind'."""
     cells = defaultdict(list)
     for r in records:
         cells[f"{r['method']}|{r['steps']}|{r['task']}|{r['kind']}"].append(r)
+    return cells
+
+
+def summarise(records: list[dict]) -> dict:
+    """{cell: {metric: [mean, std], "episodes": n, "groups": g}} with cell 'method|steps|task|kind'."""
+    cells = by_cell(records)
     out = {}
     for cell, rs in sorted(cells.items()):
         groups = np.array([r["group"] for r in rs])
@@ -78,11 +84,11 @@ def collisions_table(records: list[dict], methods, steps: int, tasks, kinds) -> 
     lines = ["| task | method | kind | collisions | " + " | ".join(CLASSES) + " | "
              + " | ".join(PARTS) + " | median s | median driven / shortest |",
              "|" + "---|" * (6 + len(CLASSES) + len(PARTS))]
+    cells = by_cell(records)
     for task in tasks:
         for m in methods:
             for k in kinds:
-                cell = [r for r in records if (r["method"], r["steps"], r["task"], r["kind"])
-                        == (m, steps, task, k)]
+                cell = cells.get(f"{m}|{steps}|{task}|{k}")
                 if not cell:
                     continue
                 hit = [r for r in cell if r["outcome"] == "collision"]
