@@ -128,6 +128,7 @@ def _register_builtin() -> None:
     from stepnav.baselines.vint import ViNTConfig, ViNTModel
     from stepnav.model import StepNavConfig, StepNavModel
     from stepnav.policy import StepNavPolicy
+    from stepnav.relax import RelaxConfig
 
     def variant(name, description, checkpoint_of=None, runtime=None, trainable=True, **changes):
         def default():
@@ -156,6 +157,9 @@ def _register_builtin() -> None:
             "field's training label, with the moving agents; simulation only) instead of the "
             "learned field", checkpoint_of="stepnav", runtime={"field_source": "map"},
             trainable=False)
+    variant("stepnav-unrelaxed", "StepNav with each plan executed as refined, without the "
+            "relaxation on the field (stepnav.relax)", checkpoint_of="stepnav",
+            runtime={"relax": None}, trainable=False)
     variant("stepnav-mapfield-static", "the map-field variant on the static map only, without "
             "the agents (as the shipped model's data labelled it)", checkpoint_of="stepnav",
             runtime={"field_source": "static-map"}, trainable=False)
@@ -175,3 +179,7 @@ def _register_builtin() -> None:
              "NaviBridger-style diffusion bridge from a CVAE or angle-class prior"),
             ("flownav", FlowNavConfig, FlowNavModel, "FlowNav-style CFM from Gaussian noise")):
         register(Method(name, cls, cls, model, BaselinePolicy, text))
+        # the same smoothing as StepNav's plan relaxation, for a comparison on equal terms
+        register(Method(f"{name}-smoothed", cls, cls, model, BaselinePolicy,
+                        f"{name} with each plan smoothed as StepNav's are (stepnav.relax)",
+                        checkpoint_of=name, runtime={"relax": RelaxConfig()}, trainable=False))

@@ -6,7 +6,8 @@ plan through the field's peaks, ``stepnav.peaks``); ``field_source`` "learned" (
 "depth" (``stepnav.depth_field`` from ``PolicyObservation.depth``); ``difp=False`` passes the
 frame features unrefined (the policy owns its model and sets this on it). Models trained with
 ``field_kind="regress"`` start from their regressed plan, those with ``refinement="ddim"``
-denoise by DDIM from the prior noised to ``diffusion.strength``.
+denoise by DDIM from the prior noised to ``diffusion.strength``. Every plan is then relaxed on
+the field it was planned on (``stepnav.relax``; ``relax=None`` leaves it as refined).
 
 Deterministic for a given seed: the only random choices (sampling a prior by its weights, the
 Gaussian prior's noise) come from generators seeded at construction or by ``reseed``. The
@@ -30,6 +31,7 @@ from stepnav.model import StepNavConfig, StepNavModel
 from stepnav.plan import Plan, PolicyObservation
 from stepnav.peaks import PeaksConfig, peaks_prior
 from stepnav.prior import PriorExtractor
+from stepnav.relax import RelaxConfig, relax_plan
 
 PRIOR_KINDS = ("structured", "gaussian", "peaks")
 FIELD_SOURCES = ("learned", "depth", "map", "static-map")
@@ -91,7 +93,8 @@ class StepNavPolicy:
                  steps: int | None = None, prior_kind: str | None = None,
                  field_source: str | None = None, difp: bool | None = None,
                  depth_config: DepthFieldConfig | None = None,
-                 peaks_config: PeaksConfig | None = None, frame_cache: bool = True):
+                 peaks_config: PeaksConfig | None = None, frame_cache: bool = True,
+                 relax: RelaxConfig | None = RelaxConfig()):
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.cfg: StepNavConfig = model.cfg
@@ -116,6 +119,9 @@ class StepNavPolicy:
             self.model.difp.enabled = bool(difp)
         self.depth_config = depth_config or DepthFieldConfig()
         self.peaks_config = peaks_config or PeaksConfig()
+        if relax is not None and not isinstance(relax, RelaxConfig):
+            raise ValueError(f"relax must be a RelaxConfig or None, got {type(relax).__name__}")
+        self.relax = relax
         self.extractor = PriorExtractor(self.cfg.grid, self.cfg.plan, self.cfg.prior)
         self.reseed(seed)
 
@@ -237,10 +243,16 @@ class StepNavPolicy:
                 tau = integrate(model.velocity, tau0, cond, steps)
             plans = norm.to_metres(tau).float().cpu().numpy()
             t6 = clock()
+        if self.relax is not None:  # a regressing model has no field: smoothing only
+            has_field = fields.shape[1:] == cfg.grid.shape
+            plans = np.stack([relax_plan(plans[i], self.relax, fields[i] if has_field else None,
+                                    cfg.grid) for i in range(b)])
+        t7 = clock()
         timings = {"input_ms": (t1 - t0) * 1e3, "encoder_ms": (t2 - t1) * 1e3,
                    "difp_ms": (t3 - t2) * 1e3, "field_ms": (t4 - t3) * 1e3,
                    "prior_ms": (t5 - t4) * 1e3, "refine_ms": (t6 - t5) * 1e3,
-                   "total_ms": (t6 - t0) * 1e3, "batch": b, "steps": steps}
+                   "relax_ms": (t7 - t6) * 1e3, "total_ms": (t7 - t0) * 1e3, "batch": b,
+                   "steps": steps}
         return [Plan(waypoints=plans[i], priors=np.asarray(priors[i], np.float32),
                      weights=np.asarray(weights[i], np.float32), chosen=int(chosen[i]),
                      field=fields[i], timings=dict(timings)) for i in range(b)]

@@ -3,7 +3,9 @@
 Deterministic for a given seed (the sampler's noise comes from a generator seeded at
 construction or by ``reseed``). ``steps`` is the number of sampler steps, per call or as a
 default; methods without steps (ViNT) accept and ignore it. Runtime options (NoMaD's ``eta``,
-NaviBridger's ``prior``) are fixed at construction.
+NaviBridger's ``prior``) are fixed at construction. ``relax`` smooths every plan as StepNav
+relaxes its own (``stepnav.relax``, with no field to push it up); the ``<name>-smoothed``
+variants turn it on, the baselines themselves run as published, without it.
 """
 
 from __future__ import annotations
@@ -17,11 +19,12 @@ import torch
 from stepnav.frame_cache import FrameEncoder
 from stepnav.plan import Plan, PolicyObservation
 from stepnav.policy import _check_steps, observation_batch, resolve_device
+from stepnav.relax import RelaxConfig, relax_plan
 
 
 class BaselinePolicy:
     def __init__(self, model, device: str = "auto", seed: int = 0, steps: int | None = None,
-                 frame_cache: bool = True, **options):
+                 frame_cache: bool = True, relax: RelaxConfig | None = None, **options):
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.cfg = model.cfg
@@ -34,6 +37,9 @@ class BaselinePolicy:
             raise ValueError(f"{type(model).__name__} takes no runtime options {unknown}; "
                              f"it takes {sorted(allowed) or 'none'}")
         self.options = {k: v for k, v in options.items() if v is not None}
+        if relax is not None and not isinstance(relax, RelaxConfig):
+            raise ValueError(f"relax must be a RelaxConfig or None, got {type(relax).__name__}")
+        self.relax = relax
         default = model.default_steps or 1
         self.steps = default if steps is None else _check_steps(steps)
         self.reseed(seed)
@@ -64,8 +70,12 @@ class BaselinePolicy:
             priors = out.get("priors")
             priors = None if priors is None else norm.to_metres(priors).float().cpu().numpy()
             t3 = clock()
+        if self.relax is not None:
+            plans = np.stack([relax_plan(p, self.relax) for p in plans])
+        t4 = clock()
         timings = {"input_ms": (t1 - t0) * 1e3, "encoder_ms": (t2 - t1) * 1e3,
-                   "refine_ms": (t3 - t2) * 1e3, "total_ms": (t3 - t0) * 1e3,
+                   "refine_ms": (t3 - t2) * 1e3, "relax_ms": (t4 - t3) * 1e3,
+                   "total_ms": (t4 - t0) * 1e3,
                    "batch": len(observations), "steps": steps if model.default_steps else 0}
         result = []
         for i in range(len(observations)):
