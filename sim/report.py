@@ -21,7 +21,7 @@ ABLATIONS = {
     "field": ("stepnav", "stepnav-regress", "stepnav-depthfield", "stepnav-mapfield",
               "stepnav-mapfield-static"),
     "refinement": ("stepnav", "stepnav-ddim", "stepnav-cfm", "stepnav-cfm-smooth",
-                   "stepnav-cfm-safe"),
+                   "stepnav-cfm-safe", "stepnav-unrelaxed"),
 }
 STEP_METHODS = ("stepnav", "flownav", "navibridger", "nomad")
 
