@@ -157,12 +157,12 @@ def _register_builtin() -> None:
             "field's training label, with the moving agents; simulation only) instead of the "
             "learned field", checkpoint_of="stepnav", runtime={"field_source": "map"},
             trainable=False)
-    variant("stepnav-unrelaxed", "StepNav with each plan executed as refined, without the "
-            "relaxation on the field (stepnav.relax)", checkpoint_of="stepnav",
-            runtime={"relax": None}, trainable=False)
     variant("stepnav-mapfield-static", "the map-field variant on the static map only, without "
             "the agents (as the shipped model's data labelled it)", checkpoint_of="stepnav",
             runtime={"field_source": "static-map"}, trainable=False)
+    variant("stepnav-unrelaxed", "StepNav with each plan executed as refined, without the "
+            "relaxation on the field (stepnav.relax)", checkpoint_of="stepnav",
+            runtime={"relax": None}, trainable=False)
     # training-time variants: a checkpoint each
     variant("stepnav-regress", "direct waypoint regression instead of a field, refined by "
             "Reg-CFM", field_kind="regress")

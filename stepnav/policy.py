@@ -31,7 +31,7 @@ from stepnav.model import StepNavConfig, StepNavModel
 from stepnav.plan import Plan, PolicyObservation
 from stepnav.peaks import PeaksConfig, peaks_prior
 from stepnav.prior import PriorExtractor
-from stepnav.relax import RelaxConfig, relax_plan
+from stepnav.relax import RelaxConfig, check_relax, relax_plan
 
 PRIOR_KINDS = ("structured", "gaussian", "peaks")
 FIELD_SOURCES = ("learned", "depth", "map", "static-map")
@@ -119,9 +119,7 @@ class StepNavPolicy:
             self.model.difp.enabled = bool(difp)
         self.depth_config = depth_config or DepthFieldConfig()
         self.peaks_config = peaks_config or PeaksConfig()
-        if relax is not None and not isinstance(relax, RelaxConfig):
-            raise ValueError(f"relax must be a RelaxConfig or None, got {type(relax).__name__}")
-        self.relax = relax
+        self.relax = check_relax(relax)
         self.extractor = PriorExtractor(self.cfg.grid, self.cfg.plan, self.cfg.prior)
         self.reseed(seed)
 

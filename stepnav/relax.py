@@ -49,6 +49,14 @@ class RelaxConfig:
             raise ValueError(f"RelaxConfig.threshold must be in [0, 1], got {self.threshold!r}")
 
 
+def check_relax(config) -> RelaxConfig | None:
+    """``config`` itself when it is a RelaxConfig or None (no relaxation); a policy's boundary
+    check of its ``relax`` argument."""
+    if config is not None and not isinstance(config, RelaxConfig):
+        raise ValueError(f"relax must be a RelaxConfig or None, got {type(config).__name__}")
+    return config
+
+
 def relax_plan(waypoints: np.ndarray, config: RelaxConfig = RelaxConfig(),
           field: np.ndarray | None = None, grid: FieldGrid = FieldGrid()) -> np.ndarray:
     """The relaxed plan: ``waypoints`` (K, 2) metres in the robot frame, the robot at the

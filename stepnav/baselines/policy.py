@@ -19,7 +19,7 @@ import torch
 from stepnav.frame_cache import FrameEncoder
 from stepnav.plan import Plan, PolicyObservation
 from stepnav.policy import _check_steps, observation_batch, resolve_device
-from stepnav.relax import RelaxConfig, relax_plan
+from stepnav.relax import RelaxConfig, check_relax, relax_plan
 
 
 class BaselinePolicy:
@@ -37,9 +37,7 @@ class BaselinePolicy:
             raise ValueError(f"{type(model).__name__} takes no runtime options {unknown}; "
                              f"it takes {sorted(allowed) or 'none'}")
         self.options = {k: v for k, v in options.items() if v is not None}
-        if relax is not None and not isinstance(relax, RelaxConfig):
-            raise ValueError(f"relax must be a RelaxConfig or None, got {type(relax).__name__}")
-        self.relax = relax
+        self.relax = check_relax(relax)
         default = model.default_steps or 1
         self.steps = default if steps is None else _check_steps(steps)
         self.reseed(seed)
