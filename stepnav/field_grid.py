@@ -137,7 +137,8 @@ class FieldGrid:
 
     def sample(self, field: np.ndarray, points) -> np.ndarray:
         """Bilinear value of ``field`` (rows, cols) at ``points`` (..., 2) metres; clamped at
-        the border (outside the grid a point reads the nearest border value)."""
+        the border (outside the grid a point reads the nearest border value). A stack of
+        layers (rows, cols, C) gives (..., C), each layer exactly as sampled alone."""
         f = self.fractional(points)
         r = np.clip(f[..., 0], 0, self.rows - 1)
         c = np.clip(f[..., 1], 0, self.cols - 1)
@@ -145,6 +146,8 @@ class FieldGrid:
         c0 = np.clip(np.floor(c).astype(np.int64), 0, self.cols - 2)
         ar, ac = r - r0, c - c0
         v = np.asarray(field)
+        if v.ndim == 3:  # the same weights for every layer
+            ar, ac = ar[..., None], ac[..., None]
         return ((1 - ar) * (1 - ac) * v[r0, c0] + (1 - ar) * ac * v[r0, c0 + 1]
                 + ar * (1 - ac) * v[r0 + 1, c0] + ar * ac * v[r0 + 1, c0 + 1])
 

@@ -72,13 +72,13 @@ def relax_plan(waypoints: np.ndarray, config: RelaxConfig = RelaxConfig(),
         if f.shape != grid.shape:
             raise ValueError(f"field must have shape {grid.shape} (the grid's), got {f.shape}")
         f = gaussian_filter(f, config.field_sigma) if config.field_sigma > 0 else f
-        d_row, d_col = np.gradient(f, grid.dx, grid.dy)  # dF/dx and dF/dy, 1/m
+        # F, dF/dx and dF/dy (1/m) as one stack of layers: one bilinear sample an iteration
+        layers = np.stack([f, *np.gradient(f, grid.dx, grid.dy)], axis=-1)
     full = np.vstack([[0.0, 0.0], w])
     for _ in range(config.iterations):
         if pushing:
-            pts = full[1:]
-            low = grid.sample(f, pts) < config.threshold
-            grad = np.stack([grid.sample(d_row, pts), grid.sample(d_col, pts)], axis=-1)
-            full[1:] += config.push * low[:, None] * grad
+            at = grid.sample(layers, full[1:])
+            low = at[:, 0] < config.threshold
+            full[1:] += config.push * low[:, None] * at[:, 1:]
         full[1:-1] += config.smoothing * (full[:-2] - 2.0 * full[1:-1] + full[2:])
     return full[1:].astype(np.float32)

@@ -58,6 +58,17 @@ def test_sampling_numpy_and_torch_agree_and_hit_centres():
     assert np.allclose(ref, out, atol=1e-10)
 
 
+def test_a_stack_of_layers_samples_each_layer_exactly_as_alone():
+    g = FieldGrid()
+    rng = np.random.default_rng(3)
+    layers = rng.random((64, 64, 3))
+    pts = rng.uniform([-2, -5], [8, 5], (40, 2))  # some outside the grid: clamped alike
+    stacked = g.sample(layers, pts)
+    assert stacked.shape == (40, 3)
+    for k in range(3):
+        assert np.array_equal(stacked[:, k], g.sample(layers[..., k], pts))
+
+
 def test_bad_grids_are_refused():
     with pytest.raises(ValueError, match="x_max"):
         FieldGrid(x_min=1, x_max=0)
