@@ -5,11 +5,11 @@ view to view, and near a door jamb it runs as close to the edge of the field's f
 as its prior did. Each iteration does what the expert's relaxation of its global path does on
 the map (``sim.expert.relax_path``), here on the plan and the policy's own field:
 
-* every waypoint but the last moves ``smoothing`` of the way to its neighbours' midpoint (the
-  first one's neighbour is the robot, which stays put), which evens out the wobble;
-* every waypoint where ``F < threshold`` moves ``push`` times the field's gradient, towards
-  the middle of the corridor; the gradient is taken on F blurred by ``field_sigma`` cells,
-  so that it is defined across the grid's cells.
+* first every waypoint where ``F < threshold`` moves ``push`` times the field's gradient,
+  towards the middle of the corridor; the gradient is taken on F blurred by ``field_sigma``
+  cells, so that it is defined across the grid's cells;
+* then every waypoint but the last moves ``smoothing`` of the way to its neighbours' midpoint
+  (the first one's neighbour is the robot, which stays put), which evens out the wobble.
 
 Without a field (a model that regresses its plan, the ``-smoothed`` baselines) only the
 smoothing applies. On the val seeds of basic indoor the shipped StepNav reached 44 of 90 goals
@@ -58,7 +58,7 @@ def check_relax(config) -> RelaxConfig | None:
 
 
 def relax_plan(waypoints: np.ndarray, config: RelaxConfig = RelaxConfig(),
-          field: np.ndarray | None = None, grid: FieldGrid = FieldGrid()) -> np.ndarray:
+               field: np.ndarray | None = None, grid: FieldGrid = FieldGrid()) -> np.ndarray:
     """The relaxed plan: ``waypoints`` (K, 2) metres in the robot frame, the robot at the
     origin; ``field`` (rows, cols) on ``grid``, or None to smooth only. Returns (K, 2) float32."""
     w = np.asarray(waypoints, dtype=np.float64)
