@@ -55,9 +55,10 @@ def load_run_policy(args: argparse.Namespace):
 
     spec = methods.get(args.method)  # an unknown name fails before any file is looked for
     source = spec.runtime.get("field_source", "learned")
-    if source != "learned":
+    depth = source == "depth" or any(spec.runtime.get(k) for k in ("relax_depth", "stop_depth"))
+    if source != "learned" or depth:
         raise ValueError(f"--method {args.method} plans on the simulator's "
-                         f"{'depth camera' if source == 'depth' else 'map'}, which a MAVLink "
+                         f"{'depth camera' if depth else 'map'}, which a MAVLink "
                          f"base with an RGB camera does not give; evaluate it with stepnav eval")
     runtime = {"device": args.device}
     if args.steps is not None:

@@ -18,8 +18,8 @@ METRICS = (("success", "SR", 100.0), ("spl", "SPL", 100.0), ("collision", "Coll.
 ABLATIONS = {
     "prior": ("stepnav", "stepnav-gaussian", "stepnav-peaks"),
     "features": ("stepnav", "stepnav-nodifp"),
-    "field": ("stepnav", "stepnav-regress", "stepnav-depthfield", "stepnav-mapfield",
-              "stepnav-mapfield-static"),
+    "field": ("stepnav", "stepnav-regress", "stepnav-depthfield", "stepnav-depthrelax",
+              "stepnav-depthsafe", "stepnav-mapfield", "stepnav-mapfield-static"),
     "refinement": ("stepnav", "stepnav-ddim", "stepnav-cfm", "stepnav-cfm-smooth",
                    "stepnav-cfm-safe", "stepnav-unrelaxed"),
 }

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import distance_transform_edt
 
 from stepnav.field_grid import FieldGrid
 
@@ -39,6 +40,7 @@ class DepthFieldConfig:
     unknown: float = 0.2  # F of cells never seen
     footprint: float = 0.35  # m, radius of the robot's own free disc
     thickness: float = 0.25  # m behind the nearest return that count as the obstacle itself
+    clearance: float = 0.31  # m from a return within which obstacle_field is 0 (the base's radius)
 
     def __post_init__(self):
         if not 10 <= self.fov_deg <= 170:
@@ -47,6 +49,8 @@ class DepthFieldConfig:
             raise ValueError(f"DepthFieldConfig.unknown must be in [0, 1], got {self.unknown}")
         if self.bins < 1 or not self.margin > 0:
             raise ValueError("DepthFieldConfig.bins must be >= 1 and margin positive")
+        if not self.clearance >= 0:
+            raise ValueError(f"DepthFieldConfig.clearance must be >= 0, got {self.clearance}")
 
 
 def back_project(depth: np.ndarray, cfg: DepthFieldConfig = DepthFieldConfig()) -> np.ndarray:
@@ -67,39 +71,96 @@ def back_project(depth: np.ndarray, cfg: DepthFieldConfig = DepthFieldConfig()) 
     return pts
 
 
-def depth_field(depth: np.ndarray, grid: FieldGrid = FieldGrid(),
-                cfg: DepthFieldConfig = DepthFieldConfig()) -> np.ndarray:
-    """(rows, cols) float32 traversability in [0, 1] from one depth image."""
+def _check_depth(depth) -> np.ndarray:
     d = np.asarray(depth)
     if d.ndim != 2 or min(d.shape) < 2:
         raise ValueError(f"depth must be an (H, W) image in metres, got shape {d.shape}")
+    return d
+
+
+def _is_obstacle(z: np.ndarray, cfg: DepthFieldConfig) -> np.ndarray:
+    return (z > cfg.floor_tolerance) & (z <= cfg.max_height)
+
+
+def _obstacle_points(depth: np.ndarray, cfg: DepthFieldConfig) -> np.ndarray:
+    """(N, 2) x, y in the robot frame of the returns that are obstacles."""
+    pts = back_project(_check_depth(depth), cfg).reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    return pts[_is_obstacle(pts[:, 2], cfg), :2]
+
+
+def _ranges(depth: np.ndarray, cfg: DepthFieldConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Per bearing bin: the range of the nearest obstacle return (inf where none) and of the
+    farthest floor return (0 where none), both from the camera."""
+    d = _check_depth(depth)
     bins = min(cfg.bins, d.shape[1])  # more bins than pixel columns would leave empty bins
     pts = back_project(d, cfg).reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(axis=1)]
-    half = np.radians(cfg.fov_deg) / 2
     rel_x, rel_y, z = pts[:, 0] - cfg.camera_x, pts[:, 1], pts[:, 2]
     rng = np.hypot(rel_x, rel_y)
-    b = np.floor((np.arctan2(rel_y, rel_x) + half) / (2 * half) * bins).astype(np.int64)
+    b = _bearing_bin(rel_x, rel_y, bins, cfg)
     inside = (b >= 0) & (b < bins)
     floor = inside & (np.abs(z) <= cfg.floor_tolerance)
-    obstacle = inside & (z > cfg.floor_tolerance) & (z <= cfg.max_height)
+    obstacle = inside & _is_obstacle(z, cfg)
     obst_range = np.full(bins, np.inf)
     np.minimum.at(obst_range, b[obstacle], rng[obstacle])
     floor_range = np.zeros(bins)
     np.maximum.at(floor_range, b[floor], rng[floor])
+    return obst_range, floor_range
 
-    c = grid.centres()
-    cx, cy = c[..., 0] - cfg.camera_x, c[..., 1]
-    cr = np.hypot(cx, cy)
-    cb = np.floor((np.arctan2(cy, cx) + half) / (2 * half) * bins).astype(np.int64)
-    in_view = (cb >= 0) & (cb < bins)
-    cb = np.clip(cb, 0, bins - 1)
-    blocked = np.isfinite(obst_range[cb])
-    near_obstacle = np.clip((obst_range[cb] - cr) / cfg.margin, 0.0, 1.0)
-    seen_floor = np.where(cr <= floor_range[cb], 1.0, cfg.unknown)
+
+def _bearing_bin(rel_x: np.ndarray, rel_y: np.ndarray, bins: int,
+                 cfg: DepthFieldConfig) -> np.ndarray:
+    half = np.radians(cfg.fov_deg) / 2
+    return np.floor((np.arctan2(rel_y, rel_x) + half) / (2 * half) * bins).astype(np.int64)
+
+
+class _Cells:
+    """Each grid cell's range and bearing bin from the camera."""
+
+    def __init__(self, grid: FieldGrid, cfg: DepthFieldConfig, bins: int):
+        c = grid.centres()
+        cx, cy = c[..., 0] - cfg.camera_x, c[..., 1]
+        self.range = np.hypot(cx, cy)
+        b = _bearing_bin(cx, cy, bins, cfg)
+        self.in_view = (b >= 0) & (b < bins)
+        self.bin = np.clip(b, 0, bins - 1)
+        self.footprint = np.linalg.norm(c, axis=-1) <= cfg.footprint
+
+
+def depth_field(depth: np.ndarray, grid: FieldGrid = FieldGrid(),
+                cfg: DepthFieldConfig = DepthFieldConfig()) -> np.ndarray:
+    """(rows, cols) float32 traversability in [0, 1] from one depth image."""
+    obst_range, floor_range = _ranges(depth, cfg)
+    cells = _Cells(grid, cfg, len(obst_range))
+    obst, cr = obst_range[cells.bin], cells.range
+    blocked = np.isfinite(obst)
+    near_obstacle = np.clip((obst - cr) / cfg.margin, 0.0, 1.0)
+    seen_floor = np.where(cr <= floor_range[cells.bin], 1.0, cfg.unknown)
     # behind an obstacle's own thickness nothing is known
-    f = np.where(blocked, np.where(cr <= obst_range[cb] + cfg.thickness, near_obstacle,
-                                   cfg.unknown), seen_floor)
-    f = np.where(in_view, f, cfg.unknown)
-    f = np.where(np.linalg.norm(c, axis=-1) <= cfg.footprint, 1.0, f)
+    f = np.where(blocked, np.where(cr <= obst + cfg.thickness, near_obstacle, cfg.unknown),
+                 seen_floor)
+    f = np.where(cells.in_view, f, cfg.unknown)
+    f = np.where(cells.footprint, 1.0, f)
+    return f.astype(np.float32)
+
+
+def obstacle_field(depth: np.ndarray, grid: FieldGrid = FieldGrid(),
+                   cfg: DepthFieldConfig = DepthFieldConfig()) -> np.ndarray:
+    """(rows, cols) float32: 0 within ``clearance`` of any obstacle return, rising to 1 over
+    ``margin`` beyond it, and 1 everywhere else (open floor, behind obstacles, out of view).
+
+    An inflated costmap of what depth sees (walls in view, walkers, cars): its minimum with a
+    learned field adds those obstacles and leaves the rest to the learned field. The distance is
+    measured in the grid's plane from cell centres, so a return beside a plan counts as much as
+    one ahead of it."""
+    pts = _obstacle_points(depth, cfg)
+    hit = np.zeros(grid.shape, bool)
+    cells = grid.to_cell(pts[grid.contains(pts)])
+    hit[cells[:, 0], cells[:, 1]] = True
+    if not hit.any():
+        return np.ones(grid.shape, np.float32)
+    dist = distance_transform_edt(~hit, sampling=(grid.dx, grid.dy))
+    f = np.clip((dist - cfg.clearance) / cfg.margin, 0.0, 1.0)
+    f[np.linalg.norm(grid.centres(), axis=-1) <= cfg.footprint] = 1.0
     return f.astype(np.float32)

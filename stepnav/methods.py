@@ -163,6 +163,14 @@ def _register_builtin() -> None:
     variant("stepnav-unrelaxed", "StepNav with each plan executed as refined, without the "
             "relaxation on the field (stepnav.relax)", checkpoint_of="stepnav",
             runtime={"relax": None}, trainable=False)
+    variant("stepnav-depthrelax", "StepNav with each plan relaxed also clear of the obstacles "
+            "the depth camera sees (walls in view, walkers, cars: "
+            "stepnav.depth_field.obstacle_field); prior and refinement on the learned field",
+            checkpoint_of="stepnav", runtime={"relax_depth": True}, trainable=False)
+    variant("stepnav-depthsafe", "stepnav-depthrelax whose plans also end short of the first "
+            "obstacle the depth camera sees in their way (stepnav.stop_short), so that the base "
+            "stops before it", checkpoint_of="stepnav",
+            runtime={"relax_depth": True, "stop_depth": True}, trainable=False)
     # training-time variants: a checkpoint each
     variant("stepnav-regress", "direct waypoint regression instead of a field, refined by "
             "Reg-CFM", field_kind="regress")
@@ -183,3 +191,8 @@ def _register_builtin() -> None:
         register(Method(f"{name}-smoothed", cls, cls, model, BaselinePolicy,
                         f"{name} with each plan smoothed as StepNav's are (stepnav.relax)",
                         checkpoint_of=name, runtime={"relax": RelaxConfig()}, trainable=False))
+        register(Method(f"{name}-depthsafe", cls, cls, model, BaselinePolicy,
+                        f"{name}-smoothed kept clear of and stopped short of what the depth "
+                        "camera sees, as stepnav-depthsafe (stepnav.depth_guard)",
+                        checkpoint_of=name, runtime={"relax": RelaxConfig(), "relax_depth": True,
+                                                     "stop_depth": True}, trainable=False))

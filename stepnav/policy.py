@@ -7,7 +7,9 @@ plan through the field's peaks, ``stepnav.peaks``); ``field_source`` "learned" (
 frame features unrefined (the policy owns its model and sets this on it). Models trained with
 ``field_kind="regress"`` start from their regressed plan, those with ``refinement="ddim"``
 denoise by DDIM from the prior noised to ``diffusion.strength``. Every plan is then relaxed on
-the field it was planned on (``stepnav.relax``; ``relax=None`` leaves it as refined).
+the field it was planned on (``relax=None`` leaves it as refined) and, with ``relax_depth`` and
+``stop_depth``, kept clear of and stopped short of what the depth image sees
+(``stepnav.depth_guard``); the prior and the refinement stay on the policy's own field.
 
 Deterministic for a given seed: the only random choices (sampling a prior by its weights, the
 Gaussian prior's noise) come from generators seeded at construction or by ``reseed``. The
@@ -25,13 +27,14 @@ import torch
 
 from stepnav.cfm import integrate
 from stepnav.depth_field import DepthFieldConfig, depth_field
+from stepnav.depth_guard import PlanFinish
 from stepnav.frame_cache import FrameEncoder
 from stepnav.images import resize_frames
 from stepnav.model import StepNavConfig, StepNavModel
 from stepnav.plan import Plan, PolicyObservation
 from stepnav.peaks import PeaksConfig, peaks_prior
 from stepnav.prior import PriorExtractor
-from stepnav.relax import RelaxConfig, check_relax, relax_plan
+from stepnav.relax import RelaxConfig
 
 PRIOR_KINDS = ("structured", "gaussian", "peaks")
 FIELD_SOURCES = ("learned", "depth", "map", "static-map")
@@ -94,7 +97,8 @@ class StepNavPolicy:
                  field_source: str | None = None, difp: bool | None = None,
                  depth_config: DepthFieldConfig | None = None,
                  peaks_config: PeaksConfig | None = None, frame_cache: bool = True,
-                 relax: RelaxConfig | None = RelaxConfig()):
+                 relax: RelaxConfig | None = RelaxConfig(), relax_depth: bool = False,
+                 stop_depth: bool = False):
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.cfg: StepNavConfig = model.cfg
@@ -119,7 +123,8 @@ class StepNavPolicy:
             self.model.difp.enabled = bool(difp)
         self.depth_config = depth_config or DepthFieldConfig()
         self.peaks_config = peaks_config or PeaksConfig()
-        self.relax = check_relax(relax)
+        self.finish = PlanFinish(relax, relax_depth, stop_depth, self.depth_config)
+        self.relax = self.finish.relax
         self.extractor = PriorExtractor(self.cfg.grid, self.cfg.plan, self.cfg.prior)
         self.reseed(seed)
 
@@ -138,7 +143,7 @@ class StepNavPolicy:
     @property
     def needs_depth(self) -> bool:
         """Whether ``plan`` needs ``PolicyObservation.depth``."""
-        return self.field_source == "depth"
+        return self.field_source == "depth" or self.finish.needs_depth
 
     def reseed(self, seed: int) -> None:
         self.rng = np.random.default_rng(seed)
@@ -241,10 +246,9 @@ class StepNavPolicy:
                 tau = integrate(model.velocity, tau0, cond, steps)
             plans = norm.to_metres(tau).float().cpu().numpy()
             t6 = clock()
-        if self.relax is not None:  # a regressing model has no field: smoothing only
-            has_field = fields.shape[1:] == cfg.grid.shape
-            plans = np.stack([relax_plan(plans[i], self.relax, fields[i] if has_field else None,
-                                    cfg.grid) for i in range(b)])
+        # a regressing model has no field: the relaxation smooths only
+        planned_on = list(fields) if fields.shape[1:] == cfg.grid.shape else [None] * b
+        plans = self.finish(plans, planned_on, observations, cfg.grid)
         t7 = clock()
         timings = {"input_ms": (t1 - t0) * 1e3, "encoder_ms": (t2 - t1) * 1e3,
                    "difp_ms": (t3 - t2) * 1e3, "field_ms": (t4 - t3) * 1e3,

@@ -5,7 +5,9 @@ construction or by ``reseed``). ``steps`` is the number of sampler steps, per ca
 default; methods without steps (ViNT) accept and ignore it. Runtime options (NoMaD's ``eta``,
 NaviBridger's ``prior``) are fixed at construction. ``relax`` smooths every plan as StepNav
 relaxes its own (``stepnav.relax``, with no field to push it up); the ``<name>-smoothed``
-variants turn it on, the baselines themselves run as published, without it.
+variants turn it on, the baselines themselves run as published, without it. ``relax_depth``
+and ``stop_depth`` keep the plan clear of and short of what the depth image sees, as StepNav's
+(``stepnav.depth_guard``, on StepNav's grid); the ``<name>-depthsafe`` variants turn on all three.
 """
 
 from __future__ import annotations
@@ -19,12 +21,15 @@ import torch
 from stepnav.frame_cache import FrameEncoder
 from stepnav.plan import Plan, PolicyObservation
 from stepnav.policy import _check_steps, observation_batch, resolve_device
-from stepnav.relax import RelaxConfig, check_relax, relax_plan
+from stepnav.depth_guard import PlanFinish
+from stepnav.field_grid import FieldGrid
+from stepnav.relax import RelaxConfig
 
 
 class BaselinePolicy:
     def __init__(self, model, device: str = "auto", seed: int = 0, steps: int | None = None,
-                 frame_cache: bool = True, relax: RelaxConfig | None = None, **options):
+                 frame_cache: bool = True, relax: RelaxConfig | None = None,
+                 relax_depth: bool = False, stop_depth: bool = False, **options):
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.cfg = model.cfg
@@ -37,10 +42,17 @@ class BaselinePolicy:
             raise ValueError(f"{type(model).__name__} takes no runtime options {unknown}; "
                              f"it takes {sorted(allowed) or 'none'}")
         self.options = {k: v for k, v in options.items() if v is not None}
-        self.relax = check_relax(relax)
+        self.finish = PlanFinish(relax, relax_depth, stop_depth)
+        self.relax = self.finish.relax
+        self.grid = FieldGrid()  # the depth obstacles' grid, StepNav's
         default = model.default_steps or 1
         self.steps = default if steps is None else _check_steps(steps)
         self.reseed(seed)
+
+    @property
+    def needs_depth(self) -> bool:
+        """Whether ``plan`` needs ``PolicyObservation.depth``."""
+        return self.finish.needs_depth
 
     def reseed(self, seed: int) -> None:
         self.torch_gen = torch.Generator(device=self.device).manual_seed(int(seed))
@@ -68,8 +80,7 @@ class BaselinePolicy:
             priors = out.get("priors")
             priors = None if priors is None else norm.to_metres(priors).float().cpu().numpy()
             t3 = clock()
-        if self.relax is not None:
-            plans = np.stack([relax_plan(p, self.relax) for p in plans])
+        plans = self.finish(plans, [None] * len(plans), observations, self.grid)
         t4 = clock()
         timings = {"input_ms": (t1 - t0) * 1e3, "encoder_ms": (t2 - t1) * 1e3,
                    "refine_ms": (t3 - t2) * 1e3, "relax_ms": (t4 - t3) * 1e3,

@@ -23,7 +23,8 @@ def test_run_refuses_a_missing_checkpoint_method_goal_or_camera_before_connectin
     assert r.returncode == 2 and "--checkpoint" in r.stderr and "does not exist" in r.stderr
     r = cli(*link, "--method", "nope")
     assert r.returncode == 2 and "method must be one of" in r.stderr
-    for sim_only in ("stepnav-mapfield", "stepnav-mapfield-static", "stepnav-depthfield"):
+    for sim_only in ("stepnav-mapfield", "stepnav-mapfield-static", "stepnav-depthfield",
+                     "stepnav-depthrelax", "stepnav-depthsafe"):
         r = cli(*link, "--method", sim_only)
         assert r.returncode == 2 and f"--method {sim_only} plans on the simulator" in r.stderr
     r = cli(*link, "--goal", "3")

@@ -112,7 +112,8 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
         run(spec, tmp_path / "out", progress=False)
 
 
-@pytest.mark.parametrize("method", ["stepnav-depthfield", "stepnav-mapfield",
+@pytest.mark.parametrize("method", ["stepnav-depthfield", "stepnav-depthrelax",
+                                    "stepnav-depthsafe", "stepnav-mapfield",
                                     "stepnav-mapfield-static"])
 def test_a_method_on_a_simulated_sensor_gets_it_in_closed_loop(method):
     from pathlib import Path

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from stepnav.baselines.navibridger import NaviBridgerConfig, NaviBridgerModel, bridge_point
-from stepnav.depth_field import DepthFieldConfig, back_project, depth_field
+from stepnav.depth_field import DepthFieldConfig, back_project, depth_field, obstacle_field
 from stepnav.diffusion import Diffusion, DiffusionConfig, cosine_alpha_bar
 from stepnav.field_grid import FieldGrid
 from stepnav.peaks import find_peaks, peaks_prior
@@ -90,6 +90,42 @@ def test_depth_field_is_free_before_a_wall_and_blocked_at_it():
     assert ahead(-0.8) == pytest.approx(DepthFieldConfig().unknown)  # behind: never seen
     with pytest.raises(ValueError, match="depth"):
         depth_field(np.zeros(5), grid)
+
+
+def _pole_depth(w=96, h=48, at=(2.5, -0.6), radius=0.3, cfg=DepthFieldConfig()):
+    """Depth of a flat floor with a vertical cylinder (a walker) standing at ``at``."""
+    origin = np.array([cfg.camera_x, 0, cfg.camera_z])
+    rays = back_project(np.ones((h, w)), cfg) - origin
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_floor = np.where(rays[..., 2] < 0, -cfg.camera_z / rays[..., 2], np.inf)
+        # |origin_xy + s ray_xy - at| = radius, nearest root
+        o, r = origin[:2] - np.asarray(at), rays[..., :2]
+        a, b, c = (r * r).sum(-1), 2 * (r * o).sum(-1), (o * o).sum() - radius ** 2
+        disc = b * b - 4 * a * c
+        s_pole = np.where(disc >= 0, (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a), np.inf)
+    return np.minimum(s_floor, np.where(s_pole > 0, s_pole, np.inf))
+
+
+def test_obstacle_field_inflates_what_depth_sees_on_every_side_and_leaves_the_rest_free():
+    grid, cfg = FieldGrid(), DepthFieldConfig()
+    at = np.array([2.5, -0.6])
+    f = obstacle_field(_pole_depth(at=tuple(at)), grid, cfg)
+    assert f.shape == grid.shape and f.dtype == np.float32 and 0 <= f.min() and f.max() <= 1
+    c = grid.centres()
+    d = np.linalg.norm(c - at, axis=-1)
+    # the near face is seen, so F is 0 over the near half and within clearance of it...
+    near_face = d < 0.3 + cfg.clearance - grid.dx
+    assert f[near_face & (c[..., 0] < at[0])].max() == 0.0
+    # ... beside it as well as in front of it: a plan passing 0.4 m off its side is pushed
+    beside = grid.sample(f, np.array([at[0], at[1] + 0.3 + 0.4]))
+    assert 0 < beside < 0.5
+    # far from it, the floor, the space out of view and behind the robot are all free
+    assert (f[d > 0.3 + cfg.clearance + cfg.margin + 2 * grid.dx] == 1.0).all()
+    assert obstacle_field(_pole_depth(at=(30.0, 0.0)), grid).min() == 1.0  # beyond the grid
+    with pytest.raises(ValueError, match="depth"):
+        obstacle_field(np.zeros((3,)), grid)
+    with pytest.raises(ValueError, match="DepthFieldConfig.clearance"):
+        DepthFieldConfig(clearance=-0.1)
 
 
 def test_peaks_prior_passes_through_the_peak_toward_the_goal():

@@ -32,8 +32,9 @@ def policy(name, seed=0, **kw):
 
 def test_the_registry_holds_the_baselines_and_the_ablations():
     assert set(NAMES) >= {"stepnav", "vint", "nomad", "navibridger", "flownav", "stepnav-peaks",
-                          "stepnav-regress", "stepnav-depthfield", "stepnav-mapfield",
-                          "stepnav-mapfield-static", "stepnav-ddim",
+                          "stepnav-regress", "stepnav-depthfield", "stepnav-depthrelax",
+                          "stepnav-depthsafe", "stepnav-mapfield", "stepnav-mapfield-static",
+                          "stepnav-ddim",
                           "stepnav-gaussian", "stepnav-nodifp", "stepnav-cfm",
                           "stepnav-cfm-smooth", "stepnav-cfm-safe"}
     assert methods.get("stepnav-regress").default_config().field_kind == "regress"

@@ -93,3 +93,58 @@ def test_stepnav_relaxes_by_default_and_the_variants_switch_it():
         smoothed = methods.get(f"{name}-smoothed")
         assert smoothed.base == name and not smoothed.trainable
         assert policy(name).relax is None and policy(f"{name}-smoothed").relax == RelaxConfig()
+
+
+def test_the_depth_variant_relaxes_on_the_learned_field_capped_by_what_depth_sees():
+    from stepnav.depth_field import obstacle_field
+    from stepnav.stop_short import stop_short
+
+    spec = methods.get("stepnav-depthrelax")
+    assert spec.base == "stepnav" and spec.runtime == {"relax_depth": True} and not spec.trainable
+    pol = policy("stepnav-depthrelax", seed=3)
+    assert pol.needs_depth and not policy("stepnav").needs_depth
+    ob = observation()
+    raw = policy("stepnav", seed=3, relax=None).plan(ob, steps=2)
+    plan = pol.plan(ob, steps=2)
+    seen = obstacle_field(ob.depth, TINY_GRID, pol.depth_config)
+    assert 0 < (seen < 1).mean() < 1  # the depth image holds an obstacle on this grid
+    # prior, refinement and the field it returns are StepNav's; only the relaxation differs
+    assert np.array_equal(plan.priors, raw.priors) and plan.chosen == raw.chosen
+    assert np.array_equal(plan.field, raw.field)
+    expect = relax_plan(raw.waypoints, RelaxConfig(), np.minimum(raw.field, seen), TINY_GRID)
+    assert np.array_equal(plan.waypoints, expect)
+    assert not np.array_equal(plan.waypoints, policy("stepnav", seed=3).plan(ob, steps=2).waypoints)
+    with pytest.raises(ValueError, match="relax_depth=True needs PolicyObservation.depth"):
+        pol.plan(observation(depth=False))
+    # -depthsafe cuts that plan short of what depth sees in its way
+    spec = methods.get("stepnav-depthsafe")
+    assert spec.runtime == {"relax_depth": True, "stop_depth": True} and not spec.trainable
+    safe = policy("stepnav-depthsafe", seed=3).plan(ob, steps=2)
+    assert np.array_equal(safe.waypoints, stop_short(expect, seen, TINY_GRID))
+    with pytest.raises(ValueError, match="stop_depth=True needs PolicyObservation.depth"):
+        policy("stepnav", stop_depth=True).plan(observation(depth=False))
+    with pytest.raises(ValueError, match="stop_depth must be True or False"):
+        policy("stepnav", stop_depth="yes")
+    with pytest.raises(ValueError, match="relax_depth=True needs a relaxation"):
+        policy("stepnav", relax=None, relax_depth=True)
+    with pytest.raises(ValueError, match="relax_depth must be True or False"):
+        policy("stepnav", relax_depth=1)
+
+
+def test_a_depthsafe_baseline_gets_stepnavs_treatment_on_stepnavs_grid():
+    from stepnav.depth_field import obstacle_field
+    from stepnav.stop_short import stop_short
+
+    ob = observation()
+    for name in ("vint", "nomad", "navibridger", "flownav"):
+        spec = methods.get(f"{name}-depthsafe")
+        assert spec.base == name and not spec.trainable
+        raw = policy(name, seed=3).plan(ob, steps=2)
+        pol = policy(f"{name}-depthsafe", seed=3)
+        assert pol.needs_depth and not policy(name).needs_depth
+        seen = obstacle_field(ob.depth, GRID)
+        assert (seen < 1).any()
+        expect = stop_short(relax_plan(raw.waypoints, RelaxConfig(), seen, GRID), seen, GRID)
+        assert np.array_equal(pol.plan(ob, steps=2).waypoints, expect)
+    with pytest.raises(ValueError, match="stop_depth=True needs PolicyObservation.depth"):
+        policy("flownav", stop_depth=True).plan(observation(depth=False))
