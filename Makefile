@@ -15,11 +15,12 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test,export,cluster]'
 	touch $(STAMP)
 
-# The main job: the shipped StepNav and FlowNav checkpoints in closed loop, basic and
-# adaptation, indoor and urban, 3 test seeds a cell; results/default/ and one rerun recording.
+# The main job: the shipped StepNav (from its camera, and with depth safety) and FlowNav
+# checkpoints in closed loop, basic and adaptation, indoor and urban, 3 test seeds a cell;
+# results/default/ and one rerun recording.
 run: $(STAMP)
-	$(BIN)/stepnav eval --methods stepnav,flownav --tasks basic,adaptation --kinds indoor,urban \
-		--episodes 3 --groups 3 --workers 2 --out results/default \
+	$(BIN)/stepnav eval --methods stepnav,stepnav-depthsafe,flownav --tasks basic,adaptation \
+		--kinds indoor,urban --episodes 3 --groups 3 --workers 2 --out results/default \
 		--rerun results/default/episode.rrd --no-progress
 
 demo: $(STAMP)

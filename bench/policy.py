@@ -9,8 +9,8 @@ Plans replan as the navigator does: each one's context is the previous one's shi
 frame, so one frame is new per plan (the frame cache's steady state); ``--no-cache`` turns the
 cache off. Each (method, N) is timed over ``--repeats`` plans after ``--warmup`` plans: median
 and p95. A method runs from its shipped checkpoint (``checkpoints/<base>-sim.pt``) where it
-loads, otherwise untrained with the same architecture; the table says which. The depth-field
-variant gets a flat synthetic depth image (3 m).
+loads, otherwise untrained with the same architecture; the table says which. Every
+observation carries a flat synthetic depth image (3 m), for the variants that read depth.
 
 Also: the median of each stage at N=5; StepNav and NoMaD without the frame cache; NoMaD's
 sampler on a noise net of StepNav's velocity-net size (a reference, not a registered method);

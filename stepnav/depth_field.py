@@ -1,4 +1,6 @@
-"""A geometric traversability field from a metric depth image (the "depth field" ablation).
+"""Geometric fields from a metric depth image: the traversability field of the "depth field"
+ablation (``depth_field``) and the obstacle costmap of depth safety (``obstacle_field``, used by
+``stepnav.depth_guard``).
 
 Source: the simulator's depth camera (``sim.camera.CameraConfig(depth=True)``; MuJoCo's depth
 rendering gives metres along the optical axis), passed as ``PolicyObservation.depth``. A learned
@@ -82,10 +84,15 @@ def _is_obstacle(z: np.ndarray, cfg: DepthFieldConfig) -> np.ndarray:
     return (z > cfg.floor_tolerance) & (z <= cfg.max_height)
 
 
+def _returns(depth: np.ndarray, cfg: DepthFieldConfig) -> np.ndarray:
+    """(N, 3) the usable returns of ``depth`` in the robot frame."""
+    pts = back_project(depth, cfg).reshape(-1, 3)
+    return pts[np.isfinite(pts).all(axis=1)]
+
+
 def _obstacle_points(depth: np.ndarray, cfg: DepthFieldConfig) -> np.ndarray:
     """(N, 2) x, y in the robot frame of the returns that are obstacles."""
-    pts = back_project(_check_depth(depth), cfg).reshape(-1, 3)
-    pts = pts[np.isfinite(pts).all(axis=1)]
+    pts = _returns(_check_depth(depth), cfg)
     return pts[_is_obstacle(pts[:, 2], cfg), :2]
 
 
@@ -94,8 +101,7 @@ def _ranges(depth: np.ndarray, cfg: DepthFieldConfig) -> tuple[np.ndarray, np.nd
     farthest floor return (0 where none), both from the camera."""
     d = _check_depth(depth)
     bins = min(cfg.bins, d.shape[1])  # more bins than pixel columns would leave empty bins
-    pts = back_project(d, cfg).reshape(-1, 3)
-    pts = pts[np.isfinite(pts).all(axis=1)]
+    pts = _returns(d, cfg)
     rel_x, rel_y, z = pts[:, 0] - cfg.camera_x, pts[:, 1], pts[:, 2]
     rng = np.hypot(rel_x, rel_y)
     b = _bearing_bin(rel_x, rel_y, bins, cfg)

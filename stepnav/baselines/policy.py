@@ -18,11 +18,11 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from stepnav.depth_guard import PlanFinish
+from stepnav.field_grid import FieldGrid
 from stepnav.frame_cache import FrameEncoder
 from stepnav.plan import Plan, PolicyObservation
 from stepnav.policy import _check_steps, observation_batch, resolve_device
-from stepnav.depth_guard import PlanFinish
-from stepnav.field_grid import FieldGrid
 from stepnav.relax import RelaxConfig
 
 
