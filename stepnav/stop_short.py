@@ -2,9 +2,9 @@
 
 The relaxation (``stepnav.relax``) moves a plan sideways, which clears an obstacle beside it but
 not one straight ahead: a walker coming head-on pushes the plan back along itself. The tracker
-brings the base to rest at the end of every plan (``controllers.reference``), so a plan cut
-where it first enters ``field < blocked`` makes the base slow down and stop before that point,
-and wait there for the next plan; walkers, who stop for a robot in front of them, then stand or
+brings the base to rest at the end of every plan (``controllers.reference``), so a plan cut a
+standoff before it first enters ``field < blocked`` makes the base slow down and stop there,
+and wait for the next plan; walkers, who stop for a robot in front of them, then stand or
 turn back, and the next plans may go round. Applied to the obstacle field of the depth camera
 (``stepnav.depth_field.obstacle_field``), whose values are a distance from what it sees, this
 is the stop zone of a collision monitor.
@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from stepnav.field_grid import FieldGrid
+from stepnav.geometry import sample_arclength
 
 STEP = 0.02  # m between the points at which the plan is checked
 
@@ -40,18 +41,16 @@ def stop_short(waypoints: np.ndarray, field: np.ndarray, grid: FieldGrid = Field
     if not (np.isfinite(standoff) and standoff >= 0):
         raise ValueError(f"standoff must be a number of metres >= 0, got {standoff!r}")
     full = np.vstack([[0.0, 0.0], w])
-    seg = np.diff(full, axis=0)
-    n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / STEP)).astype(np.int64)
-    owner = np.repeat(np.arange(len(w)), n)  # the waypoint each check point leads to
-    frac = np.concatenate([np.arange(1, k + 1) / k for k in n])[:, None]
-    points = np.vstack([full[:1], full[owner] + frac * seg[owner]])
-    owner = np.r_[0, owner]
-    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))]
-    hit = np.flatnonzero(grid.sample(f, points) < blocked)
+    # arc length of the robot and of each waypoint along the plan
+    station = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(full, axis=0), axis=1))])
+    # the check points: the robot, then each segment in equal steps of at most STEP
+    steps = np.maximum(1, np.ceil(np.diff(station) / STEP)).astype(np.int64)
+    arc = np.concatenate([[0.0], *(a + (b - a) * np.arange(1, k + 1) / k
+                                   for a, b, k in zip(station[:-1], station[1:], steps))])
+    hit = np.flatnonzero(grid.sample(f, sample_arclength(full, arc)) < blocked)
     if len(hit) == 0:
         return w.astype(np.float32)
-    last = max(int(np.searchsorted(arc, arc[hit[0]] - standoff)) - 1, 0)
-    keep = owner[last] if last > 0 else 0  # the waypoints passed on the way to the end
-    end = points[last]
-    out = np.vstack([w[:keep], np.repeat(end[None], len(w) - keep, axis=0)])
+    end = arc[max(int(np.searchsorted(arc, arc[hit[0]] - standoff)) - 1, 0)]
+    keep = int(np.searchsorted(station[1:], end))  # the waypoints passed on the way to the end
+    out = np.vstack([w[:keep], np.repeat(sample_arclength(full, [end]), len(w) - keep, axis=0)])
     return out.astype(np.float32)
