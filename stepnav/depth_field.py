@@ -121,6 +121,11 @@ def _bearing_bin(rel_x: np.ndarray, rel_y: np.ndarray, bins: int,
     return np.floor((np.arctan2(rel_y, rel_x) + half) / (2 * half) * bins).astype(np.int64)
 
 
+def _footprint(grid: FieldGrid, cfg: DepthFieldConfig) -> np.ndarray:
+    """The cells of the robot's own disc, which the camera does not see and which are free."""
+    return np.linalg.norm(grid.centres(), axis=-1) <= cfg.footprint
+
+
 class _Cells:
     """Each grid cell's range and bearing bin from the camera."""
 
@@ -131,7 +136,7 @@ class _Cells:
         b = _bearing_bin(cx, cy, bins, cfg)
         self.in_view = (b >= 0) & (b < bins)
         self.bin = np.clip(b, 0, bins - 1)
-        self.footprint = np.linalg.norm(c, axis=-1) <= cfg.footprint
+        self.footprint = _footprint(grid, cfg)
 
 
 def depth_field(depth: np.ndarray, grid: FieldGrid = FieldGrid(),
@@ -168,5 +173,5 @@ def obstacle_field(depth: np.ndarray, grid: FieldGrid = FieldGrid(),
         return np.ones(grid.shape, np.float32)
     dist = distance_transform_edt(~hit, sampling=(grid.dx, grid.dy))
     f = np.clip((dist - cfg.clearance) / cfg.margin, 0.0, 1.0)
-    f[np.linalg.norm(grid.centres(), axis=-1) <= cfg.footprint] = 1.0
+    f[_footprint(grid, cfg)] = 1.0
     return f.astype(np.float32)

@@ -124,7 +124,6 @@ class StepNavPolicy:
         self.depth_config = depth_config or DepthFieldConfig()
         self.peaks_config = peaks_config or PeaksConfig()
         self.finish = PlanFinish(relax, relax_depth, stop_depth, self.depth_config)
-        self.relax = self.finish.relax
         self.extractor = PriorExtractor(self.cfg.grid, self.cfg.plan, self.cfg.prior)
         self.reseed(seed)
 
@@ -139,6 +138,10 @@ class StepNavPolicy:
         model = StepNavModel(cfg, from_dict(Normalisation, ck["normalisation"]))
         model.load_state_dict(ck["model"])
         return cls(model, device=device, **kw)
+
+    @property
+    def relax(self) -> RelaxConfig | None:
+        return self.finish.relax
 
     @property
     def needs_depth(self) -> bool:

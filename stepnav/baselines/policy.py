@@ -43,11 +43,14 @@ class BaselinePolicy:
                              f"it takes {sorted(allowed) or 'none'}")
         self.options = {k: v for k, v in options.items() if v is not None}
         self.finish = PlanFinish(relax, relax_depth, stop_depth)
-        self.relax = self.finish.relax
         self.grid = FieldGrid()  # the depth obstacles' grid, StepNav's
         default = model.default_steps or 1
         self.steps = default if steps is None else _check_steps(steps)
         self.reseed(seed)
+
+    @property
+    def relax(self) -> RelaxConfig | None:
+        return self.finish.relax
 
     @property
     def needs_depth(self) -> bool:
