@@ -1,6 +1,6 @@
 """Offline comparison of methods on a dataset split: ADE, waypoint collisions, plan latency.
 
-    python bench/offline.py --data DIR [--split test] [--methods stepnav,vint,...]
+    python -m bench.offline --data DIR [--split test] [--methods stepnav,vint,...]
         [--checkpoints DIR | --checkpoint NAME=PATH ...] [--max-samples 64]
         [--steps 1,2,5,10] [--repeats 5] [--threads 1] [--device cpu]
 
@@ -27,9 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench._machine import describe  # noqa: E402
+from bench.machine import describe
+from stepnav.arguments import comma_list
 
 
 def _synthetic(field_shape: tuple[int, int], seed: int = 0, size: int = 96):
@@ -144,14 +143,17 @@ def main(argv=None) -> int:
     import torch
 
     from stepnav import methods
-    from stepnav.data import TrajectoryDataset
-    from stepnav.train import data_config_for
+    from stepnav.training.data import TrajectoryDataset
+    from stepnav.training.train import data_config_for
 
+    try:
+        names = comma_list(args.methods, "methods") if args.methods.strip() else methods.names()
+        for n in names:
+            methods.get(n)
+        steps_list = list(comma_list(args.steps, "steps", int))
+    except ValueError as exc:
+        ap.error(str(exc))
     torch.set_num_threads(args.threads)
-    names = [n.strip() for n in args.methods.split(",") if n.strip()] or methods.names()
-    for n in names:
-        methods.get(n)
-    steps_list = [int(s) for s in args.steps.split(",") if s.strip()]
     explicit = {}
     for item in args.checkpoint:
         if "=" not in item:

@@ -1,7 +1,7 @@
 """Plan error on the expert's own drive: how far a method's plans lie from the expert's, on
 train seeds (the fit) and on val seeds (new scenes).
 
-    python bench/plan_error.py [--method stepnav] [--checkpoints checkpoints]
+    python -m bench.plan_error [--method stepnav] [--checkpoints checkpoints]
         [--kinds indoor,urban] [--splits train,val] [--episodes 10] [--reach 1.0]
         [--tolerance 0.15] [--threads 1]
 
@@ -22,15 +22,13 @@ import argparse
 import json
 import os
 import sys
-from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-# This file's folder would shadow the `sim` package: put the repository root there instead.
-sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import numpy as np  # noqa: E402
 
-from bench._machine import describe  # noqa: E402
+from bench.machine import describe  # noqa: E402
+from stepnav.arguments import comma_list  # noqa: E402
 
 SPLITS = ("train", "val")  # the test seeds are for the closed-loop tables only
 
@@ -47,10 +45,10 @@ def plan_error(plan: np.ndarray, reference: np.ndarray, count: int) -> float:
 def _policy_under_test(method: str, checkpoints: str, steps, device: str):
     if method == "expert":
         return None  # built per episode, beside the driving expert
-    from stepnav.loading import load_policy
+    from stepnav.methods import load_policy
 
     runtime = {"device": device} if steps is None else {"device": device, "steps": steps}
-    return load_policy(method, Path(checkpoints), **runtime)
+    return load_policy(method, checkpoints=checkpoints, **runtime)
 
 
 def drive(kind: str, seed: int, policy, count: int,
@@ -59,9 +57,9 @@ def drive(kind: str, seed: int, policy, count: int,
     (``policy`` None: a second expert, which must plan exactly as the driving one)."""
     from sim.camera import CameraConfig
     from sim.episode import build
-    from sim.evaluate import FIXED_LATENCY_S
-    from sim.expert import ExpertPolicy
-    from sim.map_field import base_for
+    from sim.pipelines.evaluate import FIXED_LATENCY_S
+    from sim.privileged.expert import ExpertPolicy
+    from sim.privileged.map_field import base_for
     from stepnav.navigator import Navigator, NavigatorConfig
 
     episode = build(kind, seed, "basic",
@@ -105,12 +103,15 @@ def _positive(kind):
     return parse
 
 
-def _names(allowed):
+def _names(what: str, allowed):
     def parse(text):
-        names = [n.strip() for n in text.split(",") if n.strip()]
+        try:
+            names = list(comma_list(text, what))
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
         bad = [n for n in names if n not in allowed]
-        if not names or bad:
-            raise argparse.ArgumentTypeError(f"must be a comma-separated list of {allowed}, "
+        if bad:
+            raise argparse.ArgumentTypeError(f"--{what} must list names among {list(allowed)}, "
                                              f"got {text!r}")
         return names
     return parse
@@ -124,8 +125,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--method", default="stepnav", help="a registered method, or expert")
     ap.add_argument("--checkpoints", default="checkpoints")
-    ap.add_argument("--kinds", type=_names(tuple(KINDS)), default=["indoor", "urban"])
-    ap.add_argument("--splits", type=_names(SPLITS), default=list(SPLITS))
+    ap.add_argument("--kinds", type=_names("kinds", tuple(KINDS)), default=["indoor", "urban"])
+    ap.add_argument("--splits", type=_names("splits", SPLITS), default=list(SPLITS))
     ap.add_argument("--episodes", type=_positive(int), default=10, help="seeds per split and kind")
     ap.add_argument("--reach", type=_positive(float), default=1.0, help="metres of plan compared")
     ap.add_argument("--tolerance", type=_positive(float), default=0.15, help="metres")

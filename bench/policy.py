@@ -1,6 +1,6 @@
 """Plan latency of every registered method, StepNav's stages, memory, parameters, FLOP floor.
 
-    python bench/policy.py [--methods a,b] [--steps 1,2,5,10] [--repeats 60] [--warmup 10]
+    python -m bench.policy [--methods a,b] [--steps 1,2,5,10] [--repeats 60] [--warmup 10]
         [--threads 2] [--checkpoints checkpoints] [--device cpu] [--json]
 
 One plan is batch 1 on a realistic observation: the camera frames (96 x 96) along the shortest
@@ -29,20 +29,13 @@ import os
 import sys
 import time
 import tracemalloc
-from pathlib import Path
 
 import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-# Run as a script, this file's folder would shadow the `sim` package: the repository root
-# takes its place (imported by a test, the path is left as it is but for the root).
-_ROOT = str(Path(__file__).resolve().parents[1])
-if sys.path and Path(sys.path[0] or ".").resolve() == Path(__file__).resolve().parent:
-    sys.path[0] = _ROOT
-elif _ROOT not in sys.path:
-    sys.path.insert(0, _ROOT)
 
-from bench._machine import describe  # noqa: E402
+from bench.machine import describe  # noqa: E402
+from stepnav.arguments import comma_list  # noqa: E402
 
 CONTEXT = 4
 
@@ -52,7 +45,7 @@ def scene_sequence(count: int, kind: str = "indoor"):
     plan period at 0.5 m/s), with the goal in each frame's robot frame and the goal image."""
     from scenarios.splits import seeds
     from sim.episode import build
-    from stepnav.geometry import to_robot_frame
+    from stepnav.planning.geometry import to_robot_frame
 
     ep = build(kind, seeds("test", 1)[0], "basic")
     try:
@@ -155,7 +148,8 @@ def network_flops(policy, seq, steps: int) -> dict:
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
-    from stepnav.cfm import integrate
+    from stepnav.nets.cfm import integrate
+    from stepnav.nets.images import resize_frames, to_tensor
     from stepnav.policy import observation_batch
 
     def count(fn):
@@ -163,13 +157,14 @@ def network_flops(policy, seq, steps: int) -> dict:
             out = fn()
         return out, int(counter.get_total_flops())
 
-    model, ob = policy.model, observation(seq, 1)
+    model, ob, frames = policy.model, observation(seq, 1), policy.frames
     batch = observation_batch([ob], policy.cfg, policy.device, images=False)
     tau = torch.zeros(1, policy.cfg.plan.waypoints, 2)
     with torch.inference_mode():  # as in a plan
-        feats = policy.frames.features([ob])
-        out = {"frame encoder (1 new frame)":
-               count(lambda: policy.frames._encode(ob.context[-1]))[1]}
+        feats = frames.features([ob])
+        # one frame through the encoder, batch 1, as the frame cache encodes a new frame
+        new = to_tensor(resize_frames(ob.context[-1], frames.size)[None, None], frames.device)
+        out = {"frame encoder (1 new frame)": count(lambda: frames.encoder(new))[1]}
         if hasattr(model, "field_logits"):
             cond, out["DIFP and fusion"] = count(lambda: model.condition(feats, batch)[0])
             out["field decoder"] = count(lambda: model.field_logits(cond, batch))[1]
@@ -196,7 +191,7 @@ def nomad_small_reference(device: str):
     """NoMaD's sampler on a noise net of StepNav's velocity-net size (the size this baseline
     had before it took NoMaD's public U-Net): how much of the gap is the network's size."""
     from stepnav import methods
-    from stepnav.cfm import CFMConfig, VelocityNet
+    from stepnav.nets.cfm import CFMConfig, VelocityNet
 
     policy = methods.untrained_policy("nomad", device=device)
     policy.model.noise = VelocityNet(policy.cfg.cond_dim, CFMConfig()).to(policy.device).eval()
@@ -223,11 +218,14 @@ def main(argv=None) -> int:
 
     from stepnav import methods
 
+    try:
+        names = comma_list(args.methods, "methods") if args.methods.strip() else methods.names()
+        for n in names:
+            methods.get(n)
+        steps_list = list(comma_list(args.steps, "steps", int))
+    except ValueError as exc:
+        ap.error(str(exc))
     torch.set_num_threads(args.threads)
-    names = [n.strip() for n in args.methods.split(",") if n.strip()] or methods.names()
-    for n in names:
-        methods.get(n)
-    steps_list = [int(s) for s in args.steps.split(",") if s.strip()]
     count = args.warmup + args.repeats + CONTEXT
     try:
         seq = synthetic_sequence(count) if args.synthetic else scene_sequence(count)

@@ -21,8 +21,8 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench._machine import describe  # noqa: E402
-from sim.evaluate import EvalSpec, run  # noqa: E402
+from bench.machine import describe  # noqa: E402
+from sim.pipelines.evaluate import EvalSpec, run  # noqa: E402
 
 
 def one(spec: EvalSpec, backend: str, workers: int) -> dict:

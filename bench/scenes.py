@@ -1,7 +1,8 @@
-"""Scene generation, compilation and rendering figures: `python bench/scenes.py [--scenes N]`.
+"""Scene generation, compilation and rendering figures: `python -m bench.scenes [--scenes N]`.
 
 Prints, per kind, the median generation time, compile time (arena + Jackal), their sum's worst
-case, and the median render time of one 96x96 frame from the robot's camera along its path.
+case (all three from ``sim.pipelines.scene_tools.stats``, the figures of `stepnav scenes stats`),
+and the median render time of one 96x96 frame from the robot's camera along its path.
 """
 
 from __future__ import annotations
@@ -10,37 +11,27 @@ import argparse
 import os
 import platform
 import statistics
-import sys
 import time
-from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-import scenarios  # noqa: E402
-from sim import scene  # noqa: E402
-from sim.camera import Camera, CameraConfig  # noqa: E402
+from sim import randomize, scene  # noqa: E402
+from sim.camera import Camera  # noqa: E402
+from sim.pipelines.scene_tools import stats  # noqa: E402
 
 
-def bench(kind: str, scenes: int, frames: int) -> dict:
-    gen, comp, render, geoms = [], [], [], []
-    for seed in range(scenes):
-        t0 = time.perf_counter()
-        layout = scenarios.generate(kind, seed)
-        t1 = time.perf_counter()
-        w = scene.world(layout)
-        t2 = time.perf_counter()
-        gen.append(t1 - t0)
-        comp.append(t2 - t1)
-        geoms.append(w.model.ngeom)
-        cam = Camera(w.model, w.name("front"), scene.camera_config(layout, CameraConfig()))
-        scene.apply_render_flags(cam.scene, layout)
+def render_times(layout, w, frames: int) -> list[float]:
+    """Seconds per 96x96 render of the robot's camera at ``frames`` points along the path."""
+    cam = Camera(w.model, w.name("front"), w.camera)
+    try:
+        randomize.apply_render_flags(cam.scene, layout)
         driver = scene.AgentDriver(w, layout)
         qadr = w.model.jnt_qposadr[w.model.body(w.root_body).jntadr[0]]
         cam.render(w.data)  # first frame uploads textures
+        out = []
         for k in range(frames):
             p = layout.path[min(k * len(layout.path) // frames, len(layout.path) - 1)]
             w.data.qpos[qadr:qadr + 2] = p
@@ -49,12 +40,19 @@ def bench(kind: str, scenes: int, frames: int) -> dict:
             mujoco.mj_camlight(w.model, w.data)
             t = time.perf_counter()
             cam.render(w.data)
-            render.append(time.perf_counter() - t)
+            out.append(time.perf_counter() - t)
+        return out
+    finally:
         cam.close()
-    ms = lambda v: 1000 * statistics.median(v)  # noqa: E731
-    return {"kind": kind, "scenes": scenes, "gen_ms": ms(gen), "compile_ms": ms(comp),
-            "worst_total_ms": 1000 * max(a + b for a, b in zip(gen, comp)),
-            "render_ms": ms(render), "geoms": statistics.median(geoms)}
+
+
+def bench(kind: str, scenes: int, frames: int) -> dict:
+    render: list[float] = []
+    s = stats(kind, range(scenes),
+              each=lambda layout, w: render.extend(render_times(layout, w, frames)))
+    return {"kind": kind, "scenes": s["scenes"], "gen_ms": s["generate_ms_median"],
+            "compile_ms": s["compile_ms_median"], "worst_total_ms": s["total_ms_max"],
+            "render_ms": 1000 * statistics.median(render), "geoms": s["geoms_median"]}
 
 
 def main() -> None:
@@ -62,6 +60,8 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=20)
     ap.add_argument("--frames", type=int, default=20)
     args = ap.parse_args()
+    if args.scenes < 1 or args.frames < 1:
+        ap.error("--scenes and --frames must be at least 1")
     print(f"# {platform.node()} {platform.processor() or platform.machine()}, mujoco "
           f"{mujoco.__version__}, MUJOCO_GL={os.environ['MUJOCO_GL']}, numpy {np.__version__}")
     print("| kind | scenes | generate ms (median) | compile ms (median) | worst generate+compile ms "

@@ -51,7 +51,7 @@ def sim_vehicle(args: argparse.Namespace) -> int:
 
 
 def load_run_policy(args: argparse.Namespace):
-    from stepnav import loading, methods
+    from stepnav import methods
 
     spec = methods.get(args.method)  # an unknown name fails before any file is looked for
     source = spec.runtime.get("field_source", "learned")
@@ -69,7 +69,7 @@ def load_run_policy(args: argparse.Namespace):
             raise FileNotFoundError(f"--checkpoint {str(path)!r} does not exist (train one with: "
                                     f"stepnav train --method {args.method} --out {path})")
         return methods.load_policy(args.method, path, **runtime)
-    return loading.load_policy(args.method, Path(args.checkpoints), **runtime)
+    return methods.load_policy(args.method, checkpoints=args.checkpoints, **runtime)
 
 
 def parse_goal(text: str) -> tuple[float, float]:
@@ -120,12 +120,11 @@ def run(args: argparse.Namespace) -> int:
     policy = load_run_policy(args)  # before connecting: a missing checkpoint never arms the robot
     from hil.bridge import CommandRejected, MavlinkBase, install_signal_stop
     from hil.link import MODE_GUIDED
-    from stepnav.cli import plan_weight
     from stepnav.navigator import Navigator, NavigatorConfig, Waypoint
 
     # On hardware a plan takes effect when it is ready, so its latency is the time it took.
     config = NavigatorConfig(latency="measured", max_plans=args.max_plans,
-                             plan_weight=plan_weight(args))
+                             plan_weight=args.plan_weight)
     with MavlinkBase(bridge_config(args), camera_config(args)) as base:
         install_signal_stop(base)
         start = base.reset()

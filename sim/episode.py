@@ -12,7 +12,7 @@ from scenarios.layout import SceneLayout
 from sim import scene
 from sim.base import SimBase, SimConfig
 from sim.camera import CameraConfig
-from sim.perturb import PerturbedBase
+from sim.randomize import PerturbedBase, perturbed
 from stepnav.navigator import Waypoint
 
 
@@ -33,13 +33,8 @@ def build(kind: str, seed: int, randomization: str = "basic",
     layout = scenarios.generate(kind, seed, randomization)
     world = scene.world(layout, camera)
     agents = scene.AgentDriver(world, layout)
-    sim = SimBase(world, SimConfig(camera=scene.camera_config(layout, camera)),
-                  on_step=agents.update)
-    scene.apply_render_flags(sim.camera.scene, layout)
-    # The sensor noise has its own stream, derived from the scene seed alone.
-    base = PerturbedBase(sim, latency=layout.params.dynamics.latency_s,
-                         image_filter=lambda rgb, rng: scene.degrade(rgb, layout, rng),
-                         seed=seed)
+    sim = SimBase(world, SimConfig(camera=world.camera), on_step=agents.update)
+    base = perturbed(sim, layout, seed)
     base.reset(layout.start.as_tuple())
     route = []
     for pose in layout.route:

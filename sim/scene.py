@@ -1,4 +1,4 @@
-"""A `SceneLayout` as a MuJoCo world: arena spec, dynamics and sensor randomisation, agents.
+"""A `SceneLayout` as a MuJoCo world: arena spec, the layout's randomisation applied, agents.
 
 Static obstacles are world geoms in group 0 with the obstacle collision bits; visual-only plates
 (sidewalks, crossings, markings, ceilings) are group 1 and collide with nothing; agents are mocap
@@ -8,18 +8,16 @@ in the obstacle class (so that SimBase counts touching one as a collision).
 
 from __future__ import annotations
 
-import dataclasses
-
 import mujoco
 import numpy as np
 
 from scenarios.layout import AgentTracks, Material, Primitive, SceneLayout
+from sim.randomize import apply_dynamics, camera_config
 from sim.camera import CameraConfig
 from sim.world import GROUND_BIT, OBSTACLE_BIT, World, compose
 
 STATIC_GROUP, VISUAL_GROUP = 0, 1
 NEAR_M, FAR_M = 0.05, 200.0  # camera clip planes
-TYRES = ("front_left_tyre", "front_right_tyre", "rear_left_tyre", "rear_right_tyre")
 _GEOM = {"box": mujoco.mjtGeom.mjGEOM_BOX, "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
          "sphere": mujoco.mjtGeom.mjGEOM_SPHERE, "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE}
 _BUILTIN = {"none": mujoco.mjtBuiltin.mjBUILTIN_NONE, "flat": mujoco.mjtBuiltin.mjBUILTIN_FLAT,
@@ -95,23 +93,14 @@ def arena_spec(layout: SceneLayout) -> mujoco.MjSpec:
     return spec
 
 
-def camera_config(layout: SceneLayout, base: CameraConfig = CameraConfig(),
-                  randomize: bool = True) -> CameraConfig:
-    """``base`` with the layout's field of view and pitch jitter."""
-    if not randomize:
-        return base
-    s = layout.params.sensor
-    pitch = float(np.clip(base.pitch_deg + s.pitch_offset_deg, -90.0, 90.0))
-    return dataclasses.replace(base, fov_deg=s.fov_deg, pitch_deg=pitch)
-
-
 def world(layout: SceneLayout, camera: CameraConfig = CameraConfig(),
           randomize: bool = True) -> World:
     """Compile ``layout`` with the Jackal at its start pose.
 
     With ``randomize`` the layout's dynamics (tyre friction, chassis mass, motor gain) and sensor
-    pose are applied to the compiled model; command latency and image effects belong to whoever
-    runs the loop (see ``degrade``).
+    pose are applied to the compiled model (sim/randomize.py); the world's ``camera`` is the
+    configuration it was compiled with. Command latency and image effects belong to whoever runs
+    the loop (``sim.randomize.perturbed``).
     """
     w = compose(arena_spec(layout), camera_config(layout, camera, randomize),
                 pose=layout.start.as_tuple())
@@ -126,41 +115,6 @@ def world(layout: SceneLayout, camera: CameraConfig = CameraConfig(),
         apply_dynamics(w, layout)
     mujoco.mj_forward(m, w.data)
     return w
-
-
-def apply_dynamics(w: World, layout: SceneLayout) -> None:
-    m, dyn, sensor = w.model, layout.params.dynamics, layout.params.sensor
-    for tyre in TYRES:
-        m.geom_friction[m.geom(w.name(tyre)).id, 0] = dyn.tyre_friction
-    root = w.root_body
-    m.body_mass[root] *= dyn.mass_scale
-    m.body_inertia[root] *= dyn.mass_scale
-    for a in range(m.nu):
-        if m.actuator(a).name.startswith(w.prefix):
-            # Velocity servo: force = kv (ctrl - qvel), kv in gainprm[0] and -kv in biasprm[2].
-            m.actuator_gainprm[a, 0] *= dyn.motor_gain
-            m.actuator_biasprm[a, 2] *= dyn.motor_gain
-    cam = m.camera(w.name("front")).id
-    m.cam_pos[cam] += np.asarray(sensor.position_offset)
-    mujoco.mj_setConst(m, w.data)
-
-
-def apply_render_flags(scene: mujoco.MjvScene, layout: SceneLayout) -> None:
-    """Fog is a flag of the renderer's scene, not of the model: set it on each renderer."""
-    scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = bool(layout.appearance.fog.enabled)
-
-
-def degrade(rgb: np.ndarray, layout: SceneLayout, rng: np.random.Generator) -> np.ndarray:
-    """The sensor model of ``layout``: exposure gain, Gaussian blur, then additive noise."""
-    from scipy.ndimage import gaussian_filter
-
-    s = layout.params.sensor
-    img = rgb.astype(np.float32) * s.exposure
-    if s.blur_sigma > 0.05:
-        img = gaussian_filter(img, sigma=(s.blur_sigma, s.blur_sigma, 0), mode="nearest")
-    if s.noise_std > 0:
-        img = img + rng.normal(0.0, s.noise_std, img.shape).astype(np.float32)
-    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
 # How far ahead of itself, and how far to each side, an agent looks for the robot before it

@@ -29,6 +29,7 @@ class World:
     model: mujoco.MjModel
     data: mujoco.MjData
     prefix: str  # names of robot elements in this model are prefix + the name in jackal.xml
+    camera: CameraConfig = CameraConfig()  # the front camera as compiled into the model
 
     def name(self, element: str) -> str:
         return self.prefix + element
@@ -71,18 +72,18 @@ def _configure(spec: mujoco.MjSpec, camera: CameraConfig, prefix: str) -> None:
     spec.visual.quality.shadowsize = 0
 
 
-def _finish(spec: mujoco.MjSpec, prefix: str) -> World:
+def _finish(spec: mujoco.MjSpec, prefix: str, camera: CameraConfig) -> World:
     model = spec.compile()
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    return World(model, data, prefix)
+    return World(model, data, prefix, camera)
 
 
 def from_xml(path: Path | str = JACKAL_SCENE_XML, camera: CameraConfig = CameraConfig()) -> World:
     """A world from an MJCF file that includes jackal.xml unprefixed (like scene.xml)."""
     spec = _load(Path(path))
     _configure(spec, camera, "")
-    return _finish(spec, "")
+    return _finish(spec, "", camera)
 
 
 def jackal_spec() -> mujoco.MjSpec:
@@ -104,7 +105,7 @@ def compose(arena: mujoco.MjSpec, camera: CameraConfig = CameraConfig(),
                                       quat=[np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
     arena.attach(robot, frame=frame, prefix=ROBOT_PREFIX)
     _configure(arena, camera, ROBOT_PREFIX)
-    return _finish(arena, ROBOT_PREFIX)
+    return _finish(arena, ROBOT_PREFIX, camera)
 
 
 def flat_arena(size: float = 20.0) -> mujoco.MjSpec:

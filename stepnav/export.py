@@ -17,7 +17,7 @@ The graphs are split where the policy's own seams are, batch 1 and static shapes
   net, NoMaD's noise net, NaviBridger's denoiser); ViNT has ``head``: ``cond`` -> ``waypoints``.
 
 Between them, on the robot in numpy: the structured prior from the field
-(``stepnav.prior.PriorExtractor``), the conversion of the chosen prior to network units
+(``stepnav.planning.prior.PriorExtractor``), the conversion of the chosen prior to network units
 (``Normalisation.to_net``), the N Euler steps ``tau <- tau + v / N`` at ``t = n / N``, and the
 conversion back to metres. ``manifest.json`` beside the graphs holds all of that: method,
 config, normalisation, and each graph's inputs and outputs with their shapes.
@@ -41,7 +41,7 @@ class EncoderGraph(nn.Module):
         super().__init__()
         self.encoder = encoder
 
-    def forward(self, frame):  # the same scaling as stepnav.images.to_tensor
+    def forward(self, frame):  # the same scaling as stepnav.nets.images.to_tensor
         x = frame.permute(0, 3, 1, 2).div(255.0)
         return self.encoder(x[:, None])[:, 0]
 
@@ -122,7 +122,7 @@ def load_model(checkpoint: Path | str):
     """The network of a checkpoint, in eval mode, with its method name."""
     from stepnav import checkpoint as ckpt, methods
     from stepnav.config import from_dict
-    from stepnav.normalisation import Normalisation
+    from stepnav.nets.normalisation import Normalisation
 
     ck = ckpt.load(checkpoint)
     spec = methods.get(ck["method"])

@@ -24,7 +24,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from stepnav.images import resize_frames, to_tensor
+from stepnav.nets.images import resize_frames, to_tensor
 
 
 def frame_key(frame: np.ndarray) -> tuple:

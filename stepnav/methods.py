@@ -7,7 +7,7 @@ Checkpoint reuse. ``checkpoint_of`` names the method whose trained checkpoint a 
 from (None: its own), and ``runtime`` holds the policy options applied on top of it. A variant
 that differs only at inference time (the prior type, DIFP off at test time, the field source)
 therefore ships no checkpoint: an evaluation loads ``checkpoint_path(name)``, i.e.
-``checkpoints/<checkpoint_of>-sim.pt``, through ``load_policy(name, path)``. Such variants keep
+``checkpoints/<checkpoint_of>-sim.pt``, through ``load_policy(name)``. Such variants keep
 a default config of their own where it is meaningful to train them too (``stepnav-nodifp``
 trained with ``difp=False``, ``stepnav-gaussian`` trained from noise); those with nothing of
 their own to train (``trainable=False``) are refused by ``stepnav train``.
@@ -79,22 +79,34 @@ def checkpoint_path(name: str, directory: Path | str = "checkpoints", suffix: st
     return Path(directory) / f"{get(name).base}-{suffix}.pt"
 
 
-def load_policy(name: str, path: Path | str, device: str = "auto", **runtime):
-    """Policy ``name`` from a checkpoint of ``name`` itself or of the method it reuses; the
-    method's runtime options apply, then ``runtime`` overrides them."""
-    from stepnav import checkpoint
-    from stepnav.config import from_dict
-    from stepnav.normalisation import Normalisation
+def load_policy(name: str | None = None, checkpoint: Path | str | None = None, *,
+                checkpoints: Path | str = "checkpoints", device: str = "auto", config=None,
+                **runtime):
+    """The one way to a trained policy.
 
-    spec = get(name)
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"method {name!r} needs the checkpoint {str(path)!r}, which does "
-                                f"not exist (train it with: stepnav train --method {spec.base} "
-                                f"--out {path})")
-    ck = checkpoint.load(path)
-    if ck.get("method") not in (spec.name, spec.base):
+    ``name`` alone: method ``name`` from the checkpoint it runs from in ``checkpoints``
+    (``checkpoint_path``). ``checkpoint`` alone: the method that file was trained as. Both: the
+    file must hold ``name`` or the method ``name`` reuses. A given ``config`` must match the
+    stored one. The method's runtime options apply, then ``runtime`` (steps, seed, ...)
+    overrides them."""
+    from stepnav import checkpoint as checkpoints_
+    from stepnav.config import from_dict, to_dict
+    from stepnav.nets.normalisation import Normalisation
+
+    if name is None and checkpoint is None:
+        raise ValueError("load_policy needs a method name, a checkpoint file, or both")
+    spec = None if name is None else get(name)
+    path = Path(checkpoint) if checkpoint is not None else checkpoint_path(name, checkpoints)
+    if not path.is_file():
+        hint = "" if spec is None else (f" (train it with: stepnav train --method {spec.base} "
+                                        f"--out {path})")
+        raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist{hint}")
+    ck = checkpoints_.load(path, config=None if config is None else to_dict(config))
+    if spec is None:
+        spec = get(ck.get("method"))
+    elif ck.get("method") not in (spec.name, spec.base):
         raise ValueError(f"checkpoint {str(path)!r} holds method {ck.get('method')!r}; "
-                         f"{name!r} runs from a checkpoint of {spec.base!r}")
+                         f"{spec.name!r} runs from a checkpoint of {spec.base!r}")
     trained = get(ck["method"])
     model = trained.build_model(from_dict(trained.config_cls, ck["config"]),
                                 from_dict(Normalisation, ck["normalisation"]))
@@ -105,7 +117,7 @@ def load_policy(name: str, path: Path | str, device: str = "auto", **runtime):
 def untrained_policy(name: str, device: str = "auto", config=None, normalisation=None, seed: int = 0,
                      **runtime):
     """Policy ``name`` with freshly initialised weights (smoke tests, latency benchmarks)."""
-    from stepnav.normalisation import Normalisation
+    from stepnav.nets.normalisation import Normalisation
 
     spec = get(name)
     model = spec.build_model(config if config is not None else spec.default_config(),
@@ -126,9 +138,9 @@ def _register_builtin() -> None:
     from stepnav.baselines.nomad import NoMaDConfig, NoMaDModel
     from stepnav.baselines.policy import BaselinePolicy
     from stepnav.baselines.vint import ViNTConfig, ViNTModel
-    from stepnav.model import StepNavConfig, StepNavModel
+    from stepnav.nets.model import StepNavConfig, StepNavModel
     from stepnav.policy import StepNavPolicy
-    from stepnav.relax import RelaxConfig
+    from stepnav.planning.relax import RelaxConfig
 
     def variant(name, description, checkpoint_of=None, runtime=None, trainable=True, **changes):
         def default():
@@ -161,14 +173,14 @@ def _register_builtin() -> None:
             "the agents (as the shipped model's data labelled it)", checkpoint_of="stepnav",
             runtime={"field_source": "static-map"}, trainable=False)
     variant("stepnav-unrelaxed", "StepNav with each plan executed as refined, without the "
-            "relaxation on the field (stepnav.relax)", checkpoint_of="stepnav",
+            "relaxation on the field (stepnav.planning.relax)", checkpoint_of="stepnav",
             runtime={"relax": None}, trainable=False)
     variant("stepnav-depthrelax", "StepNav with each plan relaxed also clear of the obstacles "
             "the depth camera sees (walls in view, walkers, cars: "
-            "stepnav.depth_field.obstacle_field); prior and refinement on the learned field",
+            "stepnav.planning.depth_field.obstacle_field); prior and refinement on the learned field",
             checkpoint_of="stepnav", runtime={"relax_depth": True}, trainable=False)
     variant("stepnav-depthsafe", "stepnav-depthrelax whose plans also end short of the first "
-            "obstacle the depth camera sees in their way (stepnav.stop_short), so that the base "
+            "obstacle the depth camera sees in their way (stepnav.planning.stop_short), so that the base "
             "stops before it", checkpoint_of="stepnav",
             runtime={"relax_depth": True, "stop_depth": True}, trainable=False)
     # training-time variants: a checkpoint each
@@ -189,10 +201,10 @@ def _register_builtin() -> None:
         register(Method(name, cls, cls, model, BaselinePolicy, text))
         # the same smoothing as StepNav's plan relaxation, for a comparison on equal terms
         register(Method(f"{name}-smoothed", cls, cls, model, BaselinePolicy,
-                        f"{name} with each plan smoothed as StepNav's are (stepnav.relax)",
+                        f"{name} with each plan smoothed as StepNav's are (stepnav.planning.relax)",
                         checkpoint_of=name, runtime={"relax": RelaxConfig()}, trainable=False))
         register(Method(f"{name}-depthsafe", cls, cls, model, BaselinePolicy,
                         f"{name}-smoothed kept clear of and stopped short of what the depth "
-                        "camera sees, as stepnav-depthsafe (stepnav.depth_guard)",
+                        "camera sees, as stepnav-depthsafe (stepnav.planning.depth_guard)",
                         checkpoint_of=name, runtime={"relax": RelaxConfig(), "relax_depth": True,
                                                      "stop_depth": True}, trainable=False))

@@ -20,7 +20,7 @@ import numpy as np
 from controllers.frames import to_world
 from controllers.plan import validate_plan
 from controllers.tracker import Tracker, TrackerConfig
-from stepnav.geometry import polyline_length, remainder, sample_arclength, to_robot_frame
+from stepnav.planning.geometry import polyline_length, remainder, sample_arclength, to_robot_frame
 from stepnav.plan import Plan, Policy, PolicyObservation
 from stepnav.robot_base import Observation, RobotBase
 
@@ -31,13 +31,29 @@ SNAP_DISTANCE = 0.5  # m: a plan passing this close to the final goal is ended o
 LEARNED_PLAN_WEIGHT = 0.3
 
 
+def plan_weight(weight: float | None = None, exact: bool = False) -> float:
+    """The share of each new plan in the plan executed: the one home of its default and check.
+
+    Exact plans (a privileged planner's, ``policy.exact_plans``) run as they come, 1, whatever
+    is asked; learned ones weigh ``weight``, by default ``LEARNED_PLAN_WEIGHT``."""
+    if exact:
+        return 1.0
+    if weight is None:
+        return LEARNED_PLAN_WEIGHT
+    if isinstance(weight, bool) or not isinstance(weight, (int, float, np.floating)) \
+            or not (np.isfinite(weight) and 0 < weight <= 1):
+        raise ValueError(f"plan_weight must be a number in (0, 1], got {weight!r}")
+    return float(weight)
+
+
 @dataclass(frozen=True)
 class NavigatorConfig:
     """``subgoal_radius``: an intermediate subgoal counts as passed this close (the final goal
     needs ``goal_radius``, the paper's 0.2 m). ``max_plans``: the paper's 500 planning steps.
     ``plan_weight``: the share of each new plan in the plan executed, the rest being the last
-    executed plan from where the robot is now (see ``blend``); 1 executes plans as they come,
-    as is right for exact plans (the expert's); learned ones get ``LEARNED_PLAN_WEIGHT``."""
+    executed plan from where the robot is now (see ``blend``); 1 executes plans as they come.
+    None leaves it to ``plan_weight(exact=policy.exact_plans)``: exact plans (the expert's) as
+    they come, learned ones at ``LEARNED_PLAN_WEIGHT``."""
 
     plan_hz: float = 4.0
     context: int = 4  # frames given to the policy, oldest first, at the camera's rate
@@ -46,7 +62,7 @@ class NavigatorConfig:
     goal_radius: float = 0.2
     subgoal_radius: float = 0.6
     max_plans: int = 500
-    plan_weight: float = 1.0
+    plan_weight: float | None = None
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
 
     def __post_init__(self) -> None:
@@ -58,8 +74,8 @@ class NavigatorConfig:
             raise ValueError(f"latency must be one of {LATENCY_MODES}, got {self.latency!r}")
         if not np.isfinite(self.fixed_latency) or self.fixed_latency < 0:
             raise ValueError(f"fixed_latency must be >= 0 s, got {self.fixed_latency!r}")
-        if not (np.isfinite(self.plan_weight) and 0 < self.plan_weight <= 1):
-            raise ValueError(f"plan_weight must be in (0, 1], got {self.plan_weight!r}")
+        if self.plan_weight is not None:
+            plan_weight(self.plan_weight)
         for name in ("context", "max_plans"):
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or value < 1:
@@ -96,6 +112,7 @@ class Navigator:
     def __init__(self, base: RobotBase, policy: Policy, config: NavigatorConfig = NavigatorConfig(),
                  clock=time.perf_counter):
         self.base, self.policy, self.config, self._clock = base, policy, config, clock
+        self.plan_weight = plan_weight(config.plan_weight, bool(getattr(policy, "exact_plans", False)))
         self.tracker = Tracker(config.tracker)
         self.control_period = config.tracker.control_period
         self.plan_period = 1.0 / config.plan_hz
@@ -188,8 +205,8 @@ class Navigator:
         except ValueError:  # the tracker refuses it and says why; the next plan starts afresh
             usable = False
         if usable and not reaches_goal and self._executed is not None \
-                and self.config.plan_weight < 1:
-            waypoints = blend(self._executed, waypoints, pose, self.config.plan_weight)
+                and self.plan_weight < 1:
+            waypoints = blend(self._executed, waypoints, pose, self.plan_weight)
         self._executed = to_world(np.vstack([[0.0, 0.0], waypoints]), pose) if usable else None
         plan.waypoints = waypoints
         return obs.stamp + latency, pose, plan, reaches_goal

@@ -2,14 +2,14 @@
 
 Inference-time switches (the ablations that reuse a trained StepNav checkpoint):
 ``prior_kind`` "structured" (default), "gaussian" (N(0, I) in network units) or "peaks" (one
-plan through the field's peaks, ``stepnav.peaks``); ``field_source`` "learned" (the decoder) or
-"depth" (``stepnav.depth_field`` from ``PolicyObservation.depth``); ``difp=False`` passes the
+plan through the field's peaks, ``stepnav.planning.peaks``); ``field_source`` "learned" (the decoder) or
+"depth" (``stepnav.planning.depth_field`` from ``PolicyObservation.depth``); ``difp=False`` passes the
 frame features unrefined (the policy owns its model and sets this on it). Models trained with
 ``field_kind="regress"`` start from their regressed plan, those with ``refinement="ddim"``
 denoise by DDIM from the prior noised to ``diffusion.strength``. Every plan is then relaxed on
 the field it was planned on (``relax=None`` leaves it as refined) and, with ``relax_depth`` and
 ``stop_depth``, kept clear of and stopped short of what the depth image sees
-(``stepnav.depth_guard``); the prior and the refinement stay on the policy's own field.
+(``stepnav.planning.depth_guard``); the prior and the refinement stay on the policy's own field.
 
 Deterministic for a given seed: the only random choices (sampling a prior by its weights, the
 Gaussian prior's noise) come from generators seeded at construction or by ``reseed``. The
@@ -25,16 +25,16 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from stepnav.cfm import integrate
-from stepnav.depth_field import DepthFieldConfig, depth_field
-from stepnav.depth_guard import PlanFinish
+from stepnav.nets.cfm import integrate
+from stepnav.planning.depth_field import DepthFieldConfig, depth_field
+from stepnav.planning.depth_guard import PlanFinish
 from stepnav.frame_cache import FrameEncoder
-from stepnav.images import resize_frames
-from stepnav.model import StepNavConfig, StepNavModel
+from stepnav.nets.images import resize_frames
+from stepnav.nets.model import StepNavConfig, StepNavModel
 from stepnav.plan import Plan, PolicyObservation
-from stepnav.peaks import PeaksConfig, peaks_prior
-from stepnav.prior import PriorExtractor
-from stepnav.relax import RelaxConfig
+from stepnav.planning.peaks import PeaksConfig, peaks_prior
+from stepnav.planning.prior import PriorExtractor
+from stepnav.planning.relax import RelaxConfig
 
 PRIOR_KINDS = ("structured", "gaussian", "peaks")
 FIELD_SOURCES = ("learned", "depth", "map", "static-map")
@@ -55,7 +55,7 @@ def resolve_device(device: str | torch.device = "auto") -> torch.device:
 
 def observation_batch(observations: Sequence[PolicyObservation], cfg: StepNavConfig,
                       device: torch.device, images: bool = True) -> dict:
-    """The network's input dict (see ``stepnav.model``) for a list of observations.
+    """The network's input dict (see ``stepnav.nets.model``) for a list of observations.
 
     ``images=False`` leaves out ``context`` and ``goal_image`` (a ``FrameEncoder`` encodes
     those frame by frame)."""
@@ -127,18 +127,6 @@ class StepNavPolicy:
         self.extractor = PriorExtractor(self.cfg.grid, self.cfg.plan, self.cfg.prior)
         self.reseed(seed)
 
-    @classmethod
-    def from_checkpoint(cls, path: Path | str, device: str = "auto", config=None, **kw):
-        from stepnav import checkpoint
-        from stepnav.config import from_dict, to_dict
-        from stepnav.normalisation import Normalisation
-
-        ck = checkpoint.load(path, config=None if config is None else to_dict(config))
-        cfg = from_dict(StepNavConfig, ck["config"])
-        model = StepNavModel(cfg, from_dict(Normalisation, ck["normalisation"]))
-        model.load_state_dict(ck["model"])
-        return cls(model, device=device, **kw)
-
     @property
     def relax(self) -> RelaxConfig | None:
         return self.finish.relax
@@ -157,7 +145,7 @@ class StepNavPolicy:
 
     @property
     def needs_map_field(self) -> bool:
-        """Whether ``plan`` needs ``PolicyObservation.field`` (sim.map_field provides it)."""
+        """Whether ``plan`` needs ``PolicyObservation.field`` (sim.privileged.map_field provides it)."""
         return self.field_source in MAP_SOURCES
 
     @property
@@ -170,7 +158,7 @@ class StepNavPolicy:
         if ob.field is None or ob.field.shape != self.cfg.grid.shape:
             raise ValueError(f"field_source {self.field_source!r} needs PolicyObservation.field, "
                              f"a {self.cfg.grid.shape} field on the policy's FieldGrid (a "
-                             f"simulated base gives it through sim.map_field.MapFieldBase); this "
+                             f"simulated base gives it through sim.privileged.map_field.MapFieldBase); this "
                              f"observation has {None if ob.field is None else ob.field.shape}")
         return ob.field.astype(np.float32)
 

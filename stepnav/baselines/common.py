@@ -1,7 +1,7 @@
 """What every baseline shares: its config fields and the context encoder.
 
 The context encoder is ViNT's design at this project's scale: the shared frame encoder
-(``stepnav.encoders``) embeds the T context frames and the goal image; with a goal-position
+(``stepnav.nets.encoders``) embeds the T context frames and the goal image; with a goal-position
 token these form T + 2 tokens, with learned position embeddings, through a small transformer
 encoder; the mean of the unmasked tokens is the conditioning vector. A missing goal image or
 position is masked out of the attention (NoMaD's goal masking), so one network serves image
@@ -15,13 +15,13 @@ from dataclasses import dataclass, field as _default
 import torch
 from torch import nn
 
-from stepnav.encoders import EncoderConfig, build_encoder
-from stepnav.field_grid import FieldGrid
-from stepnav.images import to_tensor
-from stepnav.model import drop_goals
-from stepnav.normalisation import Normalisation
+from stepnav.nets.encoders import EncoderConfig, build_encoder
+from stepnav.planning.field_grid import FieldGrid
+from stepnav.nets.images import to_tensor
+from stepnav.nets.model import drop_goals
+from stepnav.nets.normalisation import Normalisation
 from stepnav.plan import PlanSpec
-from stepnav.prior import PriorConfig
+from stepnav.planning.prior import PriorConfig
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field as _default
 import torch
 
 from stepnav.baselines.common import BaselineConfig, BaselineModel
-from stepnav.cfm import CFMConfig, VelocityNet, integrate
-from stepnav.normalisation import Normalisation
+from stepnav.nets.cfm import CFMConfig, VelocityNet, integrate
+from stepnav.nets.normalisation import Normalisation
 
 
 @dataclass(frozen=True)

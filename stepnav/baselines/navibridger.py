@@ -30,8 +30,8 @@ from torch import nn
 import torch.nn.functional as F
 
 from stepnav.baselines.common import BaselineConfig, BaselineModel
-from stepnav.cfm import CFMConfig, VelocityNet
-from stepnav.normalisation import Normalisation
+from stepnav.nets.cfm import CFMConfig, VelocityNet
+from stepnav.nets.normalisation import Normalisation
 
 PRIORS = ("cvae", "angles")
 

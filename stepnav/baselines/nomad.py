@@ -1,5 +1,5 @@
 """NoMaD-style baseline: DDPM with a 1-D conv U-Net noise predictor, squared-cosine schedule,
-10 denoising steps by default, DDIM sampling with any N <= T (``stepnav.diffusion``).
+10 denoising steps by default, DDIM sampling with any N <= T (``stepnav.nets.diffusion``).
 
 The noise predictor has NoMaD's public U-Net size (``stepnav.baselines.unet1d``: down_dims 64,
 128, 256, kernel 5, a 256-d step embedding; 5.04M parameters at cond_dim 128, 5.27M at the
@@ -17,8 +17,8 @@ import torch
 
 from stepnav.baselines.common import BaselineConfig, BaselineModel
 from stepnav.baselines.unet1d import UNet1D, UNet1DConfig
-from stepnav.diffusion import Diffusion, DiffusionConfig
-from stepnav.normalisation import Normalisation
+from stepnav.nets.diffusion import Diffusion, DiffusionConfig
+from stepnav.nets.normalisation import Normalisation
 
 
 @dataclass(frozen=True)

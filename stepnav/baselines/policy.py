@@ -4,10 +4,10 @@ Deterministic for a given seed (the sampler's noise comes from a generator seede
 construction or by ``reseed``). ``steps`` is the number of sampler steps, per call or as a
 default; methods without steps (ViNT) accept and ignore it. Runtime options (NoMaD's ``eta``,
 NaviBridger's ``prior``) are fixed at construction. ``relax`` smooths every plan as StepNav
-relaxes its own (``stepnav.relax``, with no field to push it up); the ``<name>-smoothed``
+relaxes its own (``stepnav.planning.relax``, with no field to push it up); the ``<name>-smoothed``
 variants turn it on, the baselines themselves run as published, without it. ``relax_depth``
 and ``stop_depth`` keep the plan clear of and short of what the depth image sees, as StepNav's
-(``stepnav.depth_guard``, on StepNav's grid); the ``<name>-depthsafe`` variants turn on all three.
+(``stepnav.planning.depth_guard``, on StepNav's grid); the ``<name>-depthsafe`` variants turn on all three.
 """
 
 from __future__ import annotations
@@ -18,12 +18,12 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from stepnav.depth_guard import PlanFinish
-from stepnav.field_grid import FieldGrid
+from stepnav.planning.depth_guard import PlanFinish
+from stepnav.planning.field_grid import FieldGrid
 from stepnav.frame_cache import FrameEncoder
 from stepnav.plan import Plan, PolicyObservation
 from stepnav.policy import _check_steps, observation_batch, resolve_device
-from stepnav.relax import RelaxConfig
+from stepnav.planning.relax import RelaxConfig
 
 
 class BaselinePolicy:

@@ -7,7 +7,7 @@ has two residual blocks; every level but the deepest halves the length (stride-2
 middle has two blocks at the deepest width, and the way up has two blocks per level below the
 deepest, each after concatenating the skip from the same length, then doubles the length
 (transposed conv). So with 3 levels the way up has 2 levels, and the top skip is not used.
-``(B, K, 2)`` in, ``(B, K, 2)`` out, the signature of ``stepnav.cfm.VelocityNet``.
+``(B, K, 2)`` in, ``(B, K, 2)`` out, the signature of ``stepnav.nets.cfm.VelocityNet``.
 
 Written here from that description, at this project's conditioning width (``cond_dim``).
 """

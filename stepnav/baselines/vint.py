@@ -12,7 +12,7 @@ import torch
 from torch import nn
 
 from stepnav.baselines.common import BaselineConfig, BaselineModel
-from stepnav.normalisation import Normalisation
+from stepnav.nets.normalisation import Normalisation
 
 
 @dataclass(frozen=True)

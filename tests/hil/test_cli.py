@@ -42,7 +42,7 @@ def test_run_drives_the_navigator_with_a_checkpoint_over_mavlink(cli, vehicle, t
     the command line through the policy and the Navigator to setpoints the vehicle obeys."""
     from stepnav import checkpoint, methods
     from stepnav.config import to_dict
-    from stepnav.normalisation import Normalisation
+    from stepnav.nets.normalisation import Normalisation
 
     spec = methods.get("stepnav")
     config, norm = spec.default_config(), Normalisation()

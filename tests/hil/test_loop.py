@@ -18,7 +18,7 @@ import scenarios
 from hil.bridge import BridgeConfig, MavlinkBase
 from hil.camera import CameraConfig
 from hil.link import MODE_GUIDED
-from sim.expert import ExpertPolicy
+from sim.privileged.expert import ExpertPolicy
 from stepnav.navigator import Navigator, NavigatorConfig, Waypoint
 from stepnav.robot_base import RobotBase
 

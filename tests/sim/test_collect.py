@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from sim.collect import collect, field_labels
-from stepnav.field_grid import FieldGrid
+from sim.pipelines.collect import collect, field_labels
+from stepnav.planning.field_grid import FieldGrid
 
 # Train seeds 8 and 41 of the indoor kind: short expert episodes (about 15 s of robot time).
 SEEDS = dict(kinds=["indoor"], split="train", episodes=1, start=8)
@@ -119,7 +119,7 @@ def test_noisy_replicas_are_extra_trajectories_beside_the_clean_one(dataset, tmp
 
 
 def test_the_loader_reads_the_collection(dataset):
-    from stepnav.data import TrajectoryDataset
+    from stepnav.training.data import TrajectoryDataset
 
     out, _ = dataset
     ds = TrajectoryDataset(out, "train")
@@ -182,8 +182,8 @@ def test_driven_plans_are_averaged_as_in_closed_loop(dataset, tmp_path):
 
 
 def test_a_learned_drive_is_labelled_by_the_expert(tmp_path):
-    from stepnav.data import TrajectoryDataset
-    from stepnav.field_grid import FieldGrid
+    from stepnav.training.data import TrajectoryDataset
+    from stepnav.planning.field_grid import FieldGrid
 
     summary = collect(out=tmp_path, workers=1, progress=False, driver="stepnav", beta=0.0,
                       replicas=1, **SEEDS)
@@ -208,7 +208,7 @@ def test_a_learned_driver_keeps_its_collisions(tmp_path):
     """The shipped model hits a wall on train seed 42 within three seconds: that drive is kept
     as a trajectory, every frame up to the collision, since those states are what the
     demonstrations lack."""
-    from stepnav.data import TrajectoryDataset
+    from stepnav.training.data import TrajectoryDataset
 
     summary = collect(["indoor"], "train", 1, tmp_path, workers=1, progress=False,
                       driver="stepnav", beta=0.0, replicas=1, start=42)
@@ -219,7 +219,7 @@ def test_a_learned_driver_keeps_its_collisions(tmp_path):
 
 
 def test_on_policy_sidecars_are_checked(tmp_path):
-    from stepnav.data import TrajectoryDataset
+    from stepnav.training.data import TrajectoryDataset
 
     collect(out=tmp_path, workers=1, progress=False, driver="stepnav", beta=0.0, replicas=1,
             **SEEDS)

@@ -6,8 +6,8 @@ import pytest
 
 import scenarios
 from sim import scene
-from sim.collisions import CLASSES, PARTS, classify, part, struck
-from sim.report import collisions_table
+from sim.pipelines.collisions import CLASSES, PARTS, classify, part, struck
+from sim.pipelines.report import collisions_table
 from sim.world import ROBOT_PREFIX
 
 # what each primitive category and agent kind of scenarios/ counts as

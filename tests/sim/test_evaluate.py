@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from sim.evaluate import EvalSpec, jobs_of, read_episodes, run
-from sim.report import paired_table, steps_table, summarise
+from sim.pipelines.evaluate import EvalSpec, jobs_of, read_episodes, run
+from sim.pipelines.report import paired_table, steps_table, summarise
 
 SPEC = EvalSpec(methods=("expert",), tasks=("basic",), kinds=("indoor",), episodes=2, groups=2,
                 max_plans=40)
@@ -52,7 +52,7 @@ def test_resume_skips_finished_episodes(serial):
 def test_rows_from_another_machine_are_kept_and_reported(serial, tmp_path):
     import shutil
 
-    from sim.provenance import machine
+    from sim.pipelines.provenance import machine
 
     out, _ = serial
     copy = tmp_path / "resumed"
@@ -118,7 +118,7 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
 def test_a_method_on_a_simulated_sensor_gets_it_in_closed_loop(method):
     from pathlib import Path
 
-    from sim.evaluate import Job, run_job
+    from sim.pipelines.evaluate import Job, run_job
 
     shipped = Path(__file__).resolve().parents[2] / "checkpoints"
     rec = run_job(Job(method, 5, "basic", "indoor", seed=jobs_of(SPEC)[0].seed,
@@ -152,7 +152,7 @@ def test_plan_weight_applies_to_the_learned_methods_and_keys_their_rows():
     from dataclasses import replace
     from pathlib import Path
 
-    from sim.evaluate import run_job
+    from sim.pipelines.evaluate import run_job
 
     jobs = jobs_of(EvalSpec(methods=("expert", "stepnav"), tasks=("basic",), kinds=("indoor",),
                             episodes=1, groups=1, plan_weight=0.3, max_plans=6))

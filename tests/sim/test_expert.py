@@ -5,7 +5,7 @@ import pytest
 
 import scenarios
 from sim import scene
-from sim.expert import ExpertConfig, ExpertPolicy, clearance_map, relax_path, _sample
+from sim.privileged.expert import ExpertConfig, ExpertPolicy, clearance_map, relax_path, _sample
 from stepnav.plan import PolicyObservation
 
 

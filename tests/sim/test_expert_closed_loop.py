@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import scenarios
-from sim.evaluate import Job, run_job
-from sim.expert import ExpertConfig, ExpertPolicy
+from sim.pipelines.evaluate import Job, run_job
+from sim.privileged.expert import ExpertConfig, ExpertPolicy
 from stepnav.plan import PolicyObservation
 
 MOVING = PolicyObservation(np.zeros((4, 8, 8, 3), np.uint8), goal_position=np.array([1.0, 0.0]),

@@ -6,12 +6,12 @@ import sys
 
 import pytest
 
-from sim.jobs import run_logged
+from sim.pipelines.jobs import run_logged
 
 LOCAL_RUN = """
 import sys
-from sim.evaluate import EvalSpec, run
-import stepnav.cli, sim.collect
+from sim.pipelines.evaluate import EvalSpec, run
+import stepnav.cli, sim.pipelines.collect
 spec = EvalSpec(methods=("expert",), tasks=("basic",), kinds=("indoor",), episodes=1,
                 groups=1, max_plans=3)
 payload = run(spec, sys.argv[1], workers=1, progress=False)

@@ -6,11 +6,11 @@ import pytest
 import scenarios
 from controllers.frames import to_world
 from scenarios.occupancy import ROBOT_RADIUS
-from sim.collect import field_labels
-from sim.map_field import MapFieldBase, connected_free
-from stepnav.field_grid import FieldGrid
-from stepnav.geometry import to_robot_frame
-from stepnav.prior import label_field
+from sim.pipelines.collect import field_labels
+from sim.privileged.map_field import MapFieldBase, connected_free
+from stepnav.planning.field_grid import FieldGrid
+from stepnav.planning.geometry import to_robot_frame
+from stepnav.planning.prior import label_field
 
 GRID = FieldGrid()
 

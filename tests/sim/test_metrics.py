@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sim.metrics import (SPL, Collision, EpisodeRecord, MinimumSnap, Success, aggregate,
+from sim.pipelines.metrics import (SPL, Collision, EpisodeRecord, MinimumSnap, Success, aggregate,
                          evaluate, snap_integral)
 
 

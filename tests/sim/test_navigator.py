@@ -5,13 +5,16 @@ import pytest
 
 from sim.base import SimBase, SimConfig
 from sim.world import compose, flat_arena
-from stepnav.geometry import resample_arclength
+from stepnav.planning.geometry import resample_arclength
 from stepnav.navigator import Navigator, NavigatorConfig, Waypoint, _end_at_goal, blend
 from stepnav.plan import Plan
 
 
 class StraightLine:
-    """Plans K waypoints on the straight line to the goal: a geometric reference policy."""
+    """Plans K waypoints on the straight line to the goal: a geometric reference policy, exact
+    where nothing is in the way (so the navigator runs its plans as they come)."""
+
+    exact_plans = True
 
     def __init__(self, spacing=0.25, k=8, corrupt_every=0):
         self.spacing, self.k, self.calls, self.corrupt_every = spacing, k, 0, corrupt_every
@@ -33,6 +36,8 @@ class StraightLine:
 class Swinging(StraightLine):
     """The straight line turned 0.3 rad to the left and the right in turn: a policy whose
     consecutive guesses scatter about the right one."""
+
+    exact_plans = False
 
     def plan(self, obs):
         plan = super().plan(obs)
@@ -177,8 +182,19 @@ def test_bad_configuration():
         NavigatorConfig(latency="guess")
     with pytest.raises(ValueError, match="plan_hz"):
         NavigatorConfig(plan_hz=-1)
-    for weight in (0.0, 1.5, float("nan")):
-        with pytest.raises(ValueError, match="plan_weight"):
+    for weight in (0.0, 1.5, float("nan"), True, "0.3"):
+        with pytest.raises(ValueError, match="plan_weight must be a number in"):
             NavigatorConfig(plan_weight=weight)
     with pytest.raises(ValueError, match="route"):
         Navigator(None, StraightLine()).run([])
+
+
+def test_the_navigator_owns_the_plan_weight_default(flat):
+    from stepnav.navigator import LEARNED_PLAN_WEIGHT, plan_weight
+
+    # learned plans weigh the default unless told otherwise; exact ones always run as they come
+    assert Navigator(flat, Swinging()).plan_weight == LEARNED_PLAN_WEIGHT == plan_weight() == 0.3
+    assert Navigator(flat, Swinging(), NavigatorConfig(plan_weight=0.5)).plan_weight == 0.5
+    assert Navigator(flat, StraightLine()).plan_weight == 1.0
+    assert Navigator(flat, StraightLine(), NavigatorConfig(plan_weight=0.5)).plan_weight == 1.0
+    assert plan_weight(0.5, exact=True) == 1.0 and plan_weight(1) == 1.0

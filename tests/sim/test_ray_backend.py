@@ -8,8 +8,8 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from sim.collect import collect  # noqa: E402
-from sim.evaluate import EvalSpec, read_episodes, run  # noqa: E402
+from sim.pipelines.collect import collect  # noqa: E402
+from sim.pipelines.evaluate import EvalSpec, read_episodes, run  # noqa: E402
 
 SPEC = EvalSpec(methods=("expert",), tasks=("basic",), kinds=("indoor",), episodes=2, groups=2,
                 max_plans=40)

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import scenarios
-from sim.collect import LABEL_VERSION, collect, field_labels
-from sim.relabel import relabel
+from sim.pipelines.collect import LABEL_VERSION, collect, field_labels
+from sim.pipelines.relabel import relabel
 
 
 def _as_old_data(folder):

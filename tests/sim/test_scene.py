@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import scenarios
-from sim import scene
+from sim import randomize, scene
 from sim.base import SimBase, SimConfig
 from sim.world import GROUND_BIT, OBSTACLE_BIT
 
@@ -35,7 +35,7 @@ def test_geoms_and_collision_classes(urban):
 def test_dynamics_and_sensor_randomisation_reach_the_model(urban):
     plain, rand = scene.world(urban, randomize=False), scene.world(urban)
     dyn, sensor = urban.params.dynamics, urban.params.sensor
-    for tyre in scene.TYRES:
+    for tyre in randomize.TYRES:
         assert rand.model.geom(rand.name(tyre)).friction[0] == pytest.approx(dyn.tyre_friction)
         assert plain.model.geom(plain.name(tyre)).friction[0] == pytest.approx(0.6)
     root = rand.root_body
@@ -45,8 +45,11 @@ def test_dynamics_and_sensor_randomisation_reach_the_model(urban):
     assert rand.model.actuator_biasprm[a, 2] == pytest.approx(-rand.model.actuator_gainprm[a, 0])
     cam = rand.model.camera(rand.name("front")).id
     assert rand.model.cam_pos[cam] - plain.model.cam_pos[cam] == pytest.approx(sensor.position_offset)
-    fovy = scene.camera_config(urban).fovy_deg
+    fovy = randomize.camera_config(urban).fovy_deg
     assert rand.model.cam_fovy[cam] == pytest.approx(fovy)
+    # the world carries the configuration it was compiled with, so nobody computes it again
+    assert rand.camera == randomize.camera_config(urban) and rand.camera.fovy_deg != plain.camera.fovy_deg
+    assert plain.camera == randomize.camera_config(urban, randomize=False)
     extent = rand.model.stat.extent
     assert rand.model.vis.map.fogend * extent == pytest.approx(urban.appearance.fog.end)
 
@@ -112,19 +115,21 @@ def test_a_rate_that_is_not_a_whole_number_of_steps_is_rounded(urban):
 
 
 def test_robot_starts_clear_and_touching_an_agent_is_a_collision():
+    # Indoor seed 1 has one walker (seeds 0, 3 and 4 have two): the check below must always run.
     lay = scenarios.generate("indoor", 1)
+    assert len(lay.agents) == 1
     w = scene.world(lay)
     base = SimBase(w, SimConfig(), on_step=scene.AgentDriver(w, lay).update)
     try:
         base.reset(lay.start.as_tuple())
         base.advance(0.5)
         assert not base.collided
-        # Park an agent on the robot: SimBase must call it a collision.
-        if lay.agents:
-            mid = w.model.body_mocapid[w.model.body(lay.agents[0].name).id]
-            base.on_step = lambda t: w.data.mocap_pos.__setitem__((mid, slice(0, 2)), base.pose()[:2])
-            base.advance(0.1)
-            assert base.collided
+        # Park the agent on the robot: SimBase must call it a collision.
+        mid = w.model.body_mocapid[w.model.body(lay.agents[0].name).id]
+        assert mid >= 0
+        base.on_step = lambda t: w.data.mocap_pos.__setitem__((mid, slice(0, 2)), base.pose()[:2])
+        base.advance(0.1)
+        assert base.collided
     finally:
         base.close()
 
@@ -133,7 +138,7 @@ def test_degrade_applies_exposure_blur_and_noise(urban):
     rng = np.random.default_rng(0)
     img = np.full((64, 64, 3), 100, np.uint8)
     img[:, 32:] = 200
-    out = scene.degrade(img, urban, rng)
+    out = randomize.degrade(img, urban, rng)
     s = urban.params.sensor
     assert out.dtype == np.uint8 and out.shape == img.shape
     assert out[:, :8].mean() == pytest.approx(min(100 * s.exposure, 255), abs=1.0)
@@ -148,14 +153,14 @@ def test_render_flags_follow_the_fog(urban):
     w = scene.world(urban)
     r = mujoco.Renderer(w.model, 32, 32)
     try:
-        scene.apply_render_flags(r.scene, urban)
+        randomize.apply_render_flags(r.scene, urban)
         assert r.scene.flags[mujoco.mjtRndFlag.mjRND_FOG] == urban.appearance.fog.enabled
     finally:
         r.close()
 
 
 def test_preview_writes_a_png_and_stats_counts(tmp_path):
-    from sim import scene_tools
+    from sim.pipelines import scene_tools
 
     out = tmp_path / "x.png"
     info = scene_tools.preview("indoor", 3, out)

@@ -19,7 +19,7 @@ from torch import nn
 sys.path.insert(0, str(Path(__file__).parent))
 
 from stepnav import methods  # noqa: E402
-from stepnav.train import TrainConfig, train  # noqa: E402
+from stepnav.training.train import TrainConfig, train  # noqa: E402
 from tiny_methods import tiny_config  # noqa: E402
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stepnav.field_grid import FieldGrid
+from stepnav.planning.field_grid import FieldGrid
 
 from fixture_data import write_dataset
 

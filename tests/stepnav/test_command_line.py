@@ -6,6 +6,7 @@ import sys
 
 import cv2
 import numpy as np
+import pytest
 
 
 def _run(*args, **kw):
@@ -49,11 +50,22 @@ def test_bad_arguments_exit_with_a_message(tmp_path):
 
 
 def test_plan_weight_default_is_the_navigators_and_bad_weights_are_refused(tmp_path):
-    from stepnav.cli import PLAN_WEIGHT_HELP
+    from stepnav.arguments import PLAN_WEIGHT_HELP
     from stepnav.navigator import LEARNED_PLAN_WEIGHT
 
-    assert f"default: {LEARNED_PLAN_WEIGHT:g}," in PLAN_WEIGHT_HELP  # the help states the value
+    assert f"{LEARNED_PLAN_WEIGHT:g} for learned plans" in PLAN_WEIGHT_HELP  # it states the value
     r = _run("eval", "--methods", "expert", "--episodes", "1", "--plan-weight", "1.5",
              "--out", str(tmp_path))
     assert r.returncode == 2 and "plan_weight must be a number in (0, 1]" in r.stderr
     assert not list(tmp_path.iterdir())  # refused before anything ran
+
+
+def test_comma_lists_are_refused_by_name():
+    from stepnav.arguments import comma_list
+
+    assert comma_list(" a, b ,,c", "methods") == ("a", "b", "c")
+    assert comma_list("1,2,10", "steps", int) == (1, 2, 10)
+    with pytest.raises(ValueError, match="--kinds must list values separated by commas"):
+        comma_list(" , ", "kinds")
+    with pytest.raises(ValueError, match="--steps must list values of type int"):
+        comma_list("1,x", "steps", int)

@@ -6,10 +6,10 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import torch
 
-from stepnav.cfm import CFMConfig, VelocityNet, barrier, integrate, jerk_penalty
-from stepnav.difp import DIFP, difp_objective
-from stepnav.encoders import CNNEncoder, EncoderConfig, VJEPA2Encoder, load_vjepa2
-from stepnav.field import FieldDecoder, derivative_penalties, field_energy, field_loss
+from stepnav.nets.cfm import CFMConfig, VelocityNet, barrier, integrate, jerk_penalty
+from stepnav.nets.difp import DIFP, difp_objective
+from stepnav.nets.encoders import CNNEncoder, EncoderConfig, VJEPA2Encoder, load_vjepa2
+from stepnav.nets.field import FieldDecoder, derivative_penalties, field_energy, field_loss
 
 
 def test_cnn_encoder_shapes_and_frame_independence():

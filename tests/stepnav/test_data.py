@@ -5,8 +5,8 @@ import pickle
 import numpy as np
 import pytest
 
-from stepnav.data import DataConfig, TrajectoryDataset
-from stepnav.field_grid import FieldGrid
+from stepnav.training.data import DataConfig, TrajectoryDataset
+from stepnav.planning.field_grid import FieldGrid
 
 from fixture_data import write_dataset
 

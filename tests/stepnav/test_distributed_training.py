@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from stepnav import distributed
+from stepnav.training import distributed
 
 from fixture_data import write_dataset
 

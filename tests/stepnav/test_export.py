@@ -9,7 +9,7 @@ import torch
 from stepnav import checkpoint, methods
 from stepnav.config import to_dict
 from stepnav.export import export, graphs, load_model
-from stepnav.normalisation import Normalisation
+from stepnav.nets.normalisation import Normalisation
 from tiny_methods import tiny_config
 
 

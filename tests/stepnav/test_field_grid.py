@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from stepnav.field_grid import FieldGrid
+from stepnav.planning.field_grid import FieldGrid
 
 
 def test_default_grid_geometry():

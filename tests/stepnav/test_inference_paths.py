@@ -4,8 +4,8 @@ import torch
 import torch.nn.functional as F
 
 from stepnav.baselines.unet1d import UNet1D, UNet1DConfig
-from stepnav.cfm import VelocityNet, integrate
-from stepnav.field import FieldDecoder
+from stepnav.nets.cfm import VelocityNet, integrate
+from stepnav.nets.field import FieldDecoder
 
 
 def perturbed(module, seed=0):

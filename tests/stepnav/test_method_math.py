@@ -6,10 +6,10 @@ import pytest
 import torch
 
 from stepnav.baselines.navibridger import NaviBridgerConfig, NaviBridgerModel, bridge_point
-from stepnav.depth_field import DepthFieldConfig, back_project, depth_field, obstacle_field
-from stepnav.diffusion import Diffusion, DiffusionConfig, cosine_alpha_bar
-from stepnav.field_grid import FieldGrid
-from stepnav.peaks import find_peaks, peaks_prior
+from stepnav.planning.depth_field import DepthFieldConfig, back_project, depth_field, obstacle_field
+from stepnav.nets.diffusion import Diffusion, DiffusionConfig, cosine_alpha_bar
+from stepnav.planning.field_grid import FieldGrid
+from stepnav.planning.peaks import find_peaks, peaks_prior
 from stepnav.plan import PlanSpec
 
 from tiny_methods import tiny_config

@@ -6,9 +6,9 @@ import pytest
 import torch
 
 from stepnav import methods
-from stepnav.normalisation import Normalisation
+from stepnav.nets.normalisation import Normalisation
 from stepnav.plan import PolicyObservation
-from stepnav.train import TrainConfig, train
+from stepnav.training.train import TrainConfig, train
 
 from fixture_data import write_dataset
 from tiny_methods import GRID, tiny_config
@@ -158,8 +158,8 @@ def data(tmp_path_factory):
 def one_batch(data):
     from torch.utils.data import DataLoader
 
-    from stepnav.data import TrajectoryDataset
-    from stepnav.train import data_config_for
+    from stepnav.training.data import TrajectoryDataset
+    from stepnav.training.train import data_config_for
 
     ds = TrajectoryDataset(data, "train", data_config_for(tiny_config("stepnav")), max_samples=8)
     return next(iter(DataLoader(ds, batch_size=8)))
@@ -216,10 +216,15 @@ def test_inference_variants_run_from_their_base_checkpoint(checkpoints, data):
 
 
 def test_the_harness_loader_applies_the_variant_switches(checkpoints, tmp_path):
-    from stepnav.loading import checkpoint_path, load_policy
+    from stepnav.methods import checkpoint_path, load_policy
 
     (tmp_path / "stepnav-sim.pt").write_bytes(checkpoints["stepnav"].read_bytes())
     assert checkpoint_path("stepnav-peaks", tmp_path) == tmp_path / "stepnav-sim.pt"
-    assert load_policy("stepnav-gaussian", tmp_path, device="cpu").prior_kind == "gaussian"
-    assert load_policy("stepnav-nodifp", tmp_path, device="cpu").model.difp.enabled is False
-    assert load_policy("stepnav-depthfield", tmp_path, device="cpu").field_source == "depth"
+    load = lambda name: load_policy(name, checkpoints=tmp_path, device="cpu")  # noqa: E731
+    assert load("stepnav-gaussian").prior_kind == "gaussian"
+    assert load("stepnav-nodifp").model.difp.enabled is False
+    assert load("stepnav-depthfield").field_source == "depth"
+    with pytest.raises(ValueError, match="a method name, a checkpoint file, or both"):
+        load_policy()
+    with pytest.raises(FileNotFoundError, match="stepnav train --method stepnav"):
+        load_policy("stepnav-peaks", checkpoints=tmp_path / "none")

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from stepnav.geometry import remainder, resample_arclength, sample_arclength, to_robot_frame
+from stepnav.planning.geometry import remainder, resample_arclength, sample_arclength, to_robot_frame
 from stepnav.plan import Plan, PlanSpec, PolicyObservation
 
 

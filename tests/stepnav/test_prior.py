@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from stepnav.field_grid import FieldGrid
+from stepnav.planning.field_grid import FieldGrid
 from stepnav.plan import PlanSpec
-from stepnav.prior import GridGraph, PriorConfig, PriorExtractor, k_shortest_paths
+from stepnav.planning.prior import GridGraph, PriorConfig, PriorExtractor, k_shortest_paths
 
 
 def _all_simple_paths(graph, source, target):

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from stepnav import methods
-from stepnav.field_grid import FieldGrid
-from stepnav.relax import RelaxConfig, relax_plan
+from stepnav.planning.field_grid import FieldGrid
+from stepnav.planning.relax import RelaxConfig, relax_plan
 
 from test_methods import observation, policy
 from tiny_methods import GRID as TINY_GRID
@@ -96,8 +96,8 @@ def test_stepnav_relaxes_by_default_and_the_variants_switch_it():
 
 
 def test_the_depth_variant_relaxes_on_the_learned_field_capped_by_what_depth_sees():
-    from stepnav.depth_field import obstacle_field
-    from stepnav.stop_short import stop_short
+    from stepnav.planning.depth_field import obstacle_field
+    from stepnav.planning.stop_short import stop_short
 
     spec = methods.get("stepnav-depthrelax")
     assert spec.base == "stepnav" and spec.runtime == {"relax_depth": True} and not spec.trainable
@@ -132,8 +132,8 @@ def test_the_depth_variant_relaxes_on_the_learned_field_capped_by_what_depth_see
 
 
 def test_a_depthsafe_baseline_gets_stepnavs_treatment_on_stepnavs_grid():
-    from stepnav.depth_field import obstacle_field
-    from stepnav.stop_short import stop_short
+    from stepnav.planning.depth_field import obstacle_field
+    from stepnav.planning.stop_short import stop_short
 
     ob = observation()
     for name in ("vint", "nomad", "navibridger", "flownav"):

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from stepnav.field_grid import FieldGrid
-from stepnav.stop_short import stop_short
+from stepnav.planning.field_grid import FieldGrid
+from stepnav.planning.stop_short import stop_short
 
 GRID = FieldGrid()
 STRAIGHT = np.c_[0.25 * np.arange(1, 9), np.zeros(8)]

@@ -7,12 +7,13 @@ import pytest
 import torch
 
 from stepnav import methods
-from stepnav.cfm import CFMConfig
-from stepnav.encoders import EncoderConfig
-from stepnav.model import StepNavConfig, StepNavModel
+from stepnav.nets.cfm import CFMConfig
+from stepnav.nets.encoders import EncoderConfig
+from stepnav.nets.model import StepNavConfig, StepNavModel
 from stepnav.plan import PolicyObservation
 from stepnav.policy import StepNavPolicy
-from stepnav.train import TrainConfig, load_policy, train
+from stepnav.methods import load_policy
+from stepnav.training.train import TrainConfig, train
 
 from fixture_data import write_dataset
 
@@ -58,13 +59,14 @@ def test_resume_continues_and_mismatches_are_refused(trained):
     with pytest.raises(ValueError, match="cond_dim: stored 32, given 16"):
         train("stepnav", root, out, cfg, model_config=other, progress=False, log=lambda *_: None)
     with pytest.raises(ValueError, match="cond_dim"):
-        load_policy(out, config=other)
+        load_policy(checkpoint=out, config=other)
 
 
 def test_reloaded_policy_plans_identically(trained):
     root, out, *_ = trained
-    a = load_policy(out, device="cpu", seed=3)
-    b = StepNavPolicy.from_checkpoint(out, device="cpu", seed=3)
+    a = load_policy(checkpoint=out, device="cpu", seed=3)  # the method the file holds
+    b = load_policy("stepnav", out, device="cpu", seed=3)
+    assert isinstance(a, StepNavPolicy) and a.prior_kind == b.prior_kind
     rng = np.random.default_rng(0)
     obs = [_obs(rng), _obs(rng, goal=None), _obs(rng, image=False, goal=(20.0, -3.0))]
     for ob in obs:
@@ -131,7 +133,7 @@ def test_shipping_drops_the_optimiser_and_writes_a_model_card(trained, tmp_path)
     rng = np.random.default_rng(0)
     obs = _obs(rng)
     a = methods.load_policy("stepnav", tmp_path / "stepnav-sim.pt", device="cpu", seed=1).plan(obs)
-    b = load_policy(out, device="cpu", seed=1).plan(obs)
+    b = load_policy(checkpoint=out, device="cpu", seed=1).plan(obs)
     np.testing.assert_array_equal(a.waypoints, b.waypoints)
 
 

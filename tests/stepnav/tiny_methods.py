@@ -4,9 +4,9 @@ import dataclasses
 
 from stepnav import methods
 from stepnav.baselines.unet1d import UNet1DConfig
-from stepnav.encoders import EncoderConfig
-from stepnav.field_grid import FieldGrid
-from stepnav.model import StepNavConfig
+from stepnav.nets.encoders import EncoderConfig
+from stepnav.planning.field_grid import FieldGrid
+from stepnav.nets.model import StepNavConfig
 
 ENCODER = EncoderConfig(dim=16, image_size=32, channels=(8, 16, 16, 16))
 GRID = FieldGrid(rows=16, cols=16)  # coarse: the structured prior's search is the slow part

@@ -1,0 +1,1 @@
+"""Benchmarks, each run as a module: `python -m bench.<name>` (bench/README.md)."""

@@ -1,0 +1,95 @@
+"""The ``stepnav hil`` subcommands' parser; their handlers live in hil/commands.py, imported
+only when one runs."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from stepnav.arguments import PLAN_WEIGHT_HELP
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """``stepnav hil``: its subcommands, each handled in hil/commands.py."""
+    def run_hil(args: argparse.Namespace) -> int:
+        from hil import commands
+
+        try:
+            return getattr(commands, args.hil_command.replace("-", "_"))(args)
+        except (TimeoutError, ConnectionError, RuntimeError) as exc:  # the vehicle, not the arguments
+            print(f"stepnav hil {args.hil_command}: {exc}", file=sys.stderr)
+            return 1
+
+    p = sub.add_parser("hil", help="hardware in the loop: MAVLink bridge, simulated vehicle, checks")
+    hil = p.add_subparsers(dest="hil_command", required=True, metavar="HIL_COMMAND")
+
+    def link_args(q: argparse.ArgumentParser, camera: bool = True) -> None:
+        q.add_argument("--connect", required=True,
+                       help="pymavlink connection string, e.g. udpout:127.0.0.1:14550 or /dev/ttyTHS0,921600")
+        q.add_argument("--key", default=None, help="MAVLink 2 signing key file (32 bytes or 64 hex digits, mode 600)")
+        q.add_argument("--require-signing", action="store_true", help="refuse to run without signing")
+        q.add_argument("--system-id", type=int, default=255, help="our system id (default: 255, a GCS)")
+        q.add_argument("--target-system", type=int, default=1, help="the vehicle's system id (default: 1)")
+        q.add_argument("--verbose", action="store_true")
+        if camera:
+            q.add_argument("--camera", default=None,
+                           help="OpenCV VideoCapture source: device index, file, HTTP/RTSP URL or GStreamer pipeline")
+            q.add_argument("--width", type=int, default=96, help="policy input width (default: 96)")
+            q.add_argument("--height", type=int, default=96, help="policy input height (default: 96)")
+
+    q = hil.add_parser("sim-vehicle", help="serve the simulator as an ArduPilot-Rover-like MAVLink vehicle")
+    q.add_argument("--listen", default="udpin:127.0.0.1:14550",
+                   help="udpin:HOST:PORT to serve MAVLink on; port 0 picks a free one (default: %(default)s)")
+    q.add_argument("--camera-port", type=int, default=8554,
+                   help="MJPEG-over-HTTP camera port on the same host; 0 picks a free one, -1 none (default: 8554)")
+    q.add_argument("--camera-hz", type=float, default=None, help="camera rate (default: the simulator's, 4 Hz)")
+    q.add_argument("--key", default=None, help="signing key file: with it, unsigned packets are rejected")
+    q.add_argument("--world", choices=("default", "flat"), default="default",
+                   help="robots/jackal/scene.xml or an empty 30 m arena, when no --scene (default: default)")
+    q.add_argument("--scene", choices=("indoor", "urban"), default=None,
+                   help="serve a procedural scene instead, with its moving agents, from its start pose")
+    q.add_argument("--seed", type=int, default=0, help="scene seed (default: 0)")
+    q.add_argument("--randomization", default="basic", help="scene randomisation (default: basic)")
+    q.add_argument("--pose", type=float, nargs=3, default=None, metavar=("X", "Y", "YAW"),
+                   help="start pose, ENU metres and radians (default: the scene's start, else the origin)")
+    q.add_argument("--system-id", type=int, default=1)
+    q.add_argument("--gcs-system-id", type=int, default=255, help="the only system id obeyed (default: 255)")
+    q.add_argument("--gcs-timeout", type=float, default=1.5, help="GCS heartbeat failsafe, s (default: 1.5)")
+    q.add_argument("--setpoint-timeout", type=float, default=1.0, help="stop without setpoints, s (default: 1.0)")
+    q.add_argument("--odometry-hz", type=float, default=50.0, help="ODOMETRY rate (default: 50)")
+    q.add_argument("--verbose", action="store_true")
+
+    q = hil.add_parser("run", help="drive any MAVLink base with the navigator")
+    link_args(q)
+    q.add_argument("--method", default="stepnav", help="registered method (default: stepnav)")
+    q.add_argument("--checkpoint", default=None,
+                   help="policy checkpoint (default: CHECKPOINTS/<method>-sim.pt)")
+    q.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (default: checkpoints)")
+    q.add_argument("--steps", type=int, default=None, help="refinement steps (default: the method's)")
+    q.add_argument("--device", default="auto", help="auto, cpu or cuda[:N] (default: auto)")
+    q.add_argument("--goal", default="5,0", metavar="X,Y",
+                   help="goal in metres; in the start frame (x forward, y left) unless --goal-frame odom "
+                        "(default: 5,0)")
+    q.add_argument("--goal-frame", choices=("start", "odom"), default="start",
+                   help="start: relative to the robot's pose at start; odom: the odometry frame, ENU")
+    q.add_argument("--max-plans", type=int, default=500,
+                   help="give up after this many plans, 4 a second (default: 500, the paper's budget)")
+    q.add_argument("--plan-weight", type=float, default=None, help=PLAN_WEIGHT_HELP)
+    q.add_argument("--out", default=None, help="write the run's summary here as JSON")
+    q.add_argument("--arm", action="store_true", help="switch to GUIDED and arm (never done without it)")
+
+    q = hil.add_parser("check", help="pre-field-trial validation suite; writes report.json and report.md")
+    link_args(q)
+    q.add_argument("--out", default="runs/hil-check", help="report folder (default: runs/hil-check)")
+    q.add_argument("--yes", action="store_true", help="run the motion checks without asking")
+    q.add_argument("--speed", type=float, default=0.3, help="motion test speed, m/s (default: 0.3)")
+    q.add_argument("--distance", type=float, default=1.0, help="motion test bound, m (default: 1.0)")
+
+    q = hil.add_parser("stop", help="e-stop: zero velocity and a forced disarm sent straight to the vehicle")
+    link_args(q, camera=False)
+    q.add_argument("--retries", type=int, default=10)
+
+    q = hil.add_parser("keygen", help="write a fresh 32-byte signing key (mode 600)")
+    q.add_argument("--out", required=True, help="key file, outside the repository")
+    q.add_argument("--force", action="store_true", help="replace an existing file")
+    p.set_defaults(handler=run_hil)

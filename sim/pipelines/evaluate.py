@@ -1,0 +1,209 @@
+"""Closed-loop evaluation: any registered method, in procedural scenes, with the paper's metrics.
+
+A cell is (method, steps, task, kind); each holds the same seeds for every method (the test
+split's; the val split's to tune a setting), so the comparison is paired. Episode i of a cell
+belongs to seed group i mod ``groups``; a metric is reported as the mean +- std of its
+per-group means. Every finished episode is one line of
+``episodes.jsonl``; a rerun skips those, and since an episode depends on its seed alone, the
+results do not depend on the number of workers or on interruptions. They do depend on the
+machine (sim/pipelines/provenance.py): every row records its own, and a resumed folder warns of rows
+from another.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sim.pipelines.jobs import read_jsonl, run_logged
+from sim.pipelines.provenance import machine
+from stepnav.navigator import plan_weight
+
+TASKS = {"basic": "basic", "adaptation": "adaptation"}  # task -> randomisation
+KINDS = ("indoor", "urban")
+EPISODES = "episodes.jsonl"
+# Plan latency in sim time under ``latency="fixed"``: the medians of bench/policy.py on the
+# 2-core CPU, rounded up, so that a slow method pays for its slowness deterministically.
+FIXED_LATENCY_S = {"expert": 0.0}
+DEFAULT_LATENCY_S = 0.05
+
+
+@dataclass(frozen=True)
+class EvalSpec:
+    methods: tuple[str, ...] = ("stepnav", "flownav")
+    tasks: tuple[str, ...] = ("basic", "adaptation")
+    kinds: tuple[str, ...] = KINDS
+    episodes: int = 3  # per cell
+    groups: int = 3  # disjoint seed groups
+    steps: tuple[int, ...] = (5,)
+    latency: str = "fixed"
+    checkpoints: str = "checkpoints"
+    device: str = "cpu"
+    first_seed: int = 0
+    max_plans: int = 500  # the paper's limit of planning steps per episode
+    plan_weight: float | None = None  # learned methods' NavigatorConfig.plan_weight (None: its default)
+    split: str = "test"  # "val" to tune a setting without looking at the test seeds
+
+    def __post_init__(self) -> None:
+        import scenarios
+
+        if not self.methods:
+            raise ValueError("methods must name at least one method")
+        for task in self.tasks:
+            if task not in TASKS:
+                raise ValueError(f"tasks must be among {sorted(TASKS)}, got {task!r}")
+        for kind in self.kinds:
+            scenarios.check_kind(kind)
+        for name in ("episodes", "groups", "max_plans"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if any(isinstance(s, bool) or not isinstance(s, int) or s < 1 for s in self.steps):
+            raise ValueError(f"steps must be positive integers, got {self.steps!r}")
+        if self.latency not in ("fixed", "measured"):
+            raise ValueError(f"latency must be fixed or measured, got {self.latency!r}")
+        if self.split not in ("val", "test"):
+            raise ValueError(f"split must be val or test (train seeds are for training), got "
+                             f"{self.split!r}")
+        plan_weight(self.plan_weight)
+
+
+@dataclass(frozen=True)
+class Job:
+    method: str
+    steps: int
+    task: str
+    kind: str
+    seed: int
+    group: int
+    latency: str = "fixed"
+    checkpoints: str = "checkpoints"
+    device: str = "cpu"
+    max_plans: int = 500
+    plan_weight: float = 1.0
+    rerun: str | None = None
+
+    @property
+    def key(self) -> str:
+        # plans executed as they come keep the key they had before plan_weight existed
+        weight = "" if self.plan_weight == 1 else f"|w{self.plan_weight:g}"
+        return f"{self.method}|{self.steps}|{self.task}|{self.kind}|{self.seed}{weight}"
+
+
+def jobs_of(spec: EvalSpec) -> list[Job]:
+    from scenarios.splits import seeds
+
+    chosen = seeds(spec.split, spec.episodes, spec.first_seed)
+    return [Job(m, s, task, kind, seed, i % spec.groups, spec.latency, spec.checkpoints,
+                spec.device, spec.max_plans, plan_weight(spec.plan_weight, exact_plans(m)))
+            for m in spec.methods for s in spec.steps for task in spec.tasks
+            for kind in spec.kinds for i, seed in enumerate(chosen)]
+
+
+def exact_plans(method: str) -> bool:
+    """Whether ``method`` plans exactly (the expert, on the map), so that the navigator runs its
+    plans as they come (``stepnav.navigator.plan_weight``)."""
+    if method != "expert":
+        return False
+    from sim.privileged.expert import ExpertPolicy
+
+    return ExpertPolicy.exact_plans
+
+
+_POLICIES: dict = {}  # per worker process: a policy is loaded once per (method, steps)
+
+
+def _learned_policy(job: Job):
+    from stepnav.methods import load_policy
+
+    key = (job.method, job.steps)
+    if key not in _POLICIES:
+        _POLICIES[key] = load_policy(job.method, checkpoints=job.checkpoints, steps=job.steps,
+                                     device=job.device)
+    policy = _POLICIES[key]
+    if hasattr(policy, "reseed"):
+        policy.reseed(job.seed)  # the same episode plans the same, whatever ran before it
+    return policy
+
+
+def run_job(job: Job) -> dict:
+    from sim.camera import CameraConfig
+    from sim.episode import build
+    from sim.privileged.expert import ExpertPolicy
+    from sim.privileged.map_field import base_for
+    from sim.pipelines.metrics import EpisodeRecord, evaluate
+    from stepnav.navigator import Navigator, NavigatorConfig
+
+    policy = None if job.method == "expert" else _learned_policy(job)
+    # a method on a depth field gets the depth image too, rendered with the same camera
+    camera = CameraConfig(depth=bool(getattr(policy, "needs_depth", False)))
+    episode = build(job.kind, job.seed, TASKS[job.task], camera=camera)
+    if policy is None:
+        policy = ExpertPolicy(episode.layout, pose=episode.sim.pose, agents=episode.agents.circles)
+    cfg = NavigatorConfig(latency=job.latency, max_plans=job.max_plans,
+                          fixed_latency=FIXED_LATENCY_S.get(job.method, DEFAULT_LATENCY_S),
+                          plan_weight=job.plan_weight)
+    recorder = None
+    if job.rerun:
+        from sim.pipelines.record import EpisodeRecorder
+
+        recorder = EpisodeRecorder(job.rerun, episode)
+    trace = Navigator(base_for(episode, policy), policy, cfg).run(
+        episode.route, on_tick=recorder.tick if recorder else None)
+    layout = episode.layout
+    record = EpisodeRecord(trace.positions, 1.0 / cfg.tracker.control_period,
+                           np.array(layout.goal.as_tuple()[:2]), layout.shortest_path_length,
+                           collided=trace.outcome == "collision",
+                           reached=trace.outcome == "success")
+    metrics = evaluate(record)
+    if recorder:
+        recorder.close(metrics)
+    episode.close()
+    out = {"key": job.key, **{k: v for k, v in asdict(job).items()
+                              if k in ("method", "steps", "task", "kind", "seed", "group",
+                                       "plan_weight")},
+           "outcome": trace.outcome, **metrics, "path_length": record.path_length,
+           "shortest_path_length": layout.shortest_path_length,
+           "sim_seconds": trace.stamps[-1], "plans": len(trace.compute_ms),
+           "plan_ms_median": float(np.median(trace.compute_ms)) if trace.compute_ms else None,
+           "rejected_plans": len(trace.rejected), "contacts": episode.sim.contacts[:2],
+           "machine": machine()}
+    return out
+
+
+def read_episodes(out: Path) -> dict[str, dict]:
+    return read_jsonl(Path(out) / EPISODES, "key")
+
+
+def _warn_of_foreign_rows(records: list[dict], out: Path) -> None:
+    here = machine()
+    foreign = sum(r.get("machine") != here for r in records)
+    if foreign:
+        warnings.warn(f"{out}: {foreign} of the {len(records)} finished episodes ran on another "
+                      f"machine or library set than this one ({here}); an episode repeats "
+                      f"exactly only on the same one, so delete those rows of {EPISODES} to "
+                      f"rerun them here", stacklevel=3)
+
+
+def run(spec: EvalSpec, out: Path | str, workers: int = 1, progress: bool = True,
+        rerun: str | None = None, backend: str = "local", address: str | None = None) -> dict:
+    """Every episode of ``spec`` not yet in ``out``, then the reports; ``backend`` and
+    ``address`` say where the episodes run (sim.pipelines.jobs.run_logged)."""
+    from sim.pipelines.report import write_reports
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = jobs_of(spec)
+    done = read_episodes(out)
+    todo = [j for j in jobs if j.key not in done]
+    _warn_of_foreign_rows([done[j.key] for j in jobs if j.key in done], out)
+    if rerun and todo:  # the first episode still to run is the one recorded
+        todo[0] = Job(**{**asdict(todo[0]), "rerun": str(rerun)})
+    for rec in run_logged(run_job, todo, out / EPISODES, workers, len(jobs), "evaluate",
+                          progress, backend, address):
+        done[rec["key"]] = rec
+    records = [done[j.key] for j in jobs]
+    return write_reports(records, spec, out)

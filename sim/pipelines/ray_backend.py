@@ -1,0 +1,69 @@
+"""Jobs as Ray tasks: one task per episode or trajectory, results back as each one finishes.
+
+The only module that imports ray (an optional extra), and only sim/pipelines/jobs.py imports it, when
+asked for ``backend="ray"``. A job's function is sent by reference, so every node of a
+cluster needs this stack installed; collection writes its trajectories on the node that ran
+them, so its output folder must be one that every node sees.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Callable, Iterator
+
+# What a task needs in its environment: headless rendering, one EGL context per process.
+_ENV = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "EGL_DEVICE_ID")
+_LOCAL_OBJECT_STORE = 128 * 2 ** 20  # results are small records
+
+
+def _ray():
+    try:
+        import ray
+    except ImportError:
+        raise ImportError("backend 'ray' needs Ray, an optional extra: "
+                          "pip install '.[cluster]'") from None
+    return ray
+
+
+def _env_vars() -> dict[str, str]:
+    env = {k: os.environ[k] for k in _ENV if k in os.environ}
+    env.setdefault("MUJOCO_GL", "egl")
+    return env
+
+
+def imap_unordered(fn: Callable, todo: list, workers: int,
+                   address: str | None = None) -> Iterator:
+    """``fn(job)`` for every job, at most ``workers`` running at once, in completion order.
+
+    Joins the Ray instance already started in this process, else the cluster at ``address``
+    ("auto" or "HOST:PORT" of its head; a "ray://" client address needs ``ray[client]``), else
+    starts a local one with ``workers`` CPUs, shut down again at the end."""
+    ray = _ray()
+    started = False
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False,
+                     object_store_memory=_LOCAL_OBJECT_STORE)
+        started = True
+    task = ray.remote(fn).options(num_cpus=1, max_retries=0,
+                                  runtime_env={"env_vars": _env_vars()})
+    pending, queue = [], list(todo)
+    try:
+        while queue or pending:
+            # A bounded window: an interrupted run leaves few episodes to throw away.
+            while queue and len(pending) < workers:
+                pending.append(task.remote(queue.pop(0)))
+            done, pending = ray.wait(pending, num_returns=1)
+            try:
+                yield ray.get(done[0])
+            except ray.exceptions.RayTaskError as exc:
+                # the job's own error (a missing checkpoint, a bad scene), not Ray's wrapper
+                cause = getattr(exc, "cause", None)
+                raise (cause if isinstance(cause, Exception) else exc) from None
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()

@@ -1,0 +1,35 @@
+"""What the command-line parsers of every package share: comma lists, the plan weight's help,
+the job backend's options. Imports nothing heavy, so that building a parser stays instant."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Callable
+
+PLAN_WEIGHT_HELP = ("share of each new plan in the executed one, the rest the last executed plan "
+                    "(default: the navigator's, 0.3 for learned plans, "
+                    "stepnav.navigator.LEARNED_PLAN_WEIGHT; exact plans, the expert's, always run "
+                    "as they come; 1 executes every plan as it comes)")
+
+
+def comma_list(text: str, what: str, convert: Callable = str) -> tuple:
+    """``text`` split at commas, blanks dropped, each item through ``convert``; a list with no
+    item, or an item ``convert`` refuses, is a ValueError that names ``--what``."""
+    items = tuple(x.strip() for x in str(text).split(",") if x.strip())
+    if not items:
+        raise ValueError(f"--{what} must list values separated by commas, got {text!r}")
+    try:
+        return tuple(convert(x) for x in items)
+    except (TypeError, ValueError):
+        kind = getattr(convert, "__name__", "value")
+        raise ValueError(f"--{what} must list values of type {kind} separated by commas, "
+                         f"got {text!r}") from None
+
+
+def add_backend_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", default="local",
+                   help="local (a process pool) or ray (one task per episode; pip install "
+                        "'.[cluster]') (default: local)")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster to join, e.g. auto or HOST:6379 (default: a local Ray "
+                        "instance of --workers CPUs)")

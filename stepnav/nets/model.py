@@ -1,0 +1,188 @@
+"""The StepNav network: encoder -> DIFP -> context -> success field, and the Reg-CFM velocity
+net; with the training loss. Inference around it lives in ``stepnav.policy``.
+
+Batches are dicts of tensors with the keys that ``stepnav.training.data`` yields and that
+``stepnav.policy.observation_batch`` builds from observations, so training and deployment
+feed the network identically:
+
+    context (B, T, S, S, 3) uint8, goal_image (B, S, S, 3) uint8, has_image (B,) bool,
+    goal_position (B, 2) m, has_position (B,) bool, goal_heatmap (B, H, W), speed (B,) m/s
+    and for training: waypoints (B, K, 2) m, field_label (B, 2, H, W), prior (B, M, K, 2) m,
+    prior_weights (B, M), clearance (B, H, W)
+
+Two ablations are switches of this one model rather than copies of it:
+
+* ``field_kind="regress"``: no field; a head regresses the K waypoints from the conditioning
+  (MSE in network units) and that single regressed plan is the prior the refinement starts
+  from, in training (detached, plus ``prior_noise``) as at inference.
+* ``refinement="ddim"``: the U-Net is trained as a DDPM noise predictor on the expert plan
+  (``stepnav.nets.diffusion``, no regularisers: vanilla diffusion) and sampled by DDIM from the
+  prior noised to ``diffusion.strength`` of the schedule, so that it starts from the same
+  structured prior as Reg-CFM. A CFM velocity cannot be sampled "by DDIM" without retraining:
+  deterministic DDIM on the linear path is exactly the Euler step already used.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field as _default
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+from stepnav.nets.cfm import CFMConfig, VelocityNet, barrier, jerk_penalty
+from stepnav.nets.diffusion import Diffusion, DiffusionConfig
+from stepnav.nets.difp import DIFP
+from stepnav.nets.encoders import EncoderConfig, build_encoder
+from stepnav.nets.field import FieldDecoder, field_loss
+from stepnav.planning.field_grid import FieldGrid
+from stepnav.nets.images import to_tensor
+from stepnav.nets.normalisation import Normalisation
+from stepnav.plan import PlanSpec
+from stepnav.planning.prior import PriorConfig
+
+
+@dataclass(frozen=True)
+class StepNavConfig:
+    grid: FieldGrid = _default(default_factory=FieldGrid)
+    plan: PlanSpec = _default(default_factory=PlanSpec)
+    encoder: EncoderConfig = _default(default_factory=EncoderConfig)
+    context: int = 4  # frames, oldest first, the current one last (at 4 Hz: the last 0.75 s)
+    difp: bool = True  # False: features pass unrefined (the no-DIFP ablation)
+    cond_dim: int = 128
+    goal_sigma: float = 0.5  # m, width of the goal heatmap the field decoder sees
+    field_mu: float = 0.01
+    field_nu: float = 0.001
+    field_weight: float = 1.0
+    prior: PriorConfig = _default(default_factory=PriorConfig)
+    prior_kind: str = "structured"  # or "gaussian": Reg-CFM from N(0, I) in network units
+    prior_selection: str = "best"  # "best" (highest weight) or "sample" (by the weights)
+    cfm: CFMConfig = _default(default_factory=CFMConfig)
+    goal_dropout: float = 0.25  # training: chance to hide the goal image, and the position
+    field_kind: str = "learned"  # or "regress": direct waypoint regression instead of a field
+    refinement: str = "cfm"  # or "ddim": diffusion refinement (DDPM training, DDIM sampling)
+    diffusion: DiffusionConfig = _default(default_factory=DiffusionConfig)  # read by "ddim" only
+    regress_hidden: int = 256  # width of the regression head (field_kind="regress")
+
+    def __post_init__(self):
+        if self.field_kind not in ("learned", "regress"):
+            raise ValueError(f"field_kind must be 'learned' or 'regress', got {self.field_kind!r}")
+        if self.refinement not in ("cfm", "ddim"):
+            raise ValueError(f"refinement must be 'cfm' or 'ddim', got {self.refinement!r}")
+        if self.prior_kind not in ("structured", "gaussian"):
+            raise ValueError(f"prior_kind must be 'structured' or 'gaussian', got {self.prior_kind!r}")
+        if self.prior_selection not in ("best", "sample"):
+            raise ValueError(f"prior_selection must be 'best' or 'sample', got {self.prior_selection!r}")
+        if self.context < 1:
+            raise ValueError(f"context must be >= 1 frame, got {self.context}")
+
+
+class StepNavModel(nn.Module):
+    def __init__(self, cfg: StepNavConfig = StepNavConfig(), norm: Normalisation = Normalisation()):
+        super().__init__()
+        self.cfg, self.norm = cfg, norm
+        d = cfg.encoder.dim
+        self.encoder = build_encoder(cfg.encoder)
+        self.difp = DIFP(d, cfg.context, enabled=cfg.difp)
+        self.goal_pos = nn.Sequential(nn.Linear(3, 32), nn.SiLU(), nn.Linear(32, 32))
+        fused = cfg.context * d + d + (d + 1) + 32 + 1
+        self.fuse = nn.Sequential(nn.Linear(fused, 2 * cfg.cond_dim), nn.SiLU(),
+                                  nn.Linear(2 * cfg.cond_dim, cfg.cond_dim))
+        if cfg.field_kind == "learned":
+            self.field = FieldDecoder(cfg.cond_dim, cfg.grid.shape)
+        else:
+            k = cfg.plan.waypoints
+            self.regress = nn.Sequential(nn.Linear(cfg.cond_dim, cfg.regress_hidden), nn.SiLU(),
+                                         nn.Linear(cfg.regress_hidden, 2 * k))
+        self.velocity = VelocityNet(cfg.cond_dim, cfg.cfm)  # the noise predictor under "ddim"
+        self.diffusion = Diffusion(cfg.diffusion) if cfg.refinement == "ddim" else None
+
+    @property
+    def frame_encoder(self) -> nn.Module:
+        return self.encoder
+
+    # -- stages ----------------------------------------------------------------------------
+    def features(self, batch) -> torch.Tensor:
+        """Encoder over context and goal image in one pass -> (B, T+1, D)."""
+        frames = torch.cat([batch["context"], batch["goal_image"][:, None]], dim=1)
+        return self.encoder(to_tensor(frames) if frames.dtype == torch.uint8 else frames)
+
+    def condition(self, feats, batch):
+        """DIFP on the context features, then fusion with goal and speed -> (cond, z_c)."""
+        z, zc = self.difp(feats[:, :-1])
+        img = batch["has_image"].to(z.dtype)[:, None]
+        pos = batch["has_position"].to(z.dtype)[:, None]
+        gp = self.norm.to_net(batch["goal_position"].to(z.dtype)) * pos
+        h = torch.cat([z.flatten(1), zc, feats[:, -1] * img, img,
+                       self.goal_pos(torch.cat([gp, pos], dim=1)),
+                       batch["speed"].to(z.dtype)[:, None]], dim=1)
+        return self.fuse(h), zc
+
+    def field_logits(self, cond, batch):
+        heat = batch["goal_heatmap"].to(cond.dtype) * batch["has_position"].to(cond.dtype)[:, None, None]
+        return self.field(cond, heat)
+
+    def regressed(self, cond) -> torch.Tensor:
+        """(B, K, 2) network units, the regression head's plan (field_kind="regress")."""
+        return self.regress(cond).view(cond.shape[0], self.cfg.plan.waypoints, 2)
+
+    # -- training ---------------------------------------------------------------------------
+    def loss(self, batch, generator: torch.Generator | None = None) -> dict:
+        cfg = self.cfg
+        if self.training and cfg.goal_dropout > 0:
+            batch = drop_goals(batch, cfg.goal_dropout, generator)
+        feats = self.features(batch)
+        cond, _ = self.condition(feats, batch)
+        tau1 = self.norm.to_net(batch["waypoints"].to(cond.dtype))
+        b = tau1.shape[0]
+        dev = tau1.device
+        if cfg.field_kind == "learned":
+            logits = self.field_logits(cond, batch)
+            l_field = field_loss(logits, batch["field_label"][:, 0].to(logits.dtype), cfg.field_mu,
+                                 cfg.field_nu)
+        else:
+            reg = self.regressed(cond)
+            l_field = F.mse_loss(reg, tau1)
+        if cfg.prior_kind == "gaussian":
+            tau0 = torch.randn(tau1.shape, generator=generator, device=dev)
+        else:
+            if cfg.field_kind == "regress":
+                tau0_m = self.norm.to_metres(reg.detach())
+            else:
+                idx = torch.multinomial(batch["prior_weights"].to(cond.dtype) + 1e-12, 1,
+                                        generator=generator)[:, 0]
+                tau0_m = batch["prior"][torch.arange(b, device=dev), idx].to(cond.dtype)
+            tau0_m = tau0_m + cfg.cfm.prior_noise * torch.randn(tau0_m.shape, generator=generator,
+                                                                device=dev)
+            tau0 = self.norm.to_net(tau0_m)
+        if cfg.refinement == "ddim":
+            l_eps = self.diffusion.loss(self.velocity, tau1, cond, generator)
+            zero = l_eps.new_zeros(())
+            return {"loss": cfg.field_weight * l_field + l_eps, "field": l_field.detach(),
+                    "eps": l_eps.detach(), "smooth": zero, "safe": zero}
+        t = torch.rand(b, generator=generator, device=dev)
+        tau_t = (1 - t)[:, None, None] * tau0 + t[:, None, None] * tau1
+        v = self.velocity(tau_t, t, cond)
+        l_fm = F.mse_loss(v, tau1 - tau0)
+        end = self.norm.to_metres(tau_t + (1 - t)[:, None, None] * v)
+        l_smooth = jerk_penalty(end).mean()
+        clearance = cfg.grid.sample_torch(batch["clearance"].to(end.dtype), end)
+        l_safe = barrier(clearance, cfg.cfm.barrier_eps, cfg.cfm.barrier_floor).sum(1).mean()
+        total = (cfg.field_weight * l_field + l_fm + cfg.cfm.rho * l_smooth
+                 + cfg.cfm.kappa * l_safe)
+        return {"loss": total, "field": l_field.detach(), "fm": l_fm.detach(),
+                "smooth": l_smooth.detach(), "safe": l_safe.detach()}
+
+
+def drop_goals(batch: dict, p: float, generator: torch.Generator | None = None) -> dict:
+    """Hide the goal image or the goal position, each with chance ``p``, never both, so that
+    one network serves image goals, position goals and both."""
+    has_img, has_pos = batch["has_image"], batch["has_position"]
+    b = has_img.shape[0]
+    r = torch.rand(b, generator=generator, device=has_img.device)
+    drop_img = (r < p) & has_pos
+    drop_pos = (r >= 1 - p) & has_img & ~drop_img
+    out = dict(batch)
+    out["has_image"] = has_img & ~drop_img
+    out["has_position"] = has_pos & ~drop_pos
+    return out

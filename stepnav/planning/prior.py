@@ -1,0 +1,441 @@
+"""The structured multimodal prior: low-energy corridors of the success field as candidate plans.
+
+Energy of a path: ``E(tau) = integral of c(F(tau)) |tau'| dt`` with the node cost
+
+    c(F) = -log((F + delta) / (1 + delta)) + length_cost
+
+The shift by ``log(1 + delta)`` makes ``c >= 0`` (the paper's ``-log(F + delta)`` is slightly
+negative where F -> 1, which would break Dijkstra's exactness), and ``length_cost`` (per metre)
+keeps paths short where the field saturates; without it every path through a plateau of F = 1
+costs nothing and shortest paths wander.
+
+On the 8-connected grid graph of the FieldGrid an edge costs the mean of ``c`` at its two ends
+times its length in metres. Candidates are:
+
+* the K shortest loopless paths from the robot's cell to the goal's cell (a goal outside the
+  grid is projected onto its border along the ray from the robot), by Yen's algorithm. Each spur
+  path is found exactly without a search in the common case: with the shortest-path tree towards
+  the goal, the best spur through neighbour ``u`` costs at least ``w(spur, u) + d(u)``, and when
+  the tree path from the best such ``u`` avoids the root path (checked for all spur nodes at once
+  by binary lifting over the tree) that bound is attained. Otherwise the candidate enters the
+  queue with its lower bound and is resolved by a Dijkstra search on the reduced graph only if
+  it reaches the front of the queue. Both orders of evaluation give Yen's paths exactly.
+* the shortest paths from the robot to salient peaks: per bearing sector, the farthest cell
+  with ``F >= peak_threshold`` whose path energy per metre of straight-line distance is at most
+  that of a path along the threshold. These open the modes that do not lead to the goal's cell
+  (the other branch of a junction); the goal term of the score ranks them.
+
+From all candidates a diverse subset of M is chosen by greedy max-min Hausdorff distance,
+starting from the best-scoring one. Weights ``pi = softmax(S / temperature)`` with
+
+    S = w_success * mean log(F + delta) - w_length * length - w_curvature * sum(turn^2)
+        - w_goal * |end - goal|
+
+(the goal term only when a goal position is known). Each candidate is resampled to the plan's
+K waypoints at the plan's arc-length spacing, starting at the robot.
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.ndimage import uniform_filter
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial.distance import cdist
+
+from stepnav.planning.field_grid import FieldGrid
+from stepnav.plan import PlanSpec
+
+_BLOCKED = 1e12  # weight of an edge removed from the graph; any distance above _REACH is "no path"
+_REACH = 1e11
+# queue entries: exact spur, lower bound, resolved path, and a batch of the first two
+_SPUR, _BOUND, _PATH, _BATCH = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class PriorConfig:
+    delta: float = 0.01  # floor inside the log: cost at F = 0 is log(101) ~ 4.6 per metre
+    length_cost: float = 0.05  # per metre, added to every node cost
+    k_paths: int = 6  # K shortest loopless paths to the goal
+    peak_sectors: int = 12  # bearing sectors searched for salient peaks (0 disables peaks)
+    peak_threshold: float = 0.5
+    peak_min_distance: float = 1.0  # m from the robot
+    modes: int = 5  # M, candidates kept after the diversity selection
+    temperature: float = 0.1
+    w_success: float = 1.0
+    w_length: float = 0.05  # per metre
+    w_curvature: float = 0.05  # per rad^2
+    w_goal: float = 0.3  # per metre between a candidate's end and the goal
+    hausdorff_samples: int = 16  # points per candidate for the Hausdorff distance
+
+    def __post_init__(self):
+        for name in ("delta", "length_cost", "temperature"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"PriorConfig.{name} must be positive, got {getattr(self, name)}")
+        for name in ("k_paths", "modes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"PriorConfig.{name} must be >= 1, got {getattr(self, name)}")
+
+
+@dataclass
+class PriorResult:
+    priors: np.ndarray  # (M, K, 2) float32 metres, robot frame
+    weights: np.ndarray  # (M,) float32, sum 1; padding copies have weight 0
+    paths: list  # the M selected candidates as full polylines (n_i, 2) metres
+    costs: np.ndarray  # (M,) path energies
+    n_candidates: int  # before the diversity selection
+
+
+def label_field(free: np.ndarray) -> np.ndarray:
+    """The field that priors are drawn from when the free space is known exactly (a training
+    label, or the map itself): the 0/1 free space on the FieldGrid, box-filtered over 3 x 3
+    cells, float32, so that the cost rises over a cell's width towards an edge instead of
+    stepping there."""
+    return uniform_filter(np.asarray(free, dtype=np.float32), size=3, mode="nearest")
+
+
+class GridGraph:
+    """The 8-connected graph of a FieldGrid, its structure built once, its weights per field."""
+
+    _OFFSETS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])
+
+    def __init__(self, grid: FieldGrid):
+        self.grid = grid
+        h, w = grid.shape
+        self.n = h * w
+        ii, jj = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+        ii, jj = ii.ravel(), jj.ravel()
+        ni = ii[:, None] + self._OFFSETS[:, 0]
+        nj = jj[:, None] + self._OFFSETS[:, 1]
+        ok = (ni >= 0) & (ni < h) & (nj >= 0) & (nj < w)
+        self.nbr = np.where(ok, ni * w + nj, -1)  # (n, 8)
+        self.nbr_len = np.hypot(self._OFFSETS[:, 0] * grid.dx, self._OFFSETS[:, 1] * grid.dy)
+        src = np.repeat(np.arange(self.n), 8)[ok.ravel()]
+        dst = self.nbr.ravel()[ok.ravel()]
+        slot = np.tile(np.arange(8), self.n)[ok.ravel()]
+        # CSR in row-major order of (src, slot): the data array can be filled without sorting;
+        # it is the (n, 8) slot weights with the off-grid slots left out (``edge_slots``)
+        self.src, self.dst, self.edge_len = src, dst, self.nbr_len[slot]
+        self.edge_slots = np.flatnonzero(ok.ravel())
+        self.indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))])
+        self.levels = int(np.ceil(np.log2(self.n))) + 1
+        self._pad = np.full((h + 2, w + 2), np.inf)  # node costs with an off-grid border
+
+    def node_cost(self, field: np.ndarray, cfg: PriorConfig) -> np.ndarray:
+        f = np.clip(np.asarray(field, dtype=np.float64).ravel(), 0.0, 1.0)
+        return -np.log((f + cfg.delta) / (1.0 + cfg.delta)) + cfg.length_cost
+
+    def matrix(self, cost: np.ndarray, removed: np.ndarray | None = None,
+               w_slot: np.ndarray | None = None) -> sp.csr_matrix:
+        """The weighted adjacency; ``w_slot`` (from ``slot_weights(cost)``) saves recomputing
+        the weights (the same numbers either way)."""
+        if w_slot is None:
+            w_slot = self.slot_weights(cost)
+        data = w_slot.ravel()[self.edge_slots]
+        if removed is not None:
+            data = np.where(removed[self.src] | removed[self.dst], _BLOCKED, data)
+        return sp.csr_matrix((data, self.dst, self.indptr), shape=(self.n, self.n))
+
+    def slot_weights(self, cost: np.ndarray) -> np.ndarray:
+        """(n, 8) edge weight from each node to each neighbour slot, inf where off the grid."""
+        h, w = self.grid.shape
+        pad = self._pad.copy()
+        pad[1:-1, 1:-1] = cost.reshape(h, w)
+        # the neighbour's cost through shifted views of the padded grid, not a gather
+        cn = np.stack([pad[1 + di:1 + di + h, 1 + dj:1 + dj + w] for di, dj in self._OFFSETS],
+                      axis=-1).reshape(self.n, 8)
+        return 0.5 * (cost[:, None] + cn) * self.nbr_len[None, :]
+
+
+def _trace(pred: np.ndarray, v: int, stop: int) -> list[int]:
+    """Nodes from ``v`` following ``pred`` until ``stop`` (inclusive)."""
+    out = [v]
+    while v != stop:
+        v = int(pred[v])
+        out.append(v)
+    return out
+
+
+def k_shortest_paths(graph: GridGraph, cost: np.ndarray, source: int, target: int, k: int,
+                     matrix: sp.csr_matrix | None = None, w_slot: np.ndarray | None = None,
+                     tree: tuple[np.ndarray, np.ndarray] | None = None):
+    """Yen's K shortest loopless paths from ``source`` to ``target`` (node indices).
+
+    Returns ``(paths, costs)``: lists of node lists and their energies, in non-decreasing cost.
+    ``matrix``, ``w_slot`` and ``tree`` (distances and predecessors of a Dijkstra search from
+    the target) may be passed when the caller has them already.
+    """
+    if w_slot is None:
+        w_slot = graph.slot_weights(cost)
+    if source == target:
+        return [[source]], [0.0]
+    if tree is None:
+        m = graph.matrix(cost, w_slot=w_slot) if matrix is None else matrix
+        tree = dijkstra(m, indices=target, return_predecessors=True)
+    d_t, pred_t = tree
+    if not d_t[source] < _REACH:
+        return [], []
+    # binary lifting over the tree towards the target: jumps[l][v] is v's 2^l-th ancestor
+    parent = np.where(pred_t >= 0, pred_t, np.arange(graph.n))
+    jumps = [parent]
+    for _ in range(graph.levels - 1):
+        nxt = jumps[-1][jumps[-1]]
+        if np.array_equal(nxt, jumps[-1]):  # every node already jumps to the root
+            break
+        jumps.append(nxt)
+
+    first = _trace(pred_t, source, target)
+    accepted, accepted_costs, seen = [first], [float(d_t[source])], {tuple(first)}
+    heap: list = []
+    ticket = [0]  # the queue's tie-breaker: the order in which entries were made
+    big = np.iinfo(np.int64).max // 4  # position of nodes off the path
+
+    def take(count: int = 1) -> int:
+        ticket[0] += count
+        return ticket[0] - count
+
+    def spur_candidates(path: list[int], first_spur: int = 0):
+        p = np.asarray(path)
+        n = len(p)
+        pos = np.full(graph.n, big, dtype=np.int64)
+        pos[p] = np.arange(n)
+        minpos = pos
+        for jmp in jumps:
+            minpos = np.minimum(minpos, minpos[jmp])
+        spur = p[:-1]
+        i = np.arange(n - 1)
+        nb = graph.nbr[spur]  # (n-1, 8)
+        allowed = (nb >= 0) & (pos[np.maximum(nb, 0)] > i[:, None])
+        for other in accepted:
+            o = np.asarray(other)
+            common = min(len(o) - 1, n - 1)
+            same = np.cumprod(o[:common] == p[:common]).astype(bool)  # prefix p_0..p_i shared
+            rows = np.flatnonzero(same)
+            allowed[rows] &= nb[rows] != o[rows + 1][:, None]
+        root_cost = np.concatenate([[0.0], np.cumsum(w_slot[spur, _slot_of(graph, spur, p[1:])])])
+        bound = np.where(allowed, root_cost[:-1, None] + w_slot[spur] + d_t[np.maximum(nb, 0)],
+                         np.inf)
+        best = np.argmin(bound, axis=1)
+        b = bound[i, best]
+        u = nb[i, best]
+        # Lawler: spurs before the deviation repeat the parent's candidates, so skip them
+        sel = np.flatnonzero(np.isfinite(b) & (b < _REACH) & (i >= first_spur))
+        if len(sel) == 0:
+            return
+        # One queue entry for all of them, sorted by (cost, ticket): taken one at a time, each
+        # comes off the queue exactly when an entry of its own would have (the same keys), for
+        # a few array operations instead of a Python push per spur node.
+        order = sel[np.argsort(b[sel], kind="stable")]
+        tickets = take(len(sel)) + np.searchsorted(sel, order)
+        batch = (path, order, tickets, b, u, nb, allowed, minpos)
+        heapq.heappush(heap, (float(b[order[0]]), int(tickets[0]), _BATCH, (batch, 0)))
+
+    spur_candidates(first)
+    while len(accepted) < k and heap:
+        c, _, kind, payload = heapq.heappop(heap)
+        if kind == _BATCH:
+            batch, j = payload
+            path, order, tickets, b, u, nb, allowed, minpos = batch
+            if j + 1 < len(order):
+                heapq.heappush(heap, (float(b[order[j + 1]]), int(tickets[j + 1]), _BATCH,
+                                      (batch, j + 1)))
+            ii = int(order[j])
+            if minpos[u[ii]] > ii:  # the tree path from u avoids the root: the bound is exact
+                kind, payload = _SPUR, (path, ii, int(u[ii]))
+            else:
+                kind, payload = _BOUND, (path, ii, tuple(nb[ii][~allowed[ii]].tolist()))
+        if kind == _BOUND:
+            cand, c = _resolve(graph, cost, w_slot, *payload, target)
+            if cand is not None:
+                heapq.heappush(heap, (c, take(), _PATH, (cand, payload[1])))
+            continue
+        if kind == _SPUR:
+            root, i, u = payload
+            cand = list(root[: i + 1]) + _trace(pred_t, u, target)
+            dev = i
+        else:
+            cand, dev = payload
+        key = tuple(cand)
+        if key in seen:
+            continue
+        seen.add(key)
+        accepted.append(cand)
+        accepted_costs.append(c)
+        spur_candidates(cand, dev)
+    return accepted, accepted_costs
+
+
+def _slot_of(graph: GridGraph, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Neighbour slot of node ``b`` as seen from node ``a`` (arrays of adjacent nodes)."""
+    w = graph.grid.cols
+    di = b // w - a // w
+    dj = b % w - a % w
+    return (di + 1) * 3 + (dj + 1) - ((di + 1) * 3 + (dj + 1) > 4)
+
+
+def _resolve(graph, cost, w_slot, root, i, blocked, target):
+    """The exact best spur path from root[i] avoiding root[:i+1] and the blocked neighbours."""
+    removed = np.zeros(graph.n, dtype=bool)
+    r = np.asarray(root[: i + 1])
+    removed[r] = True
+    d, pred = dijkstra(graph.matrix(cost, removed, w_slot), indices=target,
+                       return_predecessors=True)
+    s = int(r[-1])
+    nb = graph.nbr[s]
+    ok = (nb >= 0) & ~removed[np.maximum(nb, 0)] & ~np.isin(nb, blocked)
+    tot = np.where(ok, w_slot[s] + d[np.maximum(nb, 0)], np.inf)
+    j = int(np.argmin(tot))
+    if not tot[j] < _REACH:
+        return None, np.inf
+    root_cost = float(w_slot[r[:-1], _slot_of(graph, r[:-1], r[1:])].sum())
+    return list(root[: i + 1]) + _trace(pred, int(nb[j]), target), root_cost + float(tot[j])
+
+
+class PriorExtractor:
+    """Candidates, diversity selection and weights for one FieldGrid and plan format."""
+
+    def __init__(self, grid: FieldGrid = FieldGrid(), plan: PlanSpec = PlanSpec(),
+                 config: PriorConfig = PriorConfig()):
+        self.grid, self.plan, self.cfg = grid, plan, config
+        self.graph = GridGraph(grid)
+        self.centres = grid.centres().reshape(-1, 2)
+        self.source = int(grid.flat_index(grid.robot_cell()))
+        dist = np.linalg.norm(self.centres, axis=1)
+        bearing = np.arctan2(self.centres[:, 1], self.centres[:, 0])
+        s = max(config.peak_sectors, 1)
+        sector = np.floor((bearing + np.pi) / (2 * np.pi) * s).astype(int) % s
+        far = dist >= config.peak_min_distance
+        self._sector_cells = [np.flatnonzero(far & (sector == q)) for q in range(s)]
+        self._dist = dist
+        self._peak_ratio = (-np.log((config.peak_threshold + config.delta) / (1 + config.delta))
+                            + config.length_cost)
+        far_cells = [c for c in self._sector_cells if len(c)]
+        reach = max((dist[c].max() for c in far_cells), default=0.0)
+        self._peak_limit = self._peak_ratio * reach * (1 + 1e-9) + 1e-9
+
+    def goal_cell(self, goal) -> int:
+        g = self.grid.project_to_border(np.asarray(goal, dtype=np.float64))
+        return int(self.grid.flat_index(self.grid.to_cell(g)))
+
+    def extract(self, field: np.ndarray, goal=None) -> PriorResult:
+        """Prior candidates for one field (rows, cols) in [0, 1] and an optional goal (2,) m."""
+        cfg = self.cfg
+        field = np.asarray(field, dtype=np.float64)
+        if field.shape != self.grid.shape:
+            raise ValueError(f"field must have shape {self.grid.shape}, got {field.shape}")
+        cost = self.graph.node_cost(field, cfg)
+        w_slot = self.graph.slot_weights(cost)
+        m = self.graph.matrix(cost, w_slot=w_slot)
+        fflat = field.ravel()
+
+        peaks = []
+        if cfg.peak_sectors > 0:
+            # A peak needs d_s <= ratio * distance, so the search from the robot can stop at
+            # the largest such bound: the distances below it are exact, the rest unused.
+            d_s, pred_s = dijkstra(m, indices=self.source, return_predecessors=True,
+                                   limit=self._peak_limit)
+            good = (fflat >= cfg.peak_threshold) & (d_s <= self._peak_ratio * self._dist)
+            for cells in self._sector_cells:
+                c = cells[good[cells]]
+                if len(c):
+                    peaks.append(int(c[np.argmax(self._dist[c])]))
+
+        goal_pt = None
+        if goal is not None:
+            goal_pt = self.grid.project_to_border(np.asarray(goal, dtype=np.float64))
+            target = int(self.grid.flat_index(self.grid.to_cell(goal_pt)))
+        elif peaks:
+            target = max(peaks, key=lambda c: self._dist[c])
+        else:  # nothing looks good and no goal: head for the far border straight ahead
+            ahead = self.grid.project_to_border(np.array([1e3, 0.0]))
+            target = int(self.grid.flat_index(self.grid.to_cell(ahead)))
+
+        node_paths, costs = k_shortest_paths(self.graph, cost, self.source, target, cfg.k_paths,
+                                             m, w_slot)
+        polylines = []
+        for nodes in node_paths:
+            pts = self.centres[nodes]
+            pts[0] = 0.0
+            if goal_pt is not None and len(pts) > 1:
+                pts[-1] = goal_pt
+            polylines.append(pts)
+        for c in peaks:
+            if c == target or not d_s[c] < _REACH:
+                continue
+            nodes = _trace(pred_s, c, self.source)[::-1]
+            pts = self.centres[nodes]
+            pts[0] = 0.0
+            polylines.append(pts)
+            costs.append(float(d_s[c]))
+        return self._select(polylines, np.asarray(costs), field, goal_pt)
+
+    def _select(self, polylines, costs, field, goal_pt) -> PriorResult:
+        cfg, k, spacing = self.cfg, self.plan.waypoints, self.plan.spacing
+        n, q = len(polylines), cfg.hausdorff_samples
+        length, sample = _batch_arclength(polylines)
+        dense = sample(length[:, None] * np.linspace(0.0, 1.0, q)[None, :])  # (n, q, 2)
+        fvals = self.grid.sample(field, dense)
+        seg = np.diff(dense, axis=1)
+        ang = np.arctan2(seg[..., 1], seg[..., 0])
+        turn = np.angle(np.exp(1j * np.diff(ang, axis=1)))
+        score = (cfg.w_success * np.log(fvals + cfg.delta).mean(axis=1)
+                 - cfg.w_length * length - cfg.w_curvature * (turn ** 2).sum(axis=1))
+        if goal_pt is not None:
+            end = dense[:, -1] - goal_pt
+            score = score - cfg.w_goal * np.sqrt((end ** 2).sum(axis=1))
+
+        # symmetric Hausdorff distances between all candidates, from one distance matrix over
+        # all their points: h[a, b] = max over a's points of the distance to b's nearest
+        pd = cdist(dense.reshape(n * q, 2), dense.reshape(n * q, 2)).reshape(n, q, n, q)
+        h = pd.min(axis=3).max(axis=1)
+        hausdorff = np.maximum(h, h.T)
+
+        chosen = [int(np.argmax(score))]
+        mind = hausdorff[chosen[0]]
+        while len(chosen) < min(cfg.modes, n):
+            nxt = int(np.argmax(mind))
+            if mind[nxt] <= 0:  # only duplicates left
+                break
+            chosen.append(nxt)
+            mind = np.minimum(mind, hausdorff[nxt])
+        s = score[chosen]
+        w = np.exp((s - s.max()) / cfg.temperature)
+        w = w / w.sum()
+        along = np.minimum(spacing * np.arange(1, k + 1)[None, :], length[:, None])
+        priors = sample(along)[chosen]
+        pad = cfg.modes - len(chosen)
+        if pad:  # a fixed M keeps batches rectangular; copies get no weight
+            reps = np.arange(pad) % len(chosen)
+            priors = np.concatenate([priors, priors[reps]])
+            w = np.concatenate([w, np.zeros(pad)])
+            chosen = chosen + [chosen[r] for r in reps]
+        return PriorResult(priors.astype(np.float32), w.astype(np.float32),
+                           [polylines[c] for c in chosen], costs[chosen], n)
+
+
+def _batch_arclength(polylines):
+    """Lengths of many polylines and a sampler at per-polyline arc lengths, in one np.interp.
+
+    The polylines are laid end to end on one abscissa, each shifted past the previous one's end,
+    so that a single interpolation serves them all.
+    """
+    pts = np.concatenate(polylines)
+    sizes = np.array([len(p) for p in polylines])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    seg = np.sqrt((np.diff(pts, axis=0) ** 2).sum(axis=1))
+    seg[starts[1:] - 1] = 0.0  # no segment between one polyline's end and the next one's start
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    local = s - np.repeat(s[starts], sizes)
+    length = local[starts + sizes - 1]
+    shift = np.arange(len(polylines)) * (length.max() + 1.0)
+    x = local + np.repeat(shift, sizes)
+
+    def sample(along: np.ndarray) -> np.ndarray:
+        t = (np.clip(along, 0.0, length[:, None]) + shift[:, None]).ravel()
+        out = np.stack([np.interp(t, x, pts[:, 0]), np.interp(t, x, pts[:, 1])], axis=-1)
+        return out.reshape(along.shape + (2,))
+
+    return length, sample

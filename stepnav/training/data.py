@@ -1,0 +1,357 @@
+"""Training samples from datasets in the GNM trajectory format, with or without a sidecar.
+
+Layout (as written by the public processing scripts, and by our simulator collector)::
+
+    DATA/
+      <traj_name>/0.jpg .. <N-1>.jpg      frames, sampled at a fixed rate (4 Hz)
+      <traj_name>/traj_data.pkl           {"position": (N, 2) float m, "yaw": (N,) float rad}
+      <traj_name>/sidecar.npz             optional privileged extras (below)
+      data_splits/<name>/train/traj_names.txt   one trajectory name a line
+      data_splits/<name>/test/traj_names.txt
+      dataset.json                        optional {"name": ..., "metric_waypoint_spacing": m}
+
+``metric_waypoint_spacing`` (metres between consecutive frames, as in the public data config:
+recon 0.25, scand 0.38, go_stanford 0.12, sacson 0.255) turns the goal distance range, given in
+metres, into frame offsets; positions themselves are already metric.
+
+Sidecar (``sidecar.npz``, one per trajectory, all arrays indexed by frame):
+
+* ``field_labels`` (N, 2, H, W) uint8 on the FieldGrid at that frame's pose: channel 0 is 1 on
+  cells of the inflated free space, less the moving agents' discs at that frame, connected to
+  the robot's cell (``sim.privileged.map_field.connected_free``), channel 1 is 1 on the expert's future
+  path; 0 elsewhere.
+* ``label_version`` () int64, optional (absent: 1): the definition channel 0 follows
+  (``sim.pipelines.collect.LABEL_VERSION``; version 1 is the static map only). ``stepnav relabel``
+  brings older data up to date.
+* ``grid`` (6,) float64: x_min, x_max, y_min, y_max, rows, cols of that FieldGrid (checked
+  against the loader's).
+* ``goal_poses`` (N, 3) float64: the episode goal (x, y, yaw) in the world frame.
+* ``scene_seed`` () int64: the seed of the generated scene.
+* ``occupancy`` (N, H, W) uint8, optional: ground-truth occupancy on the same grid (1 occupied),
+  for offline collision metrics.
+
+On-policy trajectories (driven by a learned method while the expert labels every plan, see
+sim/collect.py) add, all optional together: ``expert_waypoints`` (N, K, 2) float32, the expert's
+plan from each frame's pose (the sample's target instead of the driven future);
+``goal_position`` (N, 2) float32 and ``speed`` (N,) float32, exactly what the driver was given;
+``goal_index`` (N,) int, the route subgoal each frame was driving to; ``goal_images``
+(S, H, W, 3) uint8, the subgoals' images. Each frame is then one sample, with its own subgoal as
+the goal, as in closed loop.
+
+Without a sidecar, labels come from the expert's future path up to the sampled goal frame:
+channel 1 is the path splatted on the grid, channel 0 the path inflated by ``label_radius``.
+
+A sample (numpy, collated by torch's default collate) holds ``context`` (T, S, S, 3) uint8,
+oldest first; ``goal_image`` (S, S, 3); ``has_image``/``has_position`` (True);
+``goal_position`` (2,) m in the robot frame; ``goal_heatmap`` (H, W); ``speed`` m/s;
+``waypoints`` (K, 2) m, the expert's future at the plan's arc-length spacing;
+``field_label`` (2, H, W) uint8; ``clearance`` (H, W), channel 0 lightly smoothed (the barrier's
+clearance and the field from which training priors are drawn); ``prior`` (M, K, 2) m and
+``prior_weights`` (M,). Everything is in metres: normalisation happens only inside the model
+(``stepnav.nets.normalisation``).
+
+Bad trajectories (no folder, no or unreadable ``traj_data.pkl``, poses and frames of different
+lengths, NaN poses, a missing or corrupt JPEG, a sidecar of the wrong shape) are skipped with a
+warning that names them; ``skipped`` lists them with the reason.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import pickle
+import warnings
+from dataclasses import dataclass, field as _default
+from pathlib import Path
+
+import numpy as np
+
+from stepnav.planning.field_grid import FieldGrid
+from stepnav.planning.geometry import resample_arclength, to_robot_frame
+from stepnav.nets.images import resize_frames
+from stepnav.plan import PlanSpec
+from stepnav.planning.prior import PriorConfig, PriorExtractor, label_field
+
+SIDECAR = "sidecar.npz"
+TRAJ_DATA = "traj_data.pkl"
+ON_POLICY = ("expert_waypoints", "goal_position", "speed", "goal_index", "goal_images")
+
+
+def _on_policy(traj: dict) -> bool:
+    return traj["sidecar"] is not None and "expert_waypoints" in traj["sidecar"]
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    grid: FieldGrid = _default(default_factory=FieldGrid)
+    plan: PlanSpec = _default(default_factory=PlanSpec)
+    prior: PriorConfig = _default(default_factory=PriorConfig)
+    context: int = 4  # frames
+    context_spacing: int = 1  # frames between context frames (1 at 4 Hz: 0.25 s)
+    image_size: int = 96
+    frame_rate: float = 4.0  # Hz, for the speed estimate
+    goal_min_m: float = 0.5  # m of expected travel to the sampled goal frame
+    goal_max_m: float = 8.0  # covers the subgoal spacing of evaluation routes (urban: 8 m)
+    goal_sigma: float = 0.5  # m, goal heatmap width
+    label_radius: float = 0.3  # m, inflation of the path for labels without a sidecar
+    seed: int = 0  # the goal-frame draw
+
+
+def read_dataset_info(data_dir: Path) -> dict:
+    info_path = Path(data_dir) / "dataset.json"
+    if info_path.is_file():
+        return json.loads(info_path.read_text())
+    return {}
+
+
+def split_names(data_dir: Path, split: str, name: str | None = None) -> tuple[str, list[str]]:
+    """The dataset name and the trajectory names of ``split`` from ``data_splits/``."""
+    root = Path(data_dir) / "data_splits"
+    if not root.is_dir():
+        raise FileNotFoundError(f"data {str(data_dir)!r} has no data_splits/ folder")
+    if name is None:
+        names = sorted(p.name for p in root.iterdir() if p.is_dir())
+        if len(names) != 1:
+            raise ValueError(f"data_splits/ holds {names}: name the dataset to use")
+        name = names[0]
+    f = root / name / split / "traj_names.txt"
+    if not f.is_file():
+        raise FileNotFoundError(f"split file {str(f)!r} does not exist")
+    return name, [ln.strip() for ln in f.read_text().splitlines() if ln.strip()]
+
+
+class TrajectoryDataset:
+    """Map-style dataset over every valid sample of one split."""
+
+    def __init__(self, data_dir: Path | str, split: str = "train", cfg: DataConfig = DataConfig(),
+                 name: str | None = None, metric_waypoint_spacing: float | None = None,
+                 max_samples: int = 0):
+        self.data_dir = Path(data_dir)
+        if not self.data_dir.is_dir():
+            raise FileNotFoundError(f"data directory {str(self.data_dir)!r} does not exist")
+        self.cfg = cfg
+        info = read_dataset_info(self.data_dir)
+        self.name, names = split_names(self.data_dir, split, name or info.get("name"))
+        spacing = metric_waypoint_spacing or info.get("metric_waypoint_spacing")
+        if spacing is None:
+            raise ValueError("metric_waypoint_spacing is not given and dataset.json has none")
+        if not spacing > 0:
+            raise ValueError(f"metric_waypoint_spacing must be positive, got {spacing}")
+        self.metric_waypoint_spacing = float(spacing)
+        self.skipped: list[tuple[str, str]] = []
+        self.trajs: list[dict] = []
+        digest = hashlib.sha256(f"{self.name}/{split}/{self.metric_waypoint_spacing}".encode())
+        for n in names:
+            traj, reason = self._load(n, digest)
+            if traj is None:
+                self.skipped.append((n, reason))
+                warnings.warn(f"skipping trajectory {n!r}: {reason}", stacklevel=2)
+            else:
+                self.trajs.append(traj)
+        self.fingerprint = digest.hexdigest()[:16]
+        self._index = self._build_index(max_samples)
+        self._extractor = PriorExtractor(cfg.grid, cfg.plan, cfg.prior)
+        self._prior_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    # -- scanning ------------------------------------------------------------------------------
+    def _load(self, name: str, digest) -> tuple[dict | None, str]:
+        import cv2
+
+        folder = self.data_dir / name
+        if not folder.is_dir():
+            return None, "no such folder"
+        pkl = folder / TRAJ_DATA
+        if not pkl.is_file():
+            return None, f"missing {TRAJ_DATA}"
+        raw = pkl.read_bytes()
+        try:
+            data = pickle.loads(raw)
+            pos = np.asarray(data["position"], dtype=np.float64)
+            yaw = np.asarray(data["yaw"], dtype=np.float64).reshape(-1)
+        except Exception as exc:  # a pickle can fail in many ways; all mean "unusable"
+            return None, f"unreadable {TRAJ_DATA} ({type(exc).__name__}: {exc})"
+        if pos.ndim != 2 or pos.shape[1] != 2:
+            return None, f"position has shape {pos.shape}, expected (N, 2)"
+        if len(yaw) != len(pos):
+            return None, f"mismatched lengths: {len(pos)} positions, {len(yaw)} yaws"
+        if not (np.isfinite(pos).all() and np.isfinite(yaw).all()):
+            return None, "NaN or infinite poses"
+        n = len(pos)
+        need = 2
+        if n < need:
+            return None, f"only {n} frames, at least {need} needed"
+        frames = []
+        sizes = []
+        for i in range(n):
+            f = folder / f"{i}.jpg"
+            if not f.is_file():
+                return None, f"mismatched lengths: {n} poses but no frame {i}.jpg"
+            buf = np.frombuffer(f.read_bytes(), np.uint8)
+            im = cv2.imdecode(buf, cv2.IMREAD_COLOR) if len(buf) else None
+            if im is None:
+                return None, f"corrupt JPEG {i}.jpg"
+            frames.append(resize_frames(cv2.cvtColor(im, cv2.COLOR_BGR2RGB), self.cfg.image_size))
+            sizes.append(len(buf))
+        extra = sorted(int(p.stem) for p in folder.glob("*.jpg") if p.stem.isdigit())
+        if extra and extra[-1] >= n:
+            return None, f"mismatched lengths: {n} poses but frames up to {extra[-1]}.jpg"
+        side = None
+        sc = folder / SIDECAR
+        if sc.is_file():
+            side, reason = self._load_sidecar(sc, n)
+            if side is None:
+                return None, reason
+            digest.update(sc.read_bytes())
+        digest.update(name.encode() + raw + np.asarray(sizes, np.int64).tobytes())
+        return {"name": name, "position": pos, "yaw": yaw, "frames": np.stack(frames),
+                "sidecar": side}, ""
+
+    def _load_sidecar(self, path: Path, n: int):
+        g = self.cfg.grid
+        present: list[str] = []  # the on-policy arrays the sidecar holds
+        try:
+            with np.load(path) as z:
+                labels = np.asarray(z["field_labels"])
+                grid = np.asarray(z["grid"], dtype=np.float64)
+                side = {"field_labels": labels.astype(np.uint8),
+                        "goal_poses": np.asarray(z["goal_poses"], np.float64) if "goal_poses" in z else None,
+                        "scene_seed": int(z["scene_seed"]) if "scene_seed" in z else None,
+                        "occupancy": np.asarray(z["occupancy"], np.uint8) if "occupancy" in z else None}
+                present = [k for k in ON_POLICY if k in z]
+                side.update({k: np.asarray(z[k]) for k in present})
+        except Exception as exc:
+            return None, f"unreadable {SIDECAR} ({type(exc).__name__}: {exc})"
+        if present:
+            reason = self._check_on_policy(side, present, n)
+            if reason:
+                return None, f"{SIDECAR} {reason}"
+        want = (n, 2) + g.shape
+        if labels.shape != want:
+            return None, f"{SIDECAR} field_labels has shape {labels.shape}, expected {want}"
+        mine = np.array([g.x_min, g.x_max, g.y_min, g.y_max, g.rows, g.cols], np.float64)
+        if grid.shape != (6,) or not np.allclose(grid, mine):
+            return None, f"{SIDECAR} grid {grid.tolist()} differs from the loader's {mine.tolist()}"
+        return side, ""
+
+    def _check_on_policy(self, side: dict, present: list[str], n: int) -> str:
+        missing = [k for k in ON_POLICY if k not in present]
+        if missing:
+            return f"has {', '.join(present)} but lacks {', '.join(missing)}"
+        k = self.cfg.plan.waypoints
+        want = {"expert_waypoints": (n, k, 2), "goal_position": (n, 2), "speed": (n,),
+                "goal_index": (n,)}
+        for key, shape in want.items():
+            if side[key].shape != shape:
+                return f"{key} has shape {side[key].shape}, expected {shape}"
+        images, index = side["goal_images"], side["goal_index"]
+        if images.ndim != 4 or images.shape[-1] != 3 or len(images) == 0:
+            return f"goal_images has shape {images.shape}, expected (S, H, W, 3)"
+        if index.min() < 0 or index.max() >= len(images):
+            return f"goal_index must lie in [0, {len(images)}), got {index.min()}..{index.max()}"
+        if not all(np.isfinite(side[key]).all() for key in ("expert_waypoints", "goal_position",
+                                                            "speed")):
+            return "has NaN or infinite expert_waypoints, goal_position or speed"
+        side["goal_images"] = resize_frames(images.astype(np.uint8), self.cfg.image_size)
+        return ""
+
+    def _build_index(self, max_samples: int) -> np.ndarray:
+        cfg = self.cfg
+        rng = np.random.default_rng(cfg.seed)
+        lo = max(1, int(round(cfg.goal_min_m / self.metric_waypoint_spacing)))
+        hi = max(lo, int(round(cfg.goal_max_m / self.metric_waypoint_spacing)))
+        rows = []
+        for ti, tr in enumerate(self.trajs):
+            n = len(tr["position"])
+            if _on_policy(tr):  # every frame, towards its own subgoal (goal index -1)
+                rows.extend((ti, t, -1) for t in range(n))
+                continue
+            # From the first frame on: the context before it repeats the first frame, as the
+            # Navigator pads it at the start of an episode.
+            for t in range(0, n - 1):
+                g = min(n - 1, t + int(rng.integers(lo, hi + 1)))
+                rows.append((ti, t, g))
+        idx = np.asarray(rows, dtype=np.int64).reshape(-1, 3)
+        if max_samples and len(idx) > max_samples:
+            idx = idx[np.sort(rng.choice(len(idx), max_samples, replace=False))]
+        return idx
+
+    # -- samples --------------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def waypoints(self, i: int) -> np.ndarray:
+        ti, t, _ = self._index[i]
+        tr = self.trajs[ti]
+        if _on_policy(tr):
+            return tr["sidecar"]["expert_waypoints"][t].astype(np.float32)
+        pose = (*tr["position"][t], tr["yaw"][t])
+        future = to_robot_frame(pose, tr["position"][t + 1:])
+        return resample_arclength(future, self.cfg.plan.waypoints, self.cfg.plan.spacing,
+                                  start=(0.0, 0.0)).astype(np.float32)
+
+    def all_waypoints(self) -> np.ndarray:
+        return np.stack([self.waypoints(i) for i in range(len(self))]) if len(self) else \
+            np.zeros((0, self.cfg.plan.waypoints, 2), np.float32)
+
+    def occupancy(self, i: int) -> np.ndarray | None:
+        """(H, W) uint8 ground-truth occupancy on the grid at sample ``i``'s frame (1 occupied),
+        from the sidecar; None when the trajectory has none."""
+        ti, t, _ = self._index[i]
+        side = self.trajs[ti]["sidecar"]
+        if side is None or side.get("occupancy") is None:
+            return None
+        return side["occupancy"][t]
+
+    def label(self, i: int) -> np.ndarray:
+        ti, t, g = self._index[i]
+        tr, cfg = self.trajs[ti], self.cfg
+        if tr["sidecar"] is not None:
+            return tr["sidecar"]["field_labels"][t]
+        from scipy.ndimage import binary_dilation
+
+        pose = (*tr["position"][t], tr["yaw"][t])
+        path = to_robot_frame(pose, tr["position"][t:g + 1])
+        path[0] = 0.0
+        lab = np.zeros((2,) + cfg.grid.shape, np.uint8)
+        lab[1] = cfg.grid.splat(path) > 0
+        r = int(np.ceil(cfg.label_radius / min(cfg.grid.dx, cfg.grid.dy)))
+        yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+        disk = (yy * cfg.grid.dx) ** 2 + (xx * cfg.grid.dy) ** 2 <= cfg.label_radius ** 2 + 1e-9
+        lab[0] = binary_dilation(lab[1] > 0, structure=disk)
+        return lab
+
+    def __getitem__(self, i: int) -> dict:
+        if not 0 <= i < len(self):
+            raise IndexError(i)
+        ti, t, g = (int(v) for v in self._index[i])
+        tr, cfg = self.trajs[ti], self.cfg
+        ctx_idx = np.maximum(t - cfg.context_spacing * np.arange(cfg.context - 1, -1, -1), 0)
+        if _on_policy(tr):
+            side = tr["sidecar"]
+            goal = side["goal_position"][t].astype(np.float32)
+            goal_image, speed = side["goal_images"][side["goal_index"][t]], side["speed"][t]
+        else:
+            pose = (*tr["position"][t], tr["yaw"][t])
+            goal = to_robot_frame(pose, tr["position"][g]).astype(np.float32)
+            goal_image = tr["frames"][g]
+            speed = (np.linalg.norm(tr["position"][t] - tr["position"][t - 1]) * cfg.frame_rate
+                     if t > 0 else 0.0)
+        lab = self.label(i)
+        clearance = label_field(lab[0])
+        if i not in self._prior_cache:
+            res = self._extractor.extract(clearance, goal)
+            self._prior_cache[i] = (res.priors, res.weights)
+        prior, weights = self._prior_cache[i]
+        return {"context": tr["frames"][ctx_idx], "goal_image": goal_image,
+                "has_image": True, "has_position": True, "goal_position": goal,
+                "goal_heatmap": cfg.grid.heatmap(goal, cfg.goal_sigma),
+                "speed": np.float32(speed), "waypoints": self.waypoints(i),
+                "field_label": lab, "clearance": clearance, "prior": prior,
+                "prior_weights": weights}
+
+    def report(self) -> str:
+        s = (f"{self.name}: {len(self.trajs)} trajectories, {len(self)} samples, "
+             f"{len(self.skipped)} skipped")
+        if self.skipped:
+            s += " (" + "; ".join(f"{n}: {r}" for n, r in self.skipped) + ")"
+        return s

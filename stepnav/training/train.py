@@ -1,0 +1,251 @@
+"""Training any registered method on a dataset in the GNM trajectory format.
+
+One epoch per pass over the training split, a validation loss on the test split after each,
+and a checkpoint written atomically after each (so a killed run resumes from its last epoch).
+The checkpoint stores the method's config, the waypoint normalisation, the data fingerprint
+and the git commit; resuming refuses a different config or different data.
+
+Launched by ``torchrun``, the same function trains data-parallel (stepnav/training/distributed.py):
+``batch_size`` stays the global batch, each rank takes its share of it, and rank 0 alone logs
+and writes the checkpoint.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from stepnav import checkpoint, methods
+
+from stepnav.training import distributed
+from stepnav.config import from_dict, to_dict
+from stepnav.training.data import DataConfig, TrajectoryDataset
+from stepnav.nets.normalisation import Normalisation
+from stepnav.training.warm_start import warm_start
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 20
+    batch_size: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    grad_clip: float = 1.0
+    seed: int = 0
+    workers: int = 0  # DataLoader processes; 0 loads in the training process
+    threads: int = 0  # torch threads; 0 = every core this process may use
+    max_samples: int = 0  # cap on training samples (0: all)
+    device: str = "auto"
+    lr_schedule: str = "constant"  # or "cosine": from lr to 0 over all epochs' steps
+    init: str = ""  # a checkpoint of the same method and config to start from (fine-tuning)
+    warm_start: str = ""  # a checkpoint of any method whose fitting weights start this one
+
+    def __post_init__(self):
+        for name in ("epochs", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be positive, got {self.lr}")
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"lr_schedule must be constant or cosine, got {self.lr_schedule!r}")
+        if self.init and self.warm_start:
+            raise ValueError("init and warm_start are exclusive: init continues a run of the same "
+                             "method and config, warm_start starts another from its weights")
+
+    def lr_at(self, step: int, total: int) -> float:
+        """The learning rate of optimiser step ``step`` of ``total``: a function of the step
+        alone, so that a resumed run follows the schedule of an uninterrupted one."""
+        if self.lr_schedule == "constant":
+            return self.lr
+        return 0.5 * self.lr * (1.0 + math.cos(math.pi * min(step / max(total, 1), 1.0)))
+
+
+def data_config_for(cfg) -> DataConfig:
+    return DataConfig(grid=cfg.grid, plan=cfg.plan, prior=cfg.prior, context=cfg.context,
+                      image_size=cfg.encoder.image_size, goal_sigma=cfg.goal_sigma)
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def _to_device(batch: dict, device) -> dict:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+def _rank_seed(seed: int, world) -> int:
+    # ranks draw different noise; rank 0 draws what a single process draws
+    return seed + 1_000_003 * world.rank
+
+
+def _run_record(ck: dict, path) -> dict:
+    """What a model card says of an earlier run this one starts from."""
+    return {k: ck.get(k) for k in ("data", "data_fingerprint", "git_commit", "history")} \
+        | {"checkpoint": str(path)}
+
+
+def evaluate(model, loader, device, seed: int, world=distributed.World()) -> float:
+    """Mean validation loss over every rank's share; fixed draws (prior choice, t, noise) so
+    epochs compare."""
+    model.eval()
+    gen = torch.Generator(device=device).manual_seed(_rank_seed(seed + 7919, world))
+    total, n = 0.0, 0
+    with torch.no_grad():
+        for batch in loader:
+            batch = _to_device(batch, device)
+            out = model.loss(batch, gen)
+            b = batch["waypoints"].shape[0]
+            total += float(out["loss"]) * b
+            n += b
+    total, n = distributed.sum_all([total, n], world, device)
+    return total / max(n, 1)
+
+
+def train(method: str, data_dir: Path | str, out: Path | str, cfg: TrainConfig = TrainConfig(),
+          model_config=None, resume: bool = True, progress: bool = True,
+          metric_waypoint_spacing: float | None = None, log=print) -> dict:
+    from stepnav.policy import resolve_device
+
+    world = distributed.from_env()
+    with distributed.session(world, resolve_device(cfg.device)) as device:
+        return _train(method, data_dir, out, cfg, model_config, resume, progress and world.main,
+                      metric_waypoint_spacing, log if world.main else (lambda *_: None),
+                      world, device)
+
+
+def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_waypoint_spacing,
+           log, world, device) -> dict:
+    from torch.utils.data import DataLoader, DistributedSampler, Subset
+    from tqdm import tqdm
+
+    spec = methods.get(method)
+    if not spec.trainable:
+        raise ValueError(f"method {method!r} differs from {spec.base!r} only at inference and "
+                         f"runs from its checkpoint: train {spec.base!r} instead")
+    model_cfg = model_config or spec.default_config()
+    out = Path(out)
+    rank_batch = distributed.rank_batch(cfg.batch_size, world)
+    threads = cfg.threads or max(1, _cores() // world.local_size)  # ranks share the cores
+    torch.set_num_threads(threads)
+    torch.manual_seed(cfg.seed)
+
+    dcfg = data_config_for(model_cfg)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        train_ds = TrajectoryDataset(data_dir, "train", dcfg, max_samples=cfg.max_samples,
+                                     metric_waypoint_spacing=metric_waypoint_spacing)
+        val_ds = TrajectoryDataset(data_dir, "test", dcfg,
+                                   metric_waypoint_spacing=metric_waypoint_spacing)
+    for w in caught:
+        log(f"warning: {w.message}")
+    log(f"train {train_ds.report()}")
+    log(f"val   {val_ds.report()}")
+    if len(train_ds) == 0:
+        raise ValueError(f"data {str(data_dir)!r} has no usable training samples")
+    fingerprint = f"{train_ds.fingerprint}-{val_ds.fingerprint}"
+
+    start_epoch, history, state, lineage = 0, [], None, []
+    if out.exists() and resume:
+        state = checkpoint.load(out, method=method, config=to_dict(model_cfg))
+        if state.get("data_fingerprint") != fingerprint:
+            raise ValueError(f"checkpoint {str(out)!r} was trained on other data (fingerprint "
+                             f"{state.get('data_fingerprint')}, this data {fingerprint}); "
+                             "use another --out or --no-resume")
+        norm = from_dict(Normalisation, state["normalisation"])
+        start_epoch, history = int(state["epoch"]), list(state["history"])
+        lineage = list(state.get("lineage", []))
+        log(f"resuming {out} after epoch {start_epoch}")
+    elif cfg.init:
+        # Fine-tuning keeps the initial model's normalisation: its outputs mean what they meant.
+        initial = checkpoint.load(cfg.init, method=method, config=to_dict(model_cfg))
+        norm = from_dict(Normalisation, initial["normalisation"])
+        # The runs this one continues, oldest first, for the model card.
+        lineage = [*initial.get("lineage", []), _run_record(initial, cfg.init)]
+        log(f"starting from {cfg.init} (epoch {initial.get('epoch')} of its run)")
+    elif cfg.warm_start:
+        initial = checkpoint.load(cfg.warm_start)
+        norm = from_dict(Normalisation, initial["normalisation"])  # the copied heads' units
+        lineage = [*initial.get("lineage", []), _run_record(initial, cfg.warm_start)
+                   | {"method": initial.get("method"), "start": "warm start"}]
+    else:
+        norm = Normalisation.fit(train_ds.all_waypoints())
+
+    model = spec.build_model(model_cfg, norm).to(device)
+    loss_fn = distributed.loss_fn(model, world, device)
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=cfg.lr,
+                            weight_decay=cfg.weight_decay)
+    if state is not None:
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+    elif cfg.init:
+        model.load_state_dict(initial["model"])
+    elif cfg.warm_start:
+        source = methods.get(initial["method"])
+        source_model = source.build_model(from_dict(source.config_cls, initial["config"]), norm)
+        source_model.load_state_dict(initial["model"])
+        moved = warm_start(model, source_model.to(device))
+        log(f"warm start from {cfg.warm_start} ({initial['method']}): "
+            f"{len(moved['copied'])} tensors copied, {len(moved['kept'])} initialised afresh")
+
+    # One permutation per epoch for all ranks; rank r takes every world.size-th sample, so
+    # that its j-th batch is its share of the global batch j of a single process.
+    sampler = DistributedSampler(train_ds, num_replicas=world.size, rank=world.rank,
+                                 shuffle=True, seed=cfg.seed * 1000, drop_last=True)
+    train_loader = DataLoader(train_ds, batch_size=rank_batch, sampler=sampler,
+                              num_workers=cfg.workers, persistent_workers=cfg.workers > 0,
+                              drop_last=len(train_ds) > cfg.batch_size)
+    # Validation: disjoint shares without the padding DistributedSampler would add.
+    val_share = Subset(val_ds, range(world.rank, len(val_ds), world.size))
+    val_loader = DataLoader(val_share, batch_size=rank_batch, num_workers=cfg.workers) \
+        if len(val_ds) else None
+    commit = checkpoint.git_commit()
+    step_gen = torch.Generator(device=device)
+    t_start = time.perf_counter()
+    for epoch in range(start_epoch, cfg.epochs):
+        # per-epoch seeds: a resumed run draws what an uninterrupted one would have
+        sampler.set_epoch(epoch)
+        step_gen.manual_seed(_rank_seed(cfg.seed * 1000 + epoch + 1, world))
+        model.train()
+        losses = []
+        bar = tqdm(train_loader, desc=f"{method} epoch {epoch + 1}/{cfg.epochs}",
+                   disable=not progress, leave=False)
+        for i, batch in enumerate(bar):
+            for group in opt.param_groups:
+                group["lr"] = cfg.lr_at(epoch * len(train_loader) + i,
+                                        cfg.epochs * len(train_loader))
+            batch = _to_device(batch, device)
+            out_loss = loss_fn(batch, step_gen)
+            opt.zero_grad(set_to_none=True)
+            out_loss["loss"].backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+            losses.append(float(out_loss["loss"].detach()))
+            bar.set_postfix(loss=f"{losses[-1]:.4f}")
+        val = evaluate(model, val_loader, device, cfg.seed, world) if val_loader else float("nan")
+        # every rank takes as many steps, so the mean over ranks is the global batches' mean
+        total, steps = distributed.sum_all([float(np.sum(losses)), len(losses)], world, device)
+        history.append({"epoch": epoch + 1, "train_loss": total / max(steps, 1),
+                        "val_loss": val, "wall_s": time.perf_counter() - t_start})
+        log(f"epoch {epoch + 1}: train {history[-1]['train_loss']:.4f}  val {val:.4f}")
+        if world.main:  # the ranks hold the same weights: one writes them
+            checkpoint.save(out, {
+                "method": method, "config": to_dict(model_cfg), "normalisation": to_dict(norm),
+                "data_fingerprint": fingerprint, "git_commit": commit, "data": str(data_dir),
+                "model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1,
+                "history": history, "lineage": lineage, "train_config": to_dict(cfg),
+                "threads": threads,
+                "world_size": world.size})
+    return {"out": str(out), "history": history, "threads": threads,
+            "train_samples": len(train_ds), "val_samples": len(val_ds),
+            "skipped": len(train_ds.skipped) + len(val_ds.skipped),
+            "rank": world.rank, "world_size": world.size}
