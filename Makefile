@@ -12,7 +12,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test,export,cluster]'
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test,export,cluster,vjepa]'
 	touch $(STAMP)
 
 # The main job: the shipped StepNav (from its camera, and with depth safety) and FlowNav
@@ -30,10 +30,10 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
-	$(BIN)/python bench/sim.py
-	$(BIN)/python bench/scenes.py
-	$(BIN)/python bench/controllers.py
-	$(BIN)/python bench/hil.py
+	$(BIN)/python -m bench.simulator
+	$(BIN)/python -m bench.scenes
+	$(BIN)/python -m bench.tracker
+	$(BIN)/python -m bench.mavlink
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

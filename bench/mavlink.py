@@ -194,7 +194,8 @@ def navigator_with_policy(seconds: float, device: str, steps: int | None) -> dic
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m bench.mavlink",
+                                     description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=5.0, help="per measurement (default: 5)")
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
     parser.add_argument("--policy", action="store_true",

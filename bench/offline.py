@@ -126,7 +126,8 @@ def evaluate(name, policy, samples, steps_list, repeats):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m bench.offline",
+                                 description=__doc__.split("\n")[0])
     ap.add_argument("--data", default=None, help="dataset folder in the GNM format")
     ap.add_argument("--split", default="test")
     ap.add_argument("--methods", default="", help="comma-separated (default: all registered)")

@@ -122,7 +122,8 @@ def main(argv=None) -> int:
     from scenarios.splits import seeds
     from stepnav.plan import PlanSpec
 
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m bench.plan_error",
+                                 description=__doc__.split("\n")[0])
     ap.add_argument("--method", default="stepnav", help="a registered method, or expert")
     ap.add_argument("--checkpoints", default="checkpoints")
     ap.add_argument("--kinds", type=_names("kinds", tuple(KINDS)), default=["indoor", "urban"])

@@ -199,7 +199,8 @@ def nomad_small_reference(device: str):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m bench.policy",
+                                 description=__doc__.split("\n")[0])
     ap.add_argument("--methods", default="", help="comma-separated (default: all registered)")
     ap.add_argument("--steps", default="1,2,5,10")
     ap.add_argument("--repeats", type=int, default=60)

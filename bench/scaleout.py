@@ -1,4 +1,4 @@
-"""Evaluation throughput by backend and worker count: `python bench/scaleout.py [--json]`.
+"""Evaluation throughput by backend and worker count: `python -m bench.scaleout [--json]`.
 
 One fixed evaluation (the expert, basic task, indoor scenes, 8 test seeds) runs on each backend
 (local process pool, local Ray instance) with 1 and 2 workers, each into a fresh folder. Prints
@@ -13,16 +13,16 @@ import argparse
 import json
 import os
 import statistics
-import sys
 import tempfile
 import time
-from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.machine import describe  # noqa: E402
 from sim.pipelines.evaluate import EvalSpec, run  # noqa: E402
+from stepnav.arguments import comma_list  # noqa: E402
+
+BACKENDS = ("local", "ray")
 
 
 def one(spec: EvalSpec, backend: str, workers: int) -> dict:
@@ -48,18 +48,31 @@ def one(spec: EvalSpec, backend: str, workers: int) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m bench.scaleout",
+                                 description=__doc__.split("\n")[0])
     ap.add_argument("--episodes", type=int, default=8, help="test seeds (default: 8)")
     ap.add_argument("--repeats", type=int, default=1, help="runs of each row; medians (default: 1)")
     ap.add_argument("--backends", default="local,ray", help="(default: local,ray)")
     ap.add_argument("--workers", default="1,2", help="(default: 1,2)")
+    ap.add_argument("--max-plans", type=int, default=500,
+                    help="planning steps per episode at most (default: 500)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args()
-    spec = EvalSpec(methods=("expert",), tasks=("basic",), kinds=("indoor",),
-                    episodes=args.episodes, groups=2)
+    try:
+        backends = comma_list(args.backends, "backends")
+        workers_list = comma_list(args.workers, "workers", int)
+        if any(b not in BACKENDS for b in backends):
+            raise ValueError(f"--backends must list backends among {list(BACKENDS)}, "
+                             f"got {args.backends!r}")
+        if any(w < 1 for w in workers_list) or args.repeats < 1:
+            raise ValueError("--workers and --repeats must be at least 1")
+        spec = EvalSpec(methods=("expert",), tasks=("basic",), kinds=("indoor",),
+                        episodes=args.episodes, groups=2, max_plans=args.max_plans)
+    except ValueError as exc:
+        ap.error(str(exc))
     rows = []
-    for backend in args.backends.split(","):
-        for workers in (int(w) for w in args.workers.split(",")):
+    for backend in backends:
+        for workers in workers_list:
             runs = [one(spec, backend, workers) for _ in range(args.repeats)]
             row = {k: statistics.median(r[k] for r in runs) for k in
                    ("start_s", "run_s", "per_min", "per_min_warm")}

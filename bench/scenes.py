@@ -56,7 +56,8 @@ def bench(kind: str, scenes: int, frames: int) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m bench.scenes",
+                                 description=__doc__.split("\n")[0])
     ap.add_argument("--scenes", type=int, default=20)
     ap.add_argument("--frames", type=int, default=20)
     args = ap.parse_args()

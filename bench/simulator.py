@@ -91,7 +91,8 @@ def closed_loop(method: str, episodes: int, kinds=("indoor", "urban"), max_plans
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m bench.simulator",
+                                     description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
     parser.add_argument("--closed-loop", default="", metavar="METHODS",

@@ -70,7 +70,8 @@ def run(steps: int) -> tuple[list, list]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m bench.tracker",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1500, help="control steps per run (50 Hz)")
     parser.add_argument("--repeats", type=int, default=5, help="runs; the median is over all")
     args = parser.parse_args()

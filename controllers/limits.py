@@ -7,6 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# The Jackal's velocity bounds (Clearpath's datasheet): the one place they are written.
+JACKAL_MAX_SPEED = 2.0  # m/s
+JACKAL_MAX_YAW_RATE = 4.0  # rad/s
+
 
 @dataclass(frozen=True)
 class MotionLimits:
@@ -36,8 +40,8 @@ class MotionLimits:
     and braking.
     """
 
-    max_speed: float = 2.0  # m/s
-    max_yaw_rate: float = 4.0  # rad/s
+    max_speed: float = JACKAL_MAX_SPEED  # m/s
+    max_yaw_rate: float = JACKAL_MAX_YAW_RATE  # rad/s
     max_accel: float = 1.0  # m/s^2
     max_decel: float = 1.5  # m/s^2
     max_jerk: float = 4.0  # m/s^3

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.limits import clamp, finite
+from controllers.limits import JACKAL_MAX_SPEED, JACKAL_MAX_YAW_RATE, clamp, finite
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,7 @@ JACKAL = SkidSteer(
     wheel_radius=0.098,
     track=0.37559,
     track_multiplier=2.70,
-    max_wheel_speed=2.0 / 0.098,
-    max_speed=2.0,
-    max_yaw_rate=4.0,
+    max_wheel_speed=JACKAL_MAX_SPEED / 0.098,
+    max_speed=JACKAL_MAX_SPEED,
+    max_yaw_rate=JACKAL_MAX_YAW_RATE,
 )

@@ -20,13 +20,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.skid_steer import JACKAL
 from hil import frames, link
 from hil.camera import CameraConfig, FrameSource
 from hil.link import mavlink as M
-from hil.link import mavutil
 from stepnav.robot_base import Observation
 
 log = logging.getLogger("hil.bridge")
+
+# Zero reasons that are the normal state of an idle bridge, not a fault: quiet in the log and
+# in the HEARTBEAT's system status.
+_IDLE_REASONS = frozenset({"vehicle not armed in GUIDED", "command stale"})
 
 
 @dataclass(frozen=True)
@@ -40,8 +44,9 @@ class BridgeConfig:
     - ``setpoint_hz`` 20: twice the 10 Hz ArduPilot needs to hold a guided velocity smoothly.
     - ``odometry_timeout``, ``camera_timeout`` 0.5 s; ``command_timeout`` 0.5 s: zero velocity
       when the caller has not commanded for that long (a stalled planner or a dead navigator).
-    - ``max_speed`` 2.0 m/s, ``max_yaw_rate`` 4.0 rad/s (the Jackal's limits): a command beyond
-      them is treated as a fault and replaced by zero, never clipped into something plausible.
+    - ``max_speed``, ``max_yaw_rate``: the Jackal's limits, ``controllers.skid_steer.JACKAL``'s
+      (2.0 m/s, 4.0 rad/s): a command beyond them is treated as a fault and replaced by zero,
+      never clipped into something plausible.
     - ``key_file``: MAVLink 2 signing key; with ``require_signing`` the bridge refuses to start
       without one and accepts nothing unsigned from the vehicle.
     """
@@ -57,8 +62,8 @@ class BridgeConfig:
     odometry_timeout: float = 0.5
     camera_timeout: float = 0.5
     command_timeout: float = 0.5
-    max_speed: float = 2.0
-    max_yaw_rate: float = 4.0
+    max_speed: float = JACKAL.max_speed
+    max_yaw_rate: float = JACKAL.max_yaw_rate
     key_file: str | None = None
     require_signing: bool = False
     link_id: int = 2
@@ -124,14 +129,9 @@ class MavlinkBase:
         self._running = True
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
-        self.conn = mavutil.mavlink_connection(config.connect, source_system=config.system_id,
-                                               source_component=config.component_id,
-                                               dialect="ardupilotmega", autoreconnect=True)
-        self.conn.first_byte = False  # the parser is v2 already; a version switch would drop signing
-        if key is not None:
-            link.setup_signing(self.conn.mav, key, config.link_id, on_unsigned=self._count_unsigned)
-            if not config.require_signing:
-                self.conn.mav.signing.allow_unsigned_callback = lambda _m, _id: True
+        self.conn = link.open_connection(config.connect, config.system_id, config.component_id, key,
+                                         config.link_id, on_unsigned=self._count_unsigned,
+                                         allow_unsigned=not config.require_signing, autoreconnect=True)
         self._thread = threading.Thread(target=self._loop, name="mavlink-io", daemon=True)
         self._thread.start()
         try:
@@ -427,7 +427,7 @@ class MavlinkBase:
             reasons = tuple(reasons)
             if reasons != self.reasons:
                 self._events.append((now, "zero: " + ", ".join(reasons) if reasons else "driving"))
-                if reasons and not set(reasons) <= {"vehicle not armed in GUIDED", "command stale"}:
+                if reasons and not set(reasons) <= _IDLE_REASONS:
                     log.warning("commanding zero: %s", ", ".join(reasons))
                 self.reasons = reasons
             return ((0.0, 0.0) if reasons else self._command), reasons
@@ -436,9 +436,8 @@ class MavlinkBase:
         c = self.config
         _, frd = frames.enu_flu_to_ned_frd(twist_flu=(target[0], 0.0, target[1]))
         with self._send_lock:
-            self.conn.mav.set_position_target_local_ned_send(
-                int(now * 1000) & 0xFFFFFFFF, c.target_system, c.target_component, M.MAV_FRAME_BODY_NED,
-                link.VELOCITY_YAW_RATE_MASK, 0.0, 0.0, 0.0, frd[0], frd[1], 0.0, 0.0, 0.0, 0.0, 0.0, frd[2])
+            link.velocity_setpoint_send(self.conn.mav, int(now * 1000) & 0xFFFFFFFF, c.target_system,
+                                        c.target_component, frd[0], frd[1], frd[2])
         sent = time.monotonic()
         with self._lock:
             self.counters["setpoints"] += 1
@@ -447,7 +446,7 @@ class MavlinkBase:
                 self.latencies.append((self._command_image, self._command_time, sent))
 
     def _send_heartbeat(self, reasons) -> None:
-        hard = set(reasons) - {"vehicle not armed in GUIDED", "command stale"}
+        hard = set(reasons) - _IDLE_REASONS
         status = (M.MAV_STATE_EMERGENCY if "e-stop" in reasons else
                   M.MAV_STATE_CRITICAL if hard else M.MAV_STATE_ACTIVE)
         with self._send_lock:

@@ -179,22 +179,16 @@ def stop(args: argparse.Namespace) -> int:
     _logging(args)
     from hil import link
     from hil.link import mavlink as M
-    from hil.link import mavutil
 
     key = link.load_key(args.key) if args.key else None
-    conn = mavutil.mavlink_connection(args.connect, source_system=args.system_id,
-                                      source_component=M.MAV_COMP_ID_MISSIONPLANNER + 1,
-                                      dialect="ardupilotmega")
-    conn.first_byte = False
-    if key is not None:
-        link.setup_signing(conn.mav, key, link_id=3)
+    # Its own component and signing link, so it never shares a replay window with a running bridge.
+    conn = link.open_connection(args.connect, args.system_id, M.MAV_COMP_ID_MISSIONPLANNER + 1, key, link_id=3)
     t0 = time.monotonic()
     try:
         for attempt in range(args.retries):
             for _ in range(3):  # zero first: it stops the wheels even before the disarm lands
-                conn.mav.set_position_target_local_ned_send(
-                    0, args.target_system, M.MAV_COMP_ID_AUTOPILOT1, M.MAV_FRAME_BODY_NED,
-                    link.VELOCITY_YAW_RATE_MASK, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+                link.velocity_setpoint_send(conn.mav, 0, args.target_system, M.MAV_COMP_ID_AUTOPILOT1,
+                                            0.0, 0.0, 0.0)
             conn.mav.command_long_send(args.target_system, M.MAV_COMP_ID_AUTOPILOT1,
                                        M.MAV_CMD_COMPONENT_ARM_DISARM, attempt, 0, link.FORCE_DISARM, 0, 0, 0, 0, 0)
             ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.3,
@@ -219,14 +213,3 @@ def keygen(args: argparse.Namespace) -> int:
     link.write_key(path)
     print(f"wrote a 32-byte signing key to {path} (mode 600); keep it out of the repository")
     return 0
-
-
-def finite_pose(text: str) -> tuple[float, float, float]:
-    parts = text.split(",")
-    try:
-        values = tuple(float(p) for p in parts)
-    except ValueError:
-        values = ()
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"expected x,y,yaw in metres and radians, got {text!r}")
-    return values

@@ -130,4 +130,33 @@ def setup_signing(mav: mavlink.MAVLink, key: bytes, link_id: int, on_unsigned=No
     s.allow_unsigned_callback = reject
 
 
-__all__ = ["mavutil", "mavlink", "load_key", "write_key", "setup_signing", "harden"]
+def open_connection(connect: str, system_id: int, component_id: int, key: bytes | None = None,
+                    link_id: int = 1, *, on_unsigned=None, allow_unsigned: bool = False,
+                    autoreconnect: bool = False):
+    """A pymavlink connection that speaks MAVLink 2 as (``system_id``, ``component_id``).
+
+    With ``key`` it signs everything it sends on ``link_id`` and rejects unsigned packets
+    (``on_unsigned`` hears of each, as in ``setup_signing``), unless ``allow_unsigned``, which
+    lets them through. pymavlink asks the same question of a wrongly signed packet, so
+    ``on_unsigned`` hears of those too, and ``allow_unsigned`` admits them as well.
+    """
+    conn = mavutil.mavlink_connection(connect, source_system=system_id, source_component=component_id,
+                                      dialect="ardupilotmega", autoreconnect=autoreconnect)
+    conn.first_byte = False  # the parser is v2 already; a version switch would drop signing
+    if key is not None:
+        setup_signing(conn.mav, key, link_id, on_unsigned=on_unsigned)
+        if allow_unsigned:
+            conn.mav.signing.allow_unsigned_callback = lambda _m, _id: True
+    return conn
+
+
+def velocity_setpoint_send(mav: mavlink.MAVLink, time_boot_ms: int, target_system: int, target_component: int,
+                           forward: float, right: float, yaw_rate: float) -> None:
+    """SET_POSITION_TARGET_LOCAL_NED in the body frame (FRD) with only velocity and yaw rate set."""
+    mav.set_position_target_local_ned_send(
+        time_boot_ms, target_system, target_component, M.MAV_FRAME_BODY_NED, VELOCITY_YAW_RATE_MASK,
+        0.0, 0.0, 0.0, forward, right, 0.0, 0.0, 0.0, 0.0, 0.0, yaw_rate)
+
+
+__all__ = ["mavutil", "mavlink", "load_key", "write_key", "setup_signing", "harden", "open_connection",
+           "velocity_setpoint_send"]

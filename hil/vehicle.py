@@ -430,16 +430,16 @@ def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: byte
     cam = CameraConfig() if camera_hz is None else CameraConfig(rate_hz=camera_hz)
     info: dict = {}
     if scene is not None:
-        from scenarios import KINDS
-        from scenarios.randomize import DISTRIBUTIONS
+        from scenarios import check_kind, check_seed
+        from scenarios.randomize import distribution
         from sim.episode import build
 
-        if scene not in KINDS:
-            raise ValueError(f"scene must be one of {sorted(KINDS)}, got {scene!r}")
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-        if randomization not in DISTRIBUTIONS:
-            raise ValueError(f"randomization must be one of {sorted(DISTRIBUTIONS)}, got {randomization!r}")
+        try:
+            check_kind(scene)
+        except ValueError as exc:  # the scenarios check calls it the kind; here it is the scene
+            raise ValueError(f"scene: {exc}") from None
+        seed = check_seed(seed)
+        distribution(randomization)
         # Goal images are the navigator's to bring; a vehicle only knows where it stands.
         episode = build(scene, seed, randomization, camera=cam, goal_images=False)
         sim = episode.sim

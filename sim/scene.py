@@ -12,8 +12,8 @@ import mujoco
 import numpy as np
 
 from scenarios.layout import AgentTracks, Material, Primitive, SceneLayout
-from sim.randomize import apply_dynamics, camera_config
 from sim.camera import CameraConfig
+from sim.randomize import apply_dynamics, camera_config
 from sim.world import GROUND_BIT, OBSTACLE_BIT, World, compose
 
 STATIC_GROUP, VISUAL_GROUP = 0, 1
@@ -75,7 +75,7 @@ def arena_spec(layout: SceneLayout) -> mujoco.MjSpec:
                                  castshadow=False)
     x0, y0, x1, y1 = layout.bounds
     # The floor reaches past the map so that cars leaving it still drive on something; the
-    # third size is the coarse render grid (DESIGN.md).
+    # third size is the coarse render grid (docs/DESIGN.md, Rendering).
     half = [(x1 - x0) / 2 + 20.0, (y1 - y0) / 2 + 20.0, 5.0]
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=half,
                             pos=[(x0 + x1) / 2, (y0 + y1) / 2, 0.0], material=app.floor,

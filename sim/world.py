@@ -65,7 +65,7 @@ def _configure(spec: mujoco.MjSpec, camera: CameraConfig, prefix: str) -> None:
     if cam is None:
         raise ValueError(f"the model has no camera {prefix + CAMERA!r}")
     camera.apply(cam)
-    # DESIGN.md's CPU rendering settings: buffer = camera size, no MSAA, no shadows.
+    # docs/DESIGN.md's CPU rendering settings: buffer = camera size, no MSAA, no shadows.
     spec.visual.global_.offwidth = max(camera.width, 64)
     spec.visual.global_.offheight = max(camera.height, 64)
     spec.visual.quality.offsamples = 0

@@ -61,6 +61,30 @@ def load(path: Path | str, method: str | None = None, config: dict | None = None
     return ck
 
 
+def card_path(path) -> str:
+    """A path as a model card shows it: relative to the working directory where it lies under
+    it, else its last two parts; a card never names the training machine's folders."""
+    if path is None:
+        return "?"
+    p = Path(str(path))
+    if not p.is_absolute():
+        return p.as_posix()
+    try:
+        return p.relative_to(Path.cwd()).as_posix()
+    except ValueError:
+        return Path(*p.parts[-2:]).as_posix()
+
+
+def card_commit(commit: str | None) -> tuple[str, str]:
+    """(the commit, a note or ""): a tree with uncommitted changes is said in words, since the
+    commit alone does not reproduce it."""
+    commit = commit or "?"
+    if commit.endswith("-dirty"):
+        return commit[:-len("-dirty")], ("\nTrained from a working tree with uncommitted changes: "
+                                         "the commit alone does not reproduce this model.\n")
+    return commit, ""
+
+
 def _loss_rows(history: list[dict]) -> str:
     return "\n".join(f"| {h['epoch']} | {h['train_loss']:.4f} | {h['val_loss']:.4f} | "
                      f"{h['wall_s'] / 60:.1f} |" for h in history)
@@ -94,11 +118,14 @@ def ship(src: Path | str, dst: Path | str, notes: str = "", dtype: str = "float3
         # Runs up to a warm start are the source method's; the warm start's weights start this one.
         warm = max((i for i, run in enumerate(lineage) if run.get("start")), default=-1)
         parts = [f"| *`{lineage[warm]['method'] if i <= warm else ck['method']}` run "
-                 f"{run.get('checkpoint')}{' (the warm start)' if i == warm else ''}, on "
-                 f"`{run.get('data')}` (fingerprint `{run.get('data_fingerprint')}`):* | | | |\n"
+                 f"{card_path(run.get('checkpoint'))}"
+                 f"{' (the warm start)' if i == warm else ''}, on `{card_path(run.get('data'))}` "
+                 f"(fingerprint `{run.get('data_fingerprint')}`):* | | | |\n"
                  f"{_loss_rows(run.get('history', []))}"
                  for i, run in enumerate(lineage)]
-        rows = "\n".join(parts + [f"| *then this run, on `{ck.get('data')}`:* | | | |\n{rows}"])
+        last = f"| *then this run, on `{card_path(ck.get('data'))}`:* | | | |\n{rows}"
+        rows = "\n".join(parts + [last])
+    commit, commit_note = card_commit(ck.get("git_commit"))
     card = f"""# {dst.name}
 
 Method: `{ck['method']}`, trained by `stepnav train` on data from `stepnav collect` (train
@@ -106,14 +133,14 @@ seeds only; validation on val seeds, which the loader reads as the format's `tes
 
 | field | value |
 |---|---|
-| data | `{ck.get('data', '?')}` |
+| data | `{card_path(ck.get('data'))}` |
 | data fingerprint | `{ck.get('data_fingerprint', '?')}` |
-| git commit | `{ck.get('git_commit', '?')}` |
+| git commit | `{commit}` |
 | epochs | {ck.get('epoch', '?')} |
 | parameters | {params:,} (stored as {dtype}) |
 | torch threads | {ck.get('threads', '?')} |
 | file size | {dst.stat().st_size / 1e6:.1f} MB |
-
+{commit_note}
 ## Losses
 
 | epoch | train loss | val loss | wall time (min, cumulative) |

@@ -120,7 +120,8 @@ def graphs(model) -> dict:
 
 def load_model(checkpoint: Path | str):
     """The network of a checkpoint, in eval mode, with its method name."""
-    from stepnav import checkpoint as ckpt, methods
+    from stepnav import checkpoint as ckpt
+    from stepnav import methods
     from stepnav.config import from_dict
     from stepnav.nets.normalisation import Normalisation
 

@@ -139,8 +139,8 @@ def _register_builtin() -> None:
     from stepnav.baselines.policy import BaselinePolicy
     from stepnav.baselines.vint import ViNTConfig, ViNTModel
     from stepnav.nets.model import StepNavConfig, StepNavModel
-    from stepnav.policy import StepNavPolicy
     from stepnav.planning.relax import RelaxConfig
+    from stepnav.policy import StepNavPolicy
 
     def variant(name, description, checkpoint_of=None, runtime=None, trainable=True, **changes):
         def default():

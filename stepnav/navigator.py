@@ -20,8 +20,8 @@ import numpy as np
 from controllers.frames import to_world
 from controllers.plan import validate_plan
 from controllers.tracker import Tracker, TrackerConfig
-from stepnav.planning.geometry import polyline_length, remainder, sample_arclength, to_robot_frame
 from stepnav.plan import Plan, Policy, PolicyObservation
+from stepnav.planning.geometry import polyline_length, remainder, sample_arclength, to_robot_frame
 from stepnav.robot_base import Observation, RobotBase
 
 LATENCY_MODES = ("fixed", "measured")

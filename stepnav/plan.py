@@ -8,8 +8,7 @@ tracker's job.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from dataclasses import field as _default
+from dataclasses import dataclass, field as _default
 from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np

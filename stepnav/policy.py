@@ -19,19 +19,18 @@ device is chosen at run time: ``auto`` takes CUDA when there is one.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 import torch
 
-from stepnav.nets.cfm import integrate
-from stepnav.planning.depth_field import DepthFieldConfig, depth_field
-from stepnav.planning.depth_guard import PlanFinish
 from stepnav.frame_cache import FrameEncoder
+from stepnav.nets.cfm import integrate
 from stepnav.nets.images import resize_frames
 from stepnav.nets.model import StepNavConfig, StepNavModel
 from stepnav.plan import Plan, PolicyObservation
+from stepnav.planning.depth_field import DepthFieldConfig, depth_field
+from stepnav.planning.depth_guard import PlanFinish
 from stepnav.planning.peaks import PeaksConfig, peaks_prior
 from stepnav.planning.prior import PriorExtractor
 from stepnav.planning.relax import RelaxConfig

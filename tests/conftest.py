@@ -1,3 +1,89 @@
+"""Suite-wide settings, and the rule that a shipped feature cannot quietly skip its tests in CI.
+
+Under ``CI=true`` (set by .ci/run) every skip is turned into a failure: a skip there means that a
+dependency the project ships (``make test`` installs the ``test``, ``export``, ``cluster`` and
+``vjepa`` extras: pytest, onnxruntime, ray, transformers) went missing, so the feature would go
+untested without anyone noticing. That covers a skip while a test runs or sets up
+(``pytest.skip``, ``pytest.importorskip``, ``skip``/``skipif`` marks) and a whole module skipped
+at import (a module-level ``pytest.importorskip``), which is reported as one failing item named
+``<module>::skipped-at-import``. Expected failures (``xfail``) are not skips and stay as they are.
+
+A skip for a reason outside the project, one that CI cannot be expected to provide (no CUDA
+device, no display), stays a skip when it says so in either of two ways:
+
+- the test carries ``@pytest.mark.allow_skip("why")``, or
+- the skip reason starts with ``ALLOWED_PREFIX``, ``"outside the project: "``, e.g.
+  ``pytest.skip("outside the project: no CUDA device")``; this is the only way for a module
+  skipped at import, whose marks cannot be read.
+
+Outside CI nothing changes: a developer without, say, ray sees the skip and its reason.
+"""
+
 import os
 
+import pytest
+
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+ALLOWED_PREFIX = "outside the project: "
+
+
+def _in_ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() == "true"
+
+
+def _skip_reason(longrepr) -> str:
+    """The reason of a skip report (its longrepr is (path, line, message) for skips)."""
+    message = longrepr[2] if isinstance(longrepr, tuple) and len(longrepr) == 3 else str(longrepr)
+    return message.removeprefix("Skipped: ")
+
+
+def _failure(reason: str) -> str:
+    return (f"CI=true: this skip is a failure, since it leaves a feature the project ships "
+            f"untested: {reason!r}. Install what it needs (make test installs the extras), or, "
+            f"for a reason outside the project, mark the test allow_skip or start the reason "
+            f"with {ALLOWED_PREFIX!r} (tests/conftest.py).")
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item, call):
+    report = yield
+    if report.skipped and not hasattr(report, "wasxfail") and _in_ci():
+        reason = _skip_reason(report.longrepr)
+        if item.get_closest_marker("allow_skip") is None and not reason.startswith(ALLOWED_PREFIX):
+            report.outcome = "failed"
+            report.longrepr = _failure(reason)
+    return report
+
+
+class _SkippedAtImport(pytest.Item):
+    """Stands for a module that skipped itself at import, and fails with the reason."""
+
+    def __init__(self, *, reason: str, **kw):
+        super().__init__(**kw)
+        self.reason = reason
+
+    def runtest(self):
+        raise _SkipInCI(_failure(self.reason))
+
+    def repr_failure(self, excinfo, style=None):
+        return str(excinfo.value)
+
+    def reportinfo(self):
+        return self.path, None, self.name
+
+
+class _SkipInCI(Exception):
+    pass
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_make_collect_report(collector):
+    report = yield
+    if report.outcome == "skipped" and isinstance(collector, pytest.Module) and _in_ci():
+        reason = _skip_reason(report.longrepr)
+        if not reason.startswith(ALLOWED_PREFIX):
+            item = _SkippedAtImport.from_parent(collector, name="skipped-at-import", reason=reason)
+            return pytest.CollectReport(report.nodeid, "passed", None, [item])
+    return report
+

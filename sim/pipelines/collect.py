@@ -34,9 +34,10 @@ from controllers.plan import to_world
 from sim.pipelines.jobs import read_jsonl, run_logged
 from sim.privileged.map_field import base_for, connected_free
 from stepnav import atomic
+from stepnav.navigator import NavigatorConfig
+from stepnav.navigator import plan_weight as resolve_plan_weight
 from stepnav.planning.field_grid import FieldGrid
 from stepnav.planning.geometry import resample_arclength, to_robot_frame
-from stepnav.navigator import NavigatorConfig, plan_weight as resolve_plan_weight
 
 LOG = "collect_log.jsonl"
 SPLIT_DIRS = {"train": "train", "val": "test"}  # the GNM format knows train and test only

@@ -42,7 +42,7 @@ def run_demo(out: Path, seconds: float = 12.0, rerun_path: str | Path | None = N
     rec = rr.RecordingStream("stepnav_demo")
     with atomic.atomic_path(recording_path) as tmp_rrd:
         rec.save(tmp_rrd)
-        last_stamp, frames, start = -1.0, 0, obs.pose[:2].copy()
+        last_stamp, frames = -1.0, 0
         path = [obs.pose[:2].copy()]
         while base.time < seconds - 1e-9:
             base.command(*twist_at(base.time))

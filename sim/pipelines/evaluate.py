@@ -132,9 +132,9 @@ def _learned_policy(job: Job):
 def run_job(job: Job) -> dict:
     from sim.camera import CameraConfig
     from sim.episode import build
+    from sim.pipelines.metrics import EpisodeRecord, evaluate
     from sim.privileged.expert import ExpertPolicy
     from sim.privileged.map_field import base_for
-    from sim.pipelines.metrics import EpisodeRecord, evaluate
     from stepnav.navigator import Navigator, NavigatorConfig
 
     policy = None if job.method == "expert" else _learned_policy(job)

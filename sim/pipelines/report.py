@@ -204,12 +204,21 @@ def _weight_clause(spec) -> str:
                                    f"the executed one (the learned methods)")
 
 
+def ablation_sections(methods) -> dict[str, list[str]]:
+    """The paper's ablation tables that apply to a run of ``methods``: those it holds two
+    methods of, and only in a run that compares at least two of them (an ablation run). A run
+    with one ablation's variants beside the baselines has them all in its main table already."""
+    tables = {name: [m for m in members if m in methods] for name, members in ABLATIONS.items()}
+    tables = {name: present for name, present in tables.items() if len(present) >= 2}
+    return tables if len(tables) >= 2 else {}
+
+
 def write_reports(records: list[dict], spec, out: Path) -> dict:
     summary = summarise(records)
     ran_on = machines(records)
     steps = spec.steps[len(spec.steps) // 2] if 5 not in spec.steps else 5
     n = {len({r["seed"] for r in records if r["method"] == m}) for m in spec.methods}
-    text = [f"# Closed-loop evaluation\n",
+    text = ["# Closed-loop evaluation\n",
             f"SR, SPL and collision rate in %, minimum snap in m²/s⁷; mean ± std over "
             f"{spec.groups} disjoint seed groups; {max(n)} {spec.split} seeds per cell; "
             f"{steps} refinement steps; latency {spec.latency}"
@@ -239,11 +248,9 @@ def write_reports(records: list[dict], spec, out: Path) -> dict:
                  f"other method does, and the exact two-sided sign test on them.\n",
                  paired_table(records, reference, spec.methods, steps, spec.tasks, spec.kinds),
                  ""]
-    for name, members in ABLATIONS.items():
-        present = [m for m in members if m in spec.methods]
-        if len(present) >= 2:
-            text += [f"\n## Ablation: {name}\n",
-                     main_table(summary, present, steps, spec.tasks, spec.kinds), ""]
+    for name, present in ablation_sections(spec.methods).items():
+        text += [f"\n## Ablation: {name}\n",
+                 main_table(summary, present, steps, spec.tasks, spec.kinds), ""]
     atomic.write_text(out / "table.md", "\n".join(text) + "\n")
     payload = {"spec": {k: list(v) if isinstance(v, tuple) else v
                         for k, v in spec.__dict__.items()}, "machines": ran_on, "cells": summary}
@@ -278,7 +285,7 @@ def steps_plot(summary: dict, spec, path: Path) -> None:
         ax.set_title(f"{task}: {' and '.join(spec.kinds)}, mean of the kinds")
         ax.grid(alpha=0.3)
     # one entry per method (its colour) and one per line style, under the plots: a legend of
-    # every method-metric pair covered the curves at the size the README shows the figure
+    # every method-metric pair covered the curves at the size docs/ablations.md shows the figure
     handles = [Line2D([], [], color=f"C{i}", marker="o", label=m) for i, m in enumerate(methods)]
     handles += [Line2D([], [], color="k", linestyle="--", label="SR"),
                 Line2D([], [], color="k", linestyle="-", label="collision rate")]

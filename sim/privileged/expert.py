@@ -41,8 +41,8 @@ from scipy import ndimage
 
 from scenarios.layout import SceneLayout
 from scenarios.occupancy import ROBOT_RADIUS
-from stepnav.planning.geometry import resample_arclength, to_robot_frame
 from stepnav.plan import Plan, PlanSpec, PolicyObservation
+from stepnav.planning.geometry import resample_arclength, to_robot_frame
 
 
 @dataclass(frozen=True)

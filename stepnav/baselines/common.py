@@ -16,11 +16,11 @@ import torch
 from torch import nn
 
 from stepnav.nets.encoders import EncoderConfig, build_encoder
-from stepnav.planning.field_grid import FieldGrid
 from stepnav.nets.images import to_tensor
 from stepnav.nets.model import drop_goals
 from stepnav.nets.normalisation import Normalisation
 from stepnav.plan import PlanSpec
+from stepnav.planning.field_grid import FieldGrid
 from stepnav.planning.prior import PriorConfig
 
 

@@ -26,8 +26,8 @@ from dataclasses import dataclass, field as _default
 
 import numpy as np
 import torch
-from torch import nn
 import torch.nn.functional as F
+from torch import nn
 
 from stepnav.baselines.common import BaselineConfig, BaselineModel
 from stepnav.nets.cfm import CFMConfig, VelocityNet

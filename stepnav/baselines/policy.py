@@ -18,12 +18,12 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from stepnav.planning.depth_guard import PlanFinish
-from stepnav.planning.field_grid import FieldGrid
 from stepnav.frame_cache import FrameEncoder
 from stepnav.plan import Plan, PolicyObservation
-from stepnav.policy import _check_steps, observation_batch, resolve_device
+from stepnav.planning.depth_guard import PlanFinish
+from stepnav.planning.field_grid import FieldGrid
 from stepnav.planning.relax import RelaxConfig
+from stepnav.policy import _check_steps, observation_batch, resolve_device
 
 
 class BaselinePolicy:

@@ -18,8 +18,8 @@ for a probabilistic output; the regulariser is the same.
 from __future__ import annotations
 
 import torch
-from torch import nn
 import torch.nn.functional as F
+from torch import nn
 
 
 def derivative_penalties(f: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -27,18 +27,18 @@ from __future__ import annotations
 from dataclasses import dataclass, field as _default
 
 import torch
-from torch import nn
 import torch.nn.functional as F
+from torch import nn
 
 from stepnav.nets.cfm import CFMConfig, VelocityNet, barrier, jerk_penalty
 from stepnav.nets.diffusion import Diffusion, DiffusionConfig
 from stepnav.nets.difp import DIFP
 from stepnav.nets.encoders import EncoderConfig, build_encoder
 from stepnav.nets.field import FieldDecoder, field_loss
-from stepnav.planning.field_grid import FieldGrid
 from stepnav.nets.images import to_tensor
 from stepnav.nets.normalisation import Normalisation
 from stepnav.plan import PlanSpec
+from stepnav.planning.field_grid import FieldGrid
 from stepnav.planning.prior import PriorConfig
 
 

@@ -16,9 +16,9 @@ from typing import Sequence
 
 import numpy as np
 
+from stepnav.plan import PolicyObservation
 from stepnav.planning.depth_field import DepthFieldConfig, obstacle_field
 from stepnav.planning.field_grid import FieldGrid
-from stepnav.plan import PolicyObservation
 from stepnav.planning.relax import RelaxConfig, check_relax, relax_plan
 from stepnav.planning.stop_short import stop_short
 

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stepnav.plan import PlanSpec
 from stepnav.planning.field_grid import FieldGrid
 from stepnav.planning.geometry import resample_arclength
-from stepnav.plan import PlanSpec
 
 
 @dataclass(frozen=True)

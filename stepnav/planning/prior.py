@@ -46,8 +46,8 @@ from scipy.ndimage import uniform_filter
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial.distance import cdist
 
-from stepnav.planning.field_grid import FieldGrid
 from stepnav.plan import PlanSpec
+from stepnav.planning.field_grid import FieldGrid
 
 _BLOCKED = 1e12  # weight of an edge removed from the graph; any distance above _REACH is "no path"
 _REACH = 1e11

@@ -13,7 +13,7 @@ the map (``sim.privileged.expert.relax_path``), here on the plan and the policy'
 
 Without a field (a model that regresses its plan, the ``-smoothed`` baselines) only the
 smoothing applies. On the val seeds of basic indoor the shipped StepNav reached 44 of 90 goals
-without the relaxation, 61 with the smoothing only and 69 with both (README, Plan relaxation).
+without the relaxation, 61 with the smoothing only and 69 with both (docs/plan-relaxation.md).
 """
 
 from __future__ import annotations

@@ -66,10 +66,10 @@ from pathlib import Path
 
 import numpy as np
 
-from stepnav.planning.field_grid import FieldGrid
-from stepnav.planning.geometry import resample_arclength, to_robot_frame
 from stepnav.nets.images import resize_frames
 from stepnav.plan import PlanSpec
+from stepnav.planning.field_grid import FieldGrid
+from stepnav.planning.geometry import resample_arclength, to_robot_frame
 from stepnav.planning.prior import PriorConfig, PriorExtractor, label_field
 
 SIDECAR = "sidecar.npz"

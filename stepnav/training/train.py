@@ -23,11 +23,10 @@ import numpy as np
 import torch
 
 from stepnav import checkpoint, methods
-
-from stepnav.training import distributed
 from stepnav.config import from_dict, to_dict
-from stepnav.training.data import DataConfig, TrajectoryDataset
 from stepnav.nets.normalisation import Normalisation
+from stepnav.training import distributed
+from stepnav.training.data import DataConfig, TrajectoryDataset
 from stepnav.training.warm_start import warm_start
 
 

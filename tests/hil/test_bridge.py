@@ -26,6 +26,7 @@ def first_zero_after(setpoints, t):
     return next((ts - t for ts, vx, _ in setpoints if ts > t and vx == 0.0), math.inf)
 
 
+@pytest.mark.wallclock
 def test_stale_odometry_commands_zero_within_0_6s(vehicle, proxy):
     veh = vehicle("--world", "flat")
     relay = proxy(veh.port)
@@ -49,6 +50,7 @@ def test_stale_odometry_commands_zero_within_0_6s(vehicle, proxy):
         base.disarm()
 
 
+@pytest.mark.wallclock
 def test_invalid_stale_commands_and_stale_camera_give_zero(vehicle, proxy):
     veh = vehicle("--world", "flat")
     relay = proxy(veh.port)
@@ -96,6 +98,7 @@ def test_invalid_stale_commands_and_stale_camera_give_zero(vehicle, proxy):
         cam.close()
 
 
+@pytest.mark.wallclock
 def test_sigterm_to_the_bridge_zeroes_then_disarms(vehicle, proxy, monitor, bridge_process):
     veh = vehicle("--world", "flat")
     relay = proxy(veh.port)
@@ -117,6 +120,7 @@ def test_sigterm_to_the_bridge_zeroes_then_disarms(vehicle, proxy, monitor, brid
     assert veh.finish()["disarms"] == 1
 
 
+@pytest.mark.wallclock
 def test_stepnav_hil_stop_halts_and_disarms(vehicle, monitor, bridge_process, cli):
     veh = vehicle("--world", "flat")
     mon = monitor(veh.port)
@@ -129,6 +133,52 @@ def test_stepnav_hil_stop_halts_and_disarms(vehicle, monitor, bridge_process, cl
     time.sleep(0.5)
     assert max(v for _, v in mon.speed_since(time.monotonic() - 0.3)) < 0.05
     assert veh.finish()["armed"] is False
+
+
+@pytest.mark.wallclock
+def test_stepnav_hil_stop_signs_with_the_key_a_signing_vehicle_demands(vehicle, monitor, bridge_process, cli,
+                                                                        key_file):
+    veh = vehicle("--world", "flat", "--key", str(key_file))
+    mon = monitor(veh.port, link.load_key(key_file))
+    bridge_process(veh.connect, 0.8, key=key_file)  # signed, and streaming 0.8 m/s throughout
+    assert mon.wait_for(lambda m: m.speeds and m.speeds[-1][1] > 0.7, 5.0)
+    r = cli("hil", "stop", "--connect", veh.connect, "--retries", "2")
+    assert r.returncode == 1 and "no disarm acknowledgement after 2 tries" in r.stdout, r.stdout + r.stderr
+    assert mon.speeds[-1][1] > 0.7  # an unsigned stop is ignored like any other unsigned command
+    t = time.monotonic()
+    r = cli("hil", "stop", "--connect", veh.connect, "--key", str(key_file))
+    assert r.returncode == 0 and "disarmed" in r.stdout, r.stderr
+    assert mon.wait_for(lambda m: m.speeds[-1][1] < 0.05 and m.speeds[-1][0] > t, 2.0)
+    s = veh.finish()
+    assert s["armed"] is False and s["disarms"] == 1
+    assert s["rejected_unsigned"] >= 8 and s["setpoints_obeyed_unsigned"] == 0  # 2 x (3 zeros + 1 disarm)
+
+
+@pytest.mark.wallclock
+def test_the_bridge_refuses_commands_beyond_the_jackal_limits_of_controllers(vehicle, proxy):
+    from controllers.skid_steer import JACKAL
+
+    veh = vehicle("--world", "flat")
+    relay = proxy(veh.port)
+    config = BridgeConfig(f"udpout:127.0.0.1:{relay.port}")
+    assert (config.max_speed, config.max_yaw_rate) == (JACKAL.max_speed, JACKAL.max_yaw_rate)
+    v_max, w_max = JACKAL.max_speed, JACKAL.max_yaw_rate
+    with MavlinkBase(config) as base:
+        base.reset()
+        base.set_mode(MODE_GUIDED)
+        base.arm()
+        for (v, omega), beyond in (((v_max, 0.0), (math.nextafter(v_max, math.inf), 0.0)),
+                                   ((0.0, -w_max), (0.0, math.nextafter(-w_max, -math.inf)))):
+            drive(base, v, 0.1, omega)  # exactly at the limit: sent as it is
+            assert relay.setpoints[-1][1:] == pytest.approx((v, -omega))  # FRD: the yaw rate flips
+            assert "invalid command" not in base.reasons
+            t = time.monotonic()
+            base.command(*beyond)
+            time.sleep(0.05)
+            zero = next((ts - t for ts, vx, rate in relay.setpoints if ts > t and vx == rate == 0.0), math.inf)
+            assert zero < 0.03 and "invalid command" in base.reasons
+        base.disarm()
+    assert base.counters["invalid_commands"] == 2
 
 
 def test_signing_rejects_and_counts_every_unsigned_or_wrong_command(vehicle, monitor, key_file, tmp_path):
@@ -166,6 +216,7 @@ def test_signing_rejects_and_counts_every_unsigned_or_wrong_command(vehicle, mon
           f"packets rejected, 0 obeyed; {s['setpoints_obeyed']} signed setpoints obeyed")
 
 
+@pytest.mark.wallclock
 def test_bridge_requiring_signing_refuses_an_unsigned_vehicle(vehicle, key_file):
     veh = vehicle("--world", "flat")
     with pytest.raises(TimeoutError, match="unsigned"):
@@ -178,6 +229,7 @@ def test_bridge_requiring_signing_refuses_an_unsigned_vehicle(vehicle, key_file)
     assert s["arms"] == 0 and s["rejected_unsigned"] >= 2 and s["messages"] == 0
 
 
+@pytest.mark.wallclock
 def test_advance_keeps_a_fixed_rate_and_does_not_rush_after_a_stall(vehicle):
     veh = vehicle("--world", "flat")
     with MavlinkBase(BridgeConfig(veh.connect)) as base:

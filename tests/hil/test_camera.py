@@ -9,6 +9,7 @@ import pytest
 from hil.camera import CameraConfig, FrameSource, MjpegServer
 
 
+@pytest.mark.wallclock
 def test_frames_arrive_stamped_resized_and_in_order():
     server = MjpegServer()
     stop = threading.Event()

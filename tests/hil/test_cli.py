@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 
 def test_help_imports_nothing_heavy(cli):
     code = ("import sys; from stepnav import cli; cli.build_parser().parse_args(['hil', 'keygen', '--out', 'x']); "
@@ -37,6 +39,7 @@ def test_run_refuses_a_missing_checkpoint_method_goal_or_camera_before_connectin
     assert r.returncode == 2 and "could not be read" in r.stderr
 
 
+@pytest.mark.wallclock
 def test_run_drives_the_navigator_with_a_checkpoint_over_mavlink(cli, vehicle, tmp_path):
     """An untrained StepNav checkpoint (no trained one exists yet): this checks the wiring from
     the command line through the policy and the Navigator to setpoints the vehicle obeys."""
@@ -71,6 +74,7 @@ def test_keygen_writes_a_private_key_once(cli, tmp_path):
     assert r.returncode == 2 and "--force" in r.stderr
 
 
+@pytest.mark.wallclock
 def test_check_suite_passes_against_the_simulated_vehicle_and_writes_its_report(cli, vehicle, tmp_path, key_file):
     veh = vehicle("--world", "flat", "--key", str(key_file))
     out = tmp_path / "report"

@@ -6,6 +6,7 @@ import socket
 import time
 
 import numpy as np
+import pytest
 
 from hil import link
 from hil.bridge import BridgeConfig, MavlinkBase
@@ -117,6 +118,7 @@ def test_a_signing_vehicle_obeys_nothing_from_a_fuzzer_without_the_key():
         sim.close()
 
 
+@pytest.mark.wallclock
 def test_the_vehicle_process_survives_a_udp_flood_and_still_drives(vehicle):
     veh = vehicle("--world", "flat")
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

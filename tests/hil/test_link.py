@@ -1,6 +1,7 @@
-"""Signing keys and MAVLink 2 signing, parser to parser."""
+"""Signing keys and MAVLink 2 signing, parser to parser and over UDP loopback."""
 
 import os
+import time
 
 import pytest
 
@@ -80,3 +81,42 @@ def test_a_forged_future_timestamp_does_not_lock_out_the_genuine_sender():
     assert deliver(vehicle, forged_wire.packets) == []
     good.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     assert [m.get_type() for m in deliver(vehicle, good_wire.packets)] == ["HEARTBEAT"]
+
+
+@pytest.mark.wallclock
+def test_open_connection_signs_and_rejects_or_admits_unsigned_over_udp():
+    """The one way the bridge and ``stepnav hil stop`` open a link: real sockets on loopback."""
+    key = os.urandom(32)
+
+    def heartbeats(conn, seconds=0.5):
+        got, deadline = [], time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.05)
+            if m is not None:
+                got.append((m.get_srcSystem(), m.get_signed()))
+        return got
+
+    rejected = []
+    strict = link.open_connection("udpin:127.0.0.1:0", 1, 1, key, link_id=1, on_unsigned=rejected.append)
+    lenient = link.open_connection("udpin:127.0.0.1:0", 1, 1, key, link_id=1, allow_unsigned=True)
+    opened, got = [strict, lenient], {}
+    try:
+        for name, server in (("strict", strict), ("lenient", lenient)):
+            port = server.port.getsockname()[1]
+            senders = [link.open_connection(f"udpout:127.0.0.1:{port}", 255, 190, key, link_id=2),
+                       link.open_connection(f"udpout:127.0.0.1:{port}", 254, 190),
+                       link.open_connection(f"udpout:127.0.0.1:{port}", 253, 190, os.urandom(32), link_id=2)]
+            opened += senders
+            for s in senders:
+                assert not s.first_byte  # stays MAVLink 2, whatever it hears first
+                s.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            got[name] = sorted(heartbeats(server))
+        assert got["strict"] == [(255, True)]  # the unsigned and the wrongly signed one are dropped
+        # pymavlink asks the unsigned callback about a wrongly signed packet too, so both count,
+        assert rejected == [M.MAVLINK_MSG_ID_HEARTBEAT] * 2
+        # and admitting unsigned packets admits wrongly signed ones as well
+        assert got["lenient"] == [(253, False), (254, False), (255, True)]  # pymavlink: signed = verified
+        assert strict.mav.signing.badsig_count == 1 and lenient.mav.signing.badsig_count == 1
+    finally:
+        for conn in opened:
+            conn.close()

@@ -2,25 +2,40 @@
 vehicle serving a procedural indoor scene in its own process, over a clean link and over one
 that loses 20% of the datagrams each way.
 
-No trained checkpoint exists yet, so the policy is the privileged expert planning on the scene's
-ground-truth map (built here from the same ``scenarios.generate`` layout the vehicle serves):
-a rehearsal such as a field team runs with a known map before it trusts a learned policy. The
-expert reads the robot's pose from the bridge's own odometry (``base.observe().pose``), never
-from the simulator. It is not told where the scene's walkers are, since a map holds no people;
-the walkers wait for a robot in their way.
+Two policies drive it. The rehearsals over the clean and the lossy link use the privileged
+expert planning on the scene's ground-truth map (built here from the same ``scenarios.generate``
+layout the vehicle serves), as a field team rehearses with a known map: its plans are exact, so
+arrival within 0.2 m, the loop's 50 Hz and the plan rate are asserted tightly, and a failure
+points at the link, not at a policy. The expert reads the robot's pose from the bridge's own
+odometry (``base.observe().pose``), never from the simulator. It is not told where the scene's
+walkers are, since a map holds no people; the walkers wait for a robot in their way.
+
+The shipped StepNav checkpoint (``checkpoints/stepnav-sim.pt``) then drives the same subgoal
+from the camera frames the vehicle streams over MJPEG, as ``stepnav hil run`` does: the learned
+policy end to end over the HIL interfaces.
+
+Every test here is ``wallclock`` (see tests/hil/conftest.py for the slack each one allows).
 """
 
 import time
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 import scenarios
 from hil.bridge import BridgeConfig, MavlinkBase
 from hil.camera import CameraConfig
 from hil.link import MODE_GUIDED
 from sim.privileged.expert import ExpertPolicy
+from stepnav import methods
 from stepnav.navigator import Navigator, NavigatorConfig, Waypoint
 from stepnav.robot_base import RobotBase
+
+# Slack: the loop's tick rate within 3 Hz of 50 (6%), at least 90% of the 4 Hz plans, and the
+# subgoal reached within max_plans (20-25 s for a 6-7 s drive); see tests/hil/conftest.py.
+pytestmark = pytest.mark.wallclock
+CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
 
 # In plain sim the expert reaches this scene's first route subgoal (5.0 m from the start, on the
 # way to a goal 17 m away) in 6-7 s of robot time at 0 to 150 ms of command latency.
@@ -33,9 +48,11 @@ def subgoal(layout) -> np.ndarray:
     return goal
 
 
-def rehearse(base: MavlinkBase, layout, goal: np.ndarray, seconds: float):
-    """Arm, run the Navigator with the expert to ``goal``, stop and disarm; returns the trace."""
-    policy = ExpertPolicy(layout, pose=lambda: base.observe().pose)
+def rehearse(base: MavlinkBase, layout, goal: np.ndarray, seconds: float, policy=None):
+    """Arm, run the Navigator with ``policy`` (default: the expert) to ``goal``, stop and
+    disarm; returns the trace."""
+    if policy is None:
+        policy = ExpertPolicy(layout, pose=lambda: base.observe().pose)
     base.reset()
     base.set_mode(MODE_GUIDED)
     base.arm()
@@ -99,3 +116,34 @@ def test_the_navigator_reaches_the_subgoal_with_20_percent_loss_each_way(vehicle
         assert 0.17 < frac < 0.23
     print(f"\n20% loss: reached in {wall:.1f} s, final error {truth:.3f} m, dropped {relay.dropped}, "
           f"passed {relay.passed}")
+
+
+def test_the_shipped_stepnav_drives_the_jackal_to_the_subgoal_from_its_camera(vehicle):
+    """The shipped checkpoint on CPU, from the vehicle's MJPEG frames and a position goal (no
+    goal image: the field has none), as ``stepnav hil run`` drives it. Measured here (AMD EPYC,
+    2 cores), 6 of 6 runs: the subgoal 5.0 m away reached in 8-10 s over 4.97-5.10 m of path,
+    0.18-0.20 m from it, in 25-41 plans. A plan takes 25-30 ms (median) on idle cores and
+    100-130 ms on cores shared with a training run, and it runs inside the loop, so the loop
+    ticked at 49-50 Hz idle but 18-26 Hz loaded: this test asserts arrival, not the rate."""
+    layout = scenarios.generate(SCENE, SEED)
+    goal = subgoal(layout)
+    policy = methods.load_policy("stepnav", checkpoints=CHECKPOINTS, device="cpu", seed=0)
+    veh = vehicle("--scene", SCENE, "--seed", str(SEED))
+    with MavlinkBase(BridgeConfig(veh.connect), CameraConfig(veh.camera)) as base:
+        start = base.reset().pose
+        trace, wall = rehearse(base, layout, goal, seconds=20, policy=policy)
+    summary = veh.finish()
+    assert trace.outcome == "success", (trace.outcome, trace.poses[-1], goal)
+    truth = float(np.hypot(*(np.array(summary["pose"][:2]) - goal)))
+    path = float(np.linalg.norm(np.diff(trace.positions, axis=0), axis=1).sum())
+    print(f"\nshipped stepnav: reached in {wall:.1f} s over {path:.2f} m, final error {truth:.3f} m, "
+          f"{len(trace.plans)} plans of {np.median(trace.compute_ms):.0f} ms median, "
+          f"{len(trace.stamps) / wall:.1f} ticks/s")
+    assert truth < 0.3  # the 0.2 m goal radius, plus the stop from driving speed
+    assert not summary["collided"], summary["contacts"]
+    assert summary["gcs_failsafes"] == 0 and summary["frames_published"] > 0
+    assert path < 1.3 * np.linalg.norm(goal - start[:2])  # it went there, not around the room
+    # 8 waypoints, fewer once the plan is cut at the goal
+    assert all(1 <= len(p.waypoints) <= 8 and p.waypoints.shape[1] == 2
+               and np.isfinite(p.waypoints).all() for _, _, p in trace.plans)
+    assert sum(len(p.waypoints) == 8 for _, _, p in trace.plans) >= len(trace.plans) // 2

@@ -12,6 +12,7 @@ from hil.link import MODE_GUIDED, MODE_HOLD
 from hil.link import mavlink as M
 
 
+@pytest.mark.wallclock
 def test_conventions_arming_and_setpoint_rules(vehicle, monitor):
     veh = vehicle("--world", "flat")
     mon = monitor(veh.port)
@@ -54,6 +55,7 @@ def test_conventions_arming_and_setpoint_rules(vehicle, monitor):
     assert s["arms"] == 1 and s["disarms"] == 1 and s["commands_unsupported"] == 0
 
 
+@pytest.mark.wallclock
 def test_setpoint_rate_request_and_wrong_ids(vehicle, monitor):
     veh = vehicle("--world", "flat", "--odometry-hz", "10")
     mon = monitor(veh.port)
@@ -72,6 +74,7 @@ def test_setpoint_rate_request_and_wrong_ids(vehicle, monitor):
     assert s["arms"] == 0 and s["wrong_source"] == 1 and s["wrong_target"] == 1
 
 
+@pytest.mark.wallclock
 def test_nan_setpoint_stops_the_vehicle(vehicle):
     veh = vehicle("--world", "flat")
     with MavlinkBase(BridgeConfig(veh.connect)) as base:
@@ -92,6 +95,7 @@ def test_nan_setpoint_stops_the_vehicle(vehicle):
     assert veh.finish()["setpoints_invalid"] == 1
 
 
+@pytest.mark.wallclock
 def test_killed_bridge_stops_the_vehicle_within_2s(vehicle, monitor, bridge_process):
     veh = vehicle("--world", "flat")
     mon = monitor(veh.port)  # keeps heartbeating as system 254: that must not hold the failsafe off
@@ -108,3 +112,20 @@ def test_killed_bridge_stops_the_vehicle_within_2s(vehicle, monitor, bridge_proc
     s = veh.finish()
     assert s["setpoint_timeouts"] >= 1 and s["gcs_failsafes"] == 1
     assert np.hypot(*s["pose"][:2]) > 0.5
+
+
+def test_serve_refuses_a_bad_scene_seed_or_randomization_naming_the_argument():
+    """The scenarios checks decide (scene kinds, seeds, randomisation names); refused before any
+    socket is opened or simulator built."""
+    from hil.vehicle import VehicleConfig, serve
+
+    args = ("udpin:127.0.0.1:0", None, VehicleConfig(), None)
+    with pytest.raises(ValueError, match=r"^scene: kind must be one of \['indoor', 'urban'\], got 'nope'$"):
+        serve(*args, scene="nope")
+    for seed in (-1, True, 1.5, "3"):
+        with pytest.raises(ValueError, match=r"^seed must be a non-negative integer, got "):
+            serve(*args, scene="indoor", seed=seed)
+    with pytest.raises(ValueError, match=r"^randomization must be one of \['adaptation', 'basic'\], got 'nope'$"):
+        serve(*args, scene="indoor", randomization="nope")
+    with pytest.raises(ValueError, match="listen must look like udpin:HOST:PORT"):
+        serve("udpout:127.0.0.1:0", None, VehicleConfig(), None, scene="nope")

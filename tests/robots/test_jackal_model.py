@@ -116,3 +116,13 @@ def test_no_hopping_while_turning():
 
 def test_kinematics_use_the_calibrated_multiplier():
     assert 2.4 < JACKAL.track_multiplier < 3.0
+
+
+def test_the_model_folder_holds_what_a_menagerie_folder_does():
+    from robots import JACKAL_DIR
+
+    for name in ("jackal.xml", "scene.xml", "README.md", "LICENSE", "CHANGELOG.md"):
+        assert (JACKAL_DIR / name).is_file(), name
+    assert "Apache License" in (JACKAL_DIR / "LICENSE").read_text()
+    changelog = (JACKAL_DIR / "CHANGELOG.md").read_text()
+    assert any(line.startswith("## ") for line in changelog.splitlines())  # dated entries

@@ -1,19 +1,13 @@
-"""bench/plan_error.py: the expert against itself errs by nothing; a method's error is measured
+"""bench.plan_error: the expert against itself errs by nothing; a method's error is measured
 on every plan of the expert's drive; bad arguments are refused by name."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from bench import plan_error
 from stepnav import methods
-
-_spec = importlib.util.spec_from_file_location(
-    "bench_plan_error", Path(__file__).resolve().parents[2] / "bench" / "plan_error.py")
-plan_error = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(plan_error)
 
 
 def test_plan_error_is_the_largest_gap_over_the_shared_waypoints():

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from sim.pipelines.evaluate import EvalSpec, jobs_of, read_episodes, run
-from sim.pipelines.report import paired_table, steps_table, summarise
+from sim.pipelines.report import steps_table, summarise
 
 SPEC = EvalSpec(methods=("expert",), tasks=("basic",), kinds=("indoor",), episodes=2, groups=2,
                 max_plans=40)
@@ -126,17 +126,6 @@ def test_a_method_on_a_simulated_sensor_gets_it_in_closed_loop(method):
     # every plan slot planned (a missing depth image or map field raises) and the robot moved
     assert rec["outcome"] == "timeout" and rec["plans"] == 6 and rec["rejected_plans"] == 0
     assert rec["path_length"] > 0.02
-
-
-def test_paired_table_counts_the_seeds_one_method_alone_succeeds_on():
-    def row(method, seed, won):
-        return dict(method=method, steps=5, task="basic", kind="indoor", seed=seed,
-                    outcome="success" if won else "collision")
-
-    rows = ([row("a", s, True) for s in range(8)] + [row("b", s, s == 0) for s in range(8)]
-            + [row("a", 8, False), row("b", 8, True)])
-    text = paired_table(rows, "a", ("a", "b"), 5, ("basic",), ("indoor",))
-    assert "| basic | b | 7 : 1 (p 0.07) |" in text  # 2 * (8 + 1) / 2**8 = 0.0703
 
 
 def test_steps_table_pools_each_cell_over_its_episodes():

@@ -5,9 +5,9 @@ import pytest
 
 from sim.base import SimBase, SimConfig
 from sim.world import compose, flat_arena
-from stepnav.planning.geometry import resample_arclength
 from stepnav.navigator import Navigator, NavigatorConfig, Waypoint, _end_at_goal, blend
 from stepnav.plan import Plan
+from stepnav.planning.geometry import resample_arclength
 
 
 class StraightLine:

@@ -1,20 +1,14 @@
-"""bench/offline.py: the table runs with untrained models and its collision metric is right."""
+"""bench.offline: the table runs with untrained models and its collision metric is right."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from bench import offline
 from stepnav.planning.field_grid import FieldGrid
 
 from fixture_data import write_dataset
-
-_spec = importlib.util.spec_from_file_location(
-    "bench_offline", Path(__file__).resolve().parents[2] / "bench" / "offline.py")
-offline = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(offline)
 
 
 def test_collision_fraction_counts_waypoints_in_occupied_cells():

@@ -4,14 +4,13 @@ training through the one training function, and checkpoint reuse by the inferenc
 import numpy as np
 import pytest
 import torch
+from fixture_data import write_dataset
+from tiny_methods import GRID, tiny_config
 
 from stepnav import methods
 from stepnav.nets.normalisation import Normalisation
 from stepnav.plan import PolicyObservation
 from stepnav.training.train import TrainConfig, train
-
-from fixture_data import write_dataset
-from tiny_methods import GRID, tiny_config
 
 NAMES = methods.names()
 

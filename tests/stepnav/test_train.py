@@ -50,8 +50,13 @@ def test_training_lowers_the_loss_and_records_what_it_needs(trained):
     assert ck["threads"] == 2 and any("6 trajectories" in line for line in logs)
 
 
-def test_resume_continues_and_mismatches_are_refused(trained):
-    root, out, cfg, summary, _ = trained
+def test_resume_continues_and_mismatches_are_refused(trained, tmp_path):
+    import shutil
+
+    root, trained_out, cfg, summary, _ = trained
+    # resume a copy: the module's checkpoint stays the 3-epoch run every other test reads
+    out = tmp_path / "ck.pt"
+    shutil.copy(trained_out, out)
     more = train("stepnav", root, out, dataclasses.replace(cfg, epochs=4), model_config=TINY,
                  progress=False, log=lambda *_: None)
     assert len(more["history"]) == 4 and more["history"][:3] == summary["history"]
@@ -122,7 +127,8 @@ def test_shipping_drops_the_optimiser_and_writes_a_model_card(trained, tmp_path)
     from stepnav.checkpoint import load, ship
 
     _, out, _, summary, _ = trained
-    epochs = load(out)["epoch"]  # other tests of this module may have resumed the run
+    epochs = load(out)["epoch"]
+    assert epochs == len(summary["history"]) == 3  # no other test changes the module's run
     info = ship(out, tmp_path / "stepnav-sim.pt", notes="\n## Offline figures\n\nnone yet\n")
     shipped = load(tmp_path / "stepnav-sim.pt")
     assert "optimizer" not in shipped and shipped["epoch"] == epochs
