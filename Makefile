@@ -8,8 +8,8 @@ export MUJOCO_GL ?= egl
 
 venv: $(STAMP)
 
-# One bootstrap for every target: rebuilt when the dependency list or the pins change.
-$(STAMP): pyproject.toml constraints.txt
+# One bootstrap for every target: rebuilt when the dependency list, the pins or the install line change.
+$(STAMP): pyproject.toml constraints.txt Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test,export,cluster,vjepa]'

@@ -113,13 +113,14 @@ def exact_plans(method: str) -> bool:
     return ExpertPolicy.exact_plans
 
 
-_POLICIES: dict = {}  # per worker process: a policy is loaded once per (method, steps)
+# per worker process: a policy is loaded once per (method, steps, checkpoint folder, device)
+_POLICIES: dict = {}
 
 
 def _learned_policy(job: Job):
     from stepnav.methods import load_policy
 
-    key = (job.method, job.steps)
+    key = (job.method, job.steps, job.checkpoints, job.device)
     if key not in _POLICIES:
         _POLICIES[key] = load_policy(job.method, checkpoints=job.checkpoints, steps=job.steps,
                                      device=job.device)

@@ -41,8 +41,10 @@ def test_run_refuses_a_missing_checkpoint_method_goal_or_camera_before_connectin
 
 @pytest.mark.wallclock
 def test_run_drives_the_navigator_with_a_checkpoint_over_mavlink(cli, vehicle, tmp_path):
-    """An untrained StepNav checkpoint (no trained one exists yet): this checks the wiring from
-    the command line through the policy and the Navigator to setpoints the vehicle obeys."""
+    """The wiring from the command line through ``--checkpoint``, the policy and the Navigator
+    to setpoints the vehicle obeys, with an untrained StepNav checkpoint written here: the test
+    is about the path a file takes, not about driving well (tests/hil/test_loop.py drives the
+    shipped checkpoint to a subgoal)."""
     from stepnav import checkpoint, methods
     from stepnav.config import to_dict
     from stepnav.nets.normalisation import Normalisation

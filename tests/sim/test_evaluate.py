@@ -1,5 +1,6 @@
 """The evaluation harness end to end, with the privileged expert (no checkpoint needed)."""
 
+import dataclasses
 import json
 
 import pytest
@@ -106,8 +107,14 @@ def test_bad_specs(kwargs, match):
 
 
 def test_a_missing_checkpoint_is_a_clear_error(tmp_path):
+    from pathlib import Path
+
+    shipped = str(Path(__file__).resolve().parents[2] / "checkpoints")
     spec = EvalSpec(methods=("stepnav",), tasks=("basic",), kinds=("indoor",), episodes=1,
-                    groups=1, checkpoints=str(tmp_path))
+                    groups=1, max_plans=1, checkpoints=shipped)
+    run(spec, tmp_path / "shipped", progress=False)  # loads and keeps the shipped policy
+    # a policy loaded in this process from one folder never answers for another
+    spec = dataclasses.replace(spec, checkpoints=str(tmp_path))
     with pytest.raises(FileNotFoundError, match="stepnav-sim.pt"):
         run(spec, tmp_path / "out", progress=False)
 

@@ -138,6 +138,6 @@ def test_vjepa2_adapter_with_a_tiny_random_model(tmp_path):
     assert not any(p.requires_grad for p in enc.backbone.parameters())
     assert all(p.requires_grad for p in enc.proj.parameters())
     z = enc(torch.rand(2, 3, 3, 32, 32))
-    assert z.shape == (2, 3, 8)
+    assert z.shape == (2, 3, 8) and torch.isfinite(z).all()
     enc.train()
     assert not enc.backbone.training
