@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controllers.latency import CommandHistory
 from controllers.limits import JACKAL_LIMITS, MotionLimits, clamp, close, finite, positive
 from controllers.path import Path
 from controllers.plan import distinct, to_world, validate_plan, validate_pose, validate_twist
@@ -53,12 +54,17 @@ class TrackerConfig:
     path_resolution: float = 0.02  # m
     align_angle: float = 0.45  # rad: from rest, turn in place first above this heading error
     aligned_angle: float = 0.1  # rad: and drive off once below this
+    command_latency: float = 0.0  # s from a command to the wheels; the loop closes on the pose
+    # predicted that far ahead (controllers/latency.py)
 
     def __post_init__(self) -> None:
         for name in ("control_hz", "plan_timeout", "goal_tolerance", "approach_radius",
                      "max_plan_range",
                      "path_resolution", "align_angle", "aligned_angle"):
             positive(name, getattr(self, name))
+        if not finite("command_latency", self.command_latency) >= 0:
+            raise ValueError(f"command_latency must be a non-negative number of seconds, got "
+                             f"{self.command_latency!r}")
         if not self.aligned_angle < self.align_angle <= np.pi:
             raise ValueError(f"align_angle must be in (aligned_angle, pi], got {self.align_angle!r}"
                              f" with aligned_angle {self.aligned_angle!r}")
@@ -104,6 +110,7 @@ class Tracker:
         self.config = config
         self._reference_limits = config.limits.scaled(config.reference_headroom)
         self.smoother = VelocitySmoother(config.limits)
+        self.in_flight = CommandHistory(config.command_latency)
         self.reset()
 
     def reset(self) -> None:
@@ -118,6 +125,7 @@ class Tracker:
         self._approach: GoalApproach | None = None
         self.aligning = False
         self.smoother.reset()
+        self.in_flight.reset()
 
     @property
     def ruckig_calculations(self) -> int:
@@ -178,7 +186,8 @@ class Tracker:
         """The command (v, omega) to hold until the next update, for the robot at ``pose`` now.
 
         ``velocity`` (measured v, omega) seeds the command stream on the first update, so a
-        tracker started on a moving robot does not command a jump.
+        tracker started on a moving robot does not command a jump. With a ``command_latency``
+        the command is computed for the pose the commands in flight lead to, where it will act.
         """
         cfg = self.config
         pose = validate_pose("pose", pose)
@@ -191,6 +200,7 @@ class Tracker:
             dt = stamp - self.stamp
             if dt < 0:
                 raise ValueError(f"stamp {stamp} is earlier than the previous update's {self.stamp}")
+        pose = self.in_flight.predict(pose, stamp)
         self.stamp, self.pose = stamp, pose
         if self.mode in (Mode.TRACKING, Mode.APPROACH, Mode.HOLD) \
                 and stamp - self.plan_stamp > cfg.plan_timeout:
@@ -218,7 +228,9 @@ class Tracker:
         feasible = self._feasible(v, omega)
         if not (close(feasible[0], v) and close(feasible[1], omega)):
             rates = (0.0, 0.0)
-        return self.smoother.step(*feasible, dt, *rates)
+        command = self.smoother.step(*feasible, dt, *rates)
+        self.in_flight.record(stamp, *command)
+        return command
 
     def _align(self, pose: np.ndarray) -> bool:
         """Whether to turn in place towards the path instead of stepping the reference."""

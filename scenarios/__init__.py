@@ -15,7 +15,7 @@ from scenarios import indoor, urban
 from scenarios.episode import choose
 from scenarios.layout import Agent, Pose, SceneLayout
 from scenarios.occupancy import RESOLUTION, rasterize, rect_mask
-from scenarios.randomize import DISTRIBUTIONS, distribution, sample
+from scenarios.randomize import STREAM, distribution, sample
 
 KINDS = {"indoor": indoor, "urban": urban}
 
@@ -47,9 +47,9 @@ def check_seed(seed) -> int:
 
 def generate(kind: str, seed: int, randomization: str = "basic", *,
              min_goal_distance: float | None = None) -> SceneLayout:
-    """The scene ``seed`` of ``kind`` ("indoor" or "urban") under the named distribution
-    ("basic" or "adaptation"). The episode's straight-line start-goal distance is at least
-    ``min_goal_distance`` (default: 6 m indoor, 15 m urban)."""
+    """The scene ``seed`` of ``kind`` ("indoor" or "urban") under the named distribution (one
+    of ``scenarios.randomize.DISTRIBUTIONS``). The episode's straight-line start-goal distance
+    is at least ``min_goal_distance`` (default: 6 m indoor, 15 m urban)."""
     check_kind(kind)
     seed = check_seed(seed)
     distribution(randomization)
@@ -62,7 +62,7 @@ def generate(kind: str, seed: int, randomization: str = "basic", *,
                          f"got {min_goal_distance!r}")
     # Independent streams: changing how one part draws never shifts the others.
     streams = np.random.SeedSequence([seed, sorted(KINDS).index(kind),
-                                      sorted(DISTRIBUTIONS).index(randomization)]).spawn(3)
+                                      STREAM[randomization]]).spawn(3)
     params_rng, geometry_rng, episode_rng = (np.random.default_rng(s) for s in streams)
     params = sample(params_rng, randomization)
     draft = KINDS[kind].generate(geometry_rng, params, randomization)

@@ -1,13 +1,19 @@
 """Domain randomisation: the one place where scene parameters are drawn from the seed.
 
-Two named distributions, in the style of robosuite's and MuJoCo Playground's randomisers (ranges
-in one table, one function that samples them all):
+Named distributions, in the style of robosuite's and MuJoCo Playground's randomisers (ranges in
+one table, one function that samples them all). Each shift is its own task, disjoint from
+``basic`` in the parameters it shifts and equal to ``basic`` in the rest, so that a failure
+under it says which kind of shift caused it:
 
 - ``basic``: the training distribution;
-- ``adaptation``: disjoint from ``basic`` in every appearance parameter (texture families,
-  palettes, light count, direction and intensity, ambient, fog), and shifted in dynamics (lower
-  friction, motor gain, heavier or lighter body, command latency) and sensors (camera pose jitter,
-  field of view, image noise, blur and exposure).
+- ``adaptation``: the paper's Adaptation Task, appearance only (``APPEARANCE``): unseen texture
+  families and palettes, extreme lights and ambient, fog, image noise, blur and exposure;
+- ``dynamics``: the sim-to-real control shift (``DYNAMICS``): lower tyre friction, a heavier or
+  lighter body, a weaker motor, command latency, camera pose and field-of-view jitter;
+- ``crowd``: more walkers and cars, denser clutter, the narrow and wide tails of corridor and
+  sidewalk widths (``CROWD``);
+- ``stress``: all of them at once, as one table; it is what ``adaptation`` was before the
+  shifts were told apart, kept so that earlier figures stay comparable.
 
 A value range is a tuple of (low, high) intervals; sampling picks an interval with probability
 proportional to its width and then a uniform value inside it, so a union of intervals on both
@@ -17,7 +23,7 @@ sides of ``basic`` shifts the distribution away from it in both directions.
 from __future__ import annotations
 
 import colorsys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -77,8 +83,8 @@ DISTRIBUTIONS: dict[str, Distribution] = {
         fov_deg=((88.0, 92.0),), noise_std=((0.0, 2.0),), blur_sigma=((0.0, 0.3),),
         exposure=((0.9, 1.1),),
     ),
-    "adaptation": Distribution(
-        name="adaptation",
+    "stress": Distribution(
+        name="stress",
         texture_families=(("checker", "edge"), ("checker", "cross"), ("flat", "cross"),
                           ("gradient", "random"), ("flat", "edge")),
         saturation=((0.55, 0.95),), value=((0.12, 0.3), (0.85, 1.0)), contrast=((0.3, 0.6),),
@@ -96,6 +102,36 @@ DISTRIBUTIONS: dict[str, Distribution] = {
         noise_std=((5.0, 12.0),), blur_sigma=((0.8, 1.6),), exposure=((0.55, 0.75), (1.3, 1.6)),
     ),
 }
+
+# Which parameters each kind of shift moves (the geometry left out of CROWD, door, lane and kerb,
+# is shifted by none).
+APPEARANCE = ("texture_families", "saturation", "value", "contrast", "light_count",
+              "light_diffuse", "light_elevation_deg", "light_tint", "ambient", "fog_probability",
+              "fog_start_m", "fog_end_m", "noise_std", "blur_sigma", "exposure")
+DYNAMICS = ("tyre_friction", "mass_scale", "motor_gain", "latency_s", "camera_offset_m",
+            "camera_pitch_jitter_deg", "fov_deg")
+CROWD = ("clutter_density", "corridor_width", "sidewalk_width", "pedestrians", "cars")
+SHIFTS = {"adaptation": APPEARANCE, "dynamics": DYNAMICS, "crowd": CROWD}
+
+
+def _shifted(name: str, fields: tuple[str, ...], **own) -> Distribution:
+    """``basic`` with ``fields`` taken from ``stress`` (or ``own``): one kind of shift alone."""
+    values = {f: own.get(f, getattr(DISTRIBUTIONS["stress"], f)) for f in fields}
+    return replace(DISTRIBUTIONS["basic"], name=name, **values)
+
+
+DISTRIBUTIONS["adaptation"] = _shifted("adaptation", APPEARANCE)
+DISTRIBUTIONS["dynamics"] = _shifted("dynamics", DYNAMICS)
+# Counts: stress's share their lower ends with basic's upper ones, crowd's start above them.
+# Sidewalks: stress's narrow interval lies inside basic's, crowd's below it.
+DISTRIBUTIONS["crowd"] = _shifted("crowd", CROWD, pedestrians=(7, 10), cars=(4, 5),
+                                  sidewalk_width=((2.2, 2.5), (3.5, 4.0)))
+
+
+# Each distribution's own index in the scene seed's streams (scenarios.generate), fixed so that
+# adding a distribution never changes another's scenes: 0 and 1 are the indices that stress
+# (then named adaptation) and basic had when they were the only two.
+STREAM = {"stress": 0, "basic": 1, "adaptation": 2, "dynamics": 3, "crowd": 4}
 
 
 def distribution(name: str) -> Distribution:

@@ -5,7 +5,8 @@
   (``apply_dynamics``), the camera's field of view and pitch (``camera_config``, applied when
   the world is composed), and fog, a flag of each renderer (``apply_render_flags``).
 - On the stream between the navigator and the base, as dm_control's wrappers wrap an
-  environment: command latency and the image sensor (``PerturbedBase`` with ``degrade``).
+  environment: command latency and the image sensor (``PerturbedBase`` with ``degrade``);
+  the tracker is told the latency (``tracker_config``), as it would be on the robot.
 
 Textures, palettes and lights are part of the scene description itself (sim/scene.py builds
 them); this module holds every shift that acts on a world once it exists.
@@ -19,7 +20,9 @@ from dataclasses import replace
 import mujoco
 import numpy as np
 
+from controllers.tracker import TrackerConfig
 from scenarios.layout import SceneLayout
+from scenarios.randomize import Dynamics
 from sim.base import SimBase
 from sim.camera import CameraConfig
 from stepnav.robot_base import Observation
@@ -38,7 +41,14 @@ def camera_config(layout: SceneLayout, base: CameraConfig = CameraConfig(),
 
 
 def apply_dynamics(w, layout: SceneLayout) -> None:
-    m, dyn, sensor = w.model, layout.params.dynamics, layout.params.sensor
+    """The layout's dynamics and camera position on the compiled model of ``w``."""
+    shift_dynamics(w, layout.params.dynamics, layout.params.sensor.position_offset)
+
+
+def shift_dynamics(w, dyn: Dynamics, camera_offset=(0.0, 0.0, 0.0)) -> None:
+    """Tyre friction, chassis mass and inertia, motor gain (``dyn``) and the front camera's
+    position (``camera_offset``, m) on the compiled model of ``w``."""
+    m = w.model
     for tyre in TYRES:
         m.geom_friction[m.geom(w.name(tyre)).id, 0] = dyn.tyre_friction
     root = w.root_body
@@ -50,7 +60,7 @@ def apply_dynamics(w, layout: SceneLayout) -> None:
             m.actuator_gainprm[a, 0] *= dyn.motor_gain
             m.actuator_biasprm[a, 2] *= dyn.motor_gain
     cam = m.camera(w.name("front")).id
-    m.cam_pos[cam] += np.asarray(sensor.position_offset)
+    m.cam_pos[cam] += np.asarray(camera_offset)
     mujoco.mj_setConst(m, w.data)
 
 
@@ -106,6 +116,10 @@ class PerturbedBase:
         self._queue.clear()  # a stop is not delayed: it is the failsafe
         self.base.stop()
 
+    def step(self) -> None:
+        """One control period, through the latency queue (not the wrapped base's own step)."""
+        self.advance(self.base.control_period)
+
     def advance(self, seconds: float) -> None:
         end = self.base.time + seconds
         while self._queue and self._queue[0][0] < end - 1e-9:
@@ -121,6 +135,12 @@ class PerturbedBase:
         if self._frame is None or self._frame[0] != obs.image_stamp:
             self._frame = (obs.image_stamp, self.image_filter(obs.image, self._rng))
         return replace(obs, image=self._frame[1])
+
+
+def tracker_config(layout: SceneLayout, base: TrackerConfig = TrackerConfig()) -> TrackerConfig:
+    """``base`` told the command latency that ``layout`` applies, as a robot's integrator is told
+    its own (and the HIL bridge measures its link's): the tracker compensates for it."""
+    return replace(base, command_latency=layout.params.dynamics.latency_s)
 
 
 def perturbed(sim: SimBase, layout: SceneLayout, seed: int) -> PerturbedBase:

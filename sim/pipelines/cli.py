@@ -70,7 +70,7 @@ def _add_scenes(sub: argparse._SubParsersAction) -> None:
                        ("stats", "generation and compile times and feasibility over seeds")):
         a = acts.add_parser(name, help=text)
         a.add_argument("--kind", required=True, help="indoor or urban")
-        a.add_argument("--randomization", default="basic", help="basic or adaptation (default: basic)")
+        a.add_argument("--randomization", default="basic", help="basic, adaptation, dynamics, crowd or stress (default: basic)")
         if name == "preview":
             a.add_argument("--seed", type=int, default=0, help="scene seed (default: 0)")
             a.add_argument("--out", default="scene.png", help="PNG path (default: scene.png)")
@@ -160,7 +160,8 @@ def _eval(args: argparse.Namespace) -> int:
 def _add_eval(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="closed-loop evaluation with SR, SPL, collision and snap")
     p.add_argument("--methods", default="stepnav,flownav", help="(default: stepnav,flownav)")
-    p.add_argument("--tasks", default="basic,adaptation", help="(default: basic,adaptation)")
+    p.add_argument("--tasks", default="basic,adaptation",
+                   help="any of basic, adaptation (appearance), dynamics, crowd, stress (all shifts at once) (default: basic,adaptation, the paper's two)")
     p.add_argument("--kinds", default="indoor,urban", help="(default: indoor,urban)")
     p.add_argument("--episodes", type=int, default=3, help="seeds per cell (default: 3)")
     p.add_argument("--split", default="test",

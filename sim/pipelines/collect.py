@@ -33,6 +33,7 @@ import numpy as np
 from controllers.plan import to_world
 from sim.pipelines.jobs import read_jsonl, run_logged
 from sim.privileged.map_field import base_for, connected_free
+from sim.randomize import tracker_config
 from stepnav import atomic
 from stepnav.navigator import NavigatorConfig
 from stepnav.navigator import plan_weight as resolve_plan_weight
@@ -114,7 +115,8 @@ def _run_expert(job: CollectJob) -> dict:
         from sim.pipelines.noise import CommandNoise
 
         base = CommandNoise(base, job.noise, seed=job.seed * 1000 + job.replica)
-    trace = Navigator(base, policy).run(episode.route, on_tick=record)
+    config = NavigatorConfig(tracker=tracker_config(episode.layout))
+    trace = Navigator(base, policy, config).run(episode.route, on_tick=record)
     episode.close()
     record_ = {"name": job.name, "kind": job.kind, "seed": job.seed, "outcome": trace.outcome,
                "frames": len(frames), "sim_seconds": round(trace.stamps[-1], 3)}
@@ -172,7 +174,7 @@ def _run_driven(job: CollectJob) -> dict:
                          episode.agents.circles()))
             return label if rng.random() < job.beta else mine
 
-    config = NavigatorConfig(plan_weight=job.plan_weight)
+    config = NavigatorConfig(plan_weight=job.plan_weight, tracker=tracker_config(episode.layout))
     trace = Navigator(base_for(episode, driver), Labelled(), config).run(episode.route)
     episode.close()
     record_ = {"name": job.name, "kind": job.kind, "seed": job.seed, "outcome": trace.outcome,

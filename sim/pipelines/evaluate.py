@@ -22,7 +22,9 @@ from sim.pipelines.jobs import read_jsonl, run_logged
 from sim.pipelines.provenance import machine
 from stepnav.navigator import plan_weight
 
-TASKS = {"basic": "basic", "adaptation": "adaptation"}  # task -> randomisation
+# task -> randomisation (scenarios/randomize.py): the paper's two, each other shift alone,
+# and all at once
+TASKS = {name: name for name in ("basic", "adaptation", "dynamics", "crowd", "stress")}
 KINDS = ("indoor", "urban")
 EPISODES = "episodes.jsonl"
 # Plan latency in sim time under ``latency="fixed"``: the medians of bench/policy.py on the
@@ -136,6 +138,7 @@ def run_job(job: Job) -> dict:
     from sim.pipelines.metrics import EpisodeRecord, evaluate
     from sim.privileged.expert import ExpertPolicy
     from sim.privileged.map_field import base_for
+    from sim.randomize import tracker_config
     from stepnav.navigator import Navigator, NavigatorConfig
 
     policy = None if job.method == "expert" else _learned_policy(job)
@@ -145,6 +148,7 @@ def run_job(job: Job) -> dict:
     if policy is None:
         policy = ExpertPolicy(episode.layout, pose=episode.sim.pose, agents=episode.agents.circles)
     cfg = NavigatorConfig(latency=job.latency, max_plans=job.max_plans,
+                          tracker=tracker_config(episode.layout),
                           fixed_latency=FIXED_LATENCY_S.get(job.method, DEFAULT_LATENCY_S),
                           plan_weight=job.plan_weight)
     recorder = None

@@ -125,7 +125,7 @@ def test_serve_refuses_a_bad_scene_seed_or_randomization_naming_the_argument():
     for seed in (-1, True, 1.5, "3"):
         with pytest.raises(ValueError, match=r"^seed must be a non-negative integer, got "):
             serve(*args, scene="indoor", seed=seed)
-    with pytest.raises(ValueError, match=r"^randomization must be one of \['adaptation', 'basic'\], got 'nope'$"):
+    with pytest.raises(ValueError, match=r"^randomization must be one of \['adaptation', 'basic', 'crowd', 'dynamics', 'stress'\], got 'nope'$"):
         serve(*args, scene="indoor", randomization="nope")
     with pytest.raises(ValueError, match="listen must look like udpin:HOST:PORT"):
         serve("udpout:127.0.0.1:0", None, VehicleConfig(), None, scene="nope")

@@ -11,7 +11,7 @@ from sim.world import GROUND_BIT, OBSTACLE_BIT
 
 @pytest.fixture(scope="module")
 def urban():
-    return scenarios.generate("urban", 4, "adaptation")
+    return scenarios.generate("urban", 4, "stress")  # every shift at once
 
 
 def test_geoms_and_collision_classes(urban):

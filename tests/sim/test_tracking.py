@@ -3,6 +3,7 @@ stale plans and stopping at a goal, on an empty floor."""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -10,8 +11,10 @@ import pytest
 
 from controllers.limits import braking_distance
 from controllers.tracker import Mode, Tracker, TrackerConfig
+from scenarios.randomize import Dynamics
 from sim.base import SimBase, SimConfig
 from sim.camera import CameraConfig
+from sim.randomize import PerturbedBase, shift_dynamics
 from sim.world import compose, flat_arena
 
 CONFIG = TrackerConfig()
@@ -107,10 +110,10 @@ def sim():
 
 
 def drive(sim: SimBase, xy: np.ndarray, duration: float = 40.0, offsets=None,
-          plans_until: float = np.inf, settle: float = 1.0) -> Run:
+          plans_until: float = np.inf, settle: float = 1.0, config: TrackerConfig = CONFIG) -> Run:
     """Replan every 0.25 s from the route; stop when the robot rests after arriving or braking."""
     route = Route(xy)
-    tracker = Tracker(CONFIG)
+    tracker = Tracker(config)
     obs = sim.reset(route.start_pose)
     next_plan, plans = 0.0, 0
     log = {k: [] for k in ("t", "pose", "command", "ref_v", "ref_a", "cross", "mode",
@@ -308,3 +311,74 @@ def test_tracks_a_tight_s_bend_from_a_misaligned_start(sim, lateral, heading):
     print(f"s-bend from {lateral} m, {heading} deg: max cross-track {worst * 100:.1f} cm after 1 m")
     assert tracker.mode is Mode.ARRIVED
     assert worst <= 0.15
+
+
+# The dynamics task's far end (scenarios/randomize.py): 150 ms of command latency, tyres at
+# friction 0.3 and a motor 30% weaker, on a real base that the tracker is told the latency of.
+SHIFT = Dynamics(tyre_friction=0.3, mass_scale=1.0, motor_gain=0.7, latency_s=0.15)
+
+
+def shifted_base(dyn: Dynamics = SHIFT) -> PerturbedBase:
+    config = SimConfig(camera=CameraConfig(rate_hz=0.1))
+    world = compose(flat_arena(size=30), camera=config.camera)
+    shift_dynamics(world, dyn)
+    return PerturbedBase(SimBase(world=world, config=config), latency=dyn.latency_s)
+
+
+@pytest.fixture(scope="module")
+def shifted_runs():
+    config = dataclasses.replace(CONFIG, command_latency=SHIFT.latency_s)
+    out = {}
+    for name, xy in (("s_curve", s_curve()), ("figure_eight", figure_eight())):
+        base = shifted_base()
+        out[name] = drive(base, xy, config=config)
+        base.close()
+    return out
+
+
+@pytest.mark.parametrize("name", ["s_curve", "figure_eight"])
+def test_tracks_under_latency_low_friction_and_a_weak_motor(shifted_runs, name):
+    run = shifted_runs[name]
+    moving = np.array([m is Mode.TRACKING for m in run.mode])
+    rms = float(np.sqrt(np.mean(run.cross_track[moving] ** 2)))
+    worst = float(run.cross_track.max())
+    print(f"{name} under the dynamics shift: RMS cross-track {rms * 100:.2f} cm, "
+          f"max {worst * 100:.2f} cm")
+    assert run.mode[-1] is Mode.ARRIVED
+    assert rms <= 0.05 and worst <= 0.2  # inside a 0.2 m corridor around the path throughout
+    assert float(np.linalg.norm(run.pose[-1, :2] - run.route.xy[-1])) <= 0.05
+
+
+def test_latency_compensation_is_what_keeps_a_misaligned_start_on_the_path():
+    # From 0.3 m and -30 degrees off a tight S-bend, uncompensated feedback on a 150 ms late,
+    # slipping base winds up and loses the path; the predictor keeps it within the bend.
+    xy = s_bend()
+    route = Route(xy)
+    x0, y0, h0 = route.start_pose
+    start = (x0 - 0.3 * np.sin(h0), y0 + 0.3 * np.cos(h0), h0 - np.radians(30.0))
+    worst = {}
+    for latency in (0.0, SHIFT.latency_s):
+        base = shifted_base()
+        tracker = Tracker(dataclasses.replace(CONFIG, command_latency=latency))
+        obs = base.reset(start)
+        next_plan, travelled, previous, worst[latency] = 0.0, 0.0, obs.pose[:2].copy(), 0.0
+        for _ in range(int(20.0 / DT)):
+            obs = base.observe()
+            if obs.stamp >= next_plan - 1e-9:
+                plan, final = route.plan(obs.pose)
+                tracker.set_plan(plan, obs.pose, obs.stamp, final)
+                next_plan += REPLAN_PERIOD
+            base.command(*tracker.update(obs.pose, obs.velocity, obs.stamp))
+            base.step()
+            travelled += float(np.linalg.norm(obs.pose[:2] - previous))
+            previous = obs.pose[:2].copy()
+            if travelled > 1.0:
+                worst[latency] = max(worst[latency], route.cross_track(obs.pose[:2]))
+            if tracker.mode is Mode.ARRIVED:
+                break
+        base.close()
+        if latency:
+            assert tracker.mode is Mode.ARRIVED
+    print(f"s-bend under the shift: max cross-track {worst[0.0] * 100:.0f} cm uncompensated, "
+          f"{worst[SHIFT.latency_s] * 100:.1f} cm compensated")
+    assert worst[SHIFT.latency_s] <= 0.15 < worst[0.0]
