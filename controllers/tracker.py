@@ -37,7 +37,11 @@ class TrackerConfig:
     reaches 7 m) yet catches plans in the wrong units or frame. A plan that starts more
     than ``align_angle`` (26 degrees) off the robot's heading while the reference is at rest
     is met by turning in place first, as a skid-steer base does best; driving off along
-    the robot's heading would sweep it sideways off the path.
+    the robot's heading would sweep it sideways off the path. A new plan whose path, where the
+    robot is, points more than ``realign_angle`` (57 degrees) off its heading, as after a late,
+    slipping base ran past a corner, is met the same way: the reference restarts at rest where
+    the robot is, so the base brakes and turns towards the path instead of swinging its rear
+    round at speed into what it passed.
     """
 
     limits: MotionLimits = JACKAL_LIMITS
@@ -56,11 +60,12 @@ class TrackerConfig:
     aligned_angle: float = 0.1  # rad: and drive off once below this
     command_latency: float = 0.0  # s from a command to the wheels; the loop closes on the pose
     # predicted that far ahead (controllers/latency.py)
+    realign_angle: float = 1.0  # rad: a moving reference this far off the heading restarts at rest
 
     def __post_init__(self) -> None:
         for name in ("control_hz", "plan_timeout", "goal_tolerance", "approach_radius",
                      "max_plan_range",
-                     "path_resolution", "align_angle", "aligned_angle"):
+                     "path_resolution", "align_angle", "aligned_angle", "realign_angle"):
             positive(name, getattr(self, name))
         if not finite("command_latency", self.command_latency) >= 0:
             raise ValueError(f"command_latency must be a non-negative number of seconds, got "
@@ -206,13 +211,20 @@ class Tracker:
                 and stamp - self.plan_stamp > cfg.plan_timeout:
             self.mode, self.reference, self._approach = Mode.STALE, None, None
         v, omega, rates = 0.0, 0.0, (0.0, 0.0)
+        ref, turn_in_place = None, False
         if self.mode is Mode.TRACKING and self._align(pose):
-            cap = cfg.gains.approach_yaw_rate
-            omega = float(clamp(cfg.gains.k_alpha * self.error.heading, -cap, cap))
+            turn_in_place = True
         elif self.mode is Mode.TRACKING:
             ref = self.reference.step(dt)
             self.reference_point = ref
             self.error = tracking_error(pose, ref.x, ref.y, ref.heading)
+            if abs(self.error.heading) > cfg.realign_angle and abs(ref.v) > 0.05 \
+                    and self._restart_at_rest(pose):
+                ref, turn_in_place = None, True
+        if turn_in_place:
+            cap = cfg.gains.approach_yaw_rate
+            omega = float(clamp(cfg.gains.k_alpha * self.error.heading, -cap, cap))
+        elif ref is not None:
             if self.goal is not None and ref.finished:
                 ahead = np.dot(self.goal - pose[:2], [np.cos(pose[2]), np.sin(pose[2])])
                 self._approach = GoalApproach(cfg.gains, cfg.goal_tolerance,
@@ -231,6 +243,16 @@ class Tracker:
         command = self.smoother.step(*feasible, dt, *rates)
         self.in_flight.record(stamp, *command)
         return command
+
+    def _restart_at_rest(self, pose: np.ndarray) -> bool:
+        """Whether the reference restarted at rest where the robot is on the path, and the
+        robot now turns in place towards it (not on a path too short to be worth it)."""
+        path = self.reference.path
+        s, _ = path.project(pose[:2])
+        if path.length - s < ALIGN_MIN_LENGTH:
+            return False
+        self.reference = ArcLengthReference(path, self._reference_limits, self.config.speed, s=s)
+        return self._align(pose)
 
     def _align(self, pose: np.ndarray) -> bool:
         """Whether to turn in place towards the path instead of stepping the reference."""

@@ -150,7 +150,8 @@ def _eval(args: argparse.Namespace) -> int:
     spec = EvalSpec(methods=comma_list(args.methods, "methods"), tasks=comma_list(args.tasks, "tasks"),
                     kinds=comma_list(args.kinds, "kinds"), episodes=args.episodes, groups=args.groups,
                     steps=steps, latency=args.latency, checkpoints=args.checkpoints,
-                    device=args.device, plan_weight=args.plan_weight, split=args.split)
+                    device=args.device, plan_weight=args.plan_weight, split=args.split,
+                    threads=args.threads)
     run(spec, Path(args.out), workers=args.workers, progress=not args.no_progress,
         rerun=args.rerun, backend=args.backend, address=args.address)
     print((Path(args.out) / "table.md").read_text())
@@ -173,6 +174,9 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
                    help=PLAN_WEIGHT_HELP + "; the expert's plans always run as they come")
     p.add_argument("--checkpoints", default="checkpoints", help="(default: checkpoints)")
     p.add_argument("--device", default="cpu", help="auto, cpu or cuda (default: cpu)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads of each learned policy, in process, in a worker or a Ray "
+                        "task alike; an episode repeats only at the same count (default: 1)")
     p.add_argument("--workers", type=int, default=1,
                    help="episodes at once: processes, or Ray tasks (default: 1)")
     p.add_argument("--out", default="results", help="(default: results)")

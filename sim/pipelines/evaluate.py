@@ -48,6 +48,7 @@ class EvalSpec:
     max_plans: int = 500  # the paper's limit of planning steps per episode
     plan_weight: float | None = None  # learned methods' NavigatorConfig.plan_weight (None: its default)
     split: str = "test"  # "val" to tune a setting without looking at the test seeds
+    threads: int = 1  # torch intra-op threads of a learned policy, wherever its episode runs
 
     def __post_init__(self) -> None:
         import scenarios
@@ -59,7 +60,7 @@ class EvalSpec:
                 raise ValueError(f"tasks must be among {sorted(TASKS)}, got {task!r}")
         for kind in self.kinds:
             scenarios.check_kind(kind)
-        for name in ("episodes", "groups", "max_plans"):
+        for name in ("episodes", "groups", "max_plans", "threads"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
@@ -87,12 +88,15 @@ class Job:
     max_plans: int = 500
     plan_weight: float = 1.0
     rerun: str | None = None
+    threads: int = 1
 
     @property
     def key(self) -> str:
-        # plans executed as they come keep the key they had before plan_weight existed
+        # plans executed as they come, on one thread, keep the key they had before either
+        # setting existed
         weight = "" if self.plan_weight == 1 else f"|w{self.plan_weight:g}"
-        return f"{self.method}|{self.steps}|{self.task}|{self.kind}|{self.seed}{weight}"
+        threads = "" if self.threads == 1 else f"|t{self.threads}"
+        return f"{self.method}|{self.steps}|{self.task}|{self.kind}|{self.seed}{weight}{threads}"
 
 
 def jobs_of(spec: EvalSpec) -> list[Job]:
@@ -100,7 +104,8 @@ def jobs_of(spec: EvalSpec) -> list[Job]:
 
     chosen = seeds(spec.split, spec.episodes, spec.first_seed)
     return [Job(m, s, task, kind, seed, i % spec.groups, spec.latency, spec.checkpoints,
-                spec.device, spec.max_plans, plan_weight(spec.plan_weight, exact_plans(m)))
+                spec.device, spec.max_plans, plan_weight(spec.plan_weight, exact_plans(m)),
+                threads=spec.threads)
             for m in spec.methods for s in spec.steps for task in spec.tasks
             for kind in spec.kinds for i, seed in enumerate(chosen)]
 
@@ -127,6 +132,11 @@ def _learned_policy(job: Job):
         _POLICIES[key] = load_policy(job.method, checkpoints=job.checkpoints, steps=job.steps,
                                      device=job.device)
     policy = _POLICIES[key]
+    # One setting decides the threads, in process, in a pool worker and in a Ray task alike:
+    # a plan's floating-point sums, and so the episode, depend on how they are split.
+    import torch
+
+    torch.set_num_threads(job.threads)
     if hasattr(policy, "reseed"):
         policy.reseed(job.seed)  # the same episode plans the same, whatever ran before it
     return policy
@@ -170,6 +180,7 @@ def run_job(job: Job) -> dict:
     out = {"key": job.key, **{k: v for k, v in asdict(job).items()
                               if k in ("method", "steps", "task", "kind", "seed", "group",
                                        "plan_weight")},
+           "threads": None if exact_plans(job.method) else job.threads,
            "outcome": trace.outcome, **metrics, "path_length": record.path_length,
            "shortest_path_length": layout.shortest_path_length,
            "sim_seconds": trace.stamps[-1], "plans": len(trace.compute_ms),

@@ -144,3 +144,40 @@ def test_config_validation():
         TrackerConfig(max_waypoints=0)
     with pytest.raises(ValueError, match="align_angle"):
         TrackerConfig(align_angle=0.05)
+
+
+def test_a_plan_far_off_the_heading_at_speed_is_met_by_braking_and_turning_in_place():
+    """At 1 m/s eastwards, a new plan that leaves northwards from the robot (as after a late
+    base ran past a corner): the reference restarts at rest, the base brakes and turns at the
+    in-place rate instead of swinging round at speed, then drives off along the new path."""
+    from controllers.latency import integrate_twist
+
+    cfg = TrackerConfig()
+    tracker = Tracker(cfg)
+    pose, dt, t = np.zeros(3), cfg.control_period, 0.0
+    east = np.column_stack([np.arange(1, 9) * 0.25, np.zeros(8)])
+    commands = []
+    for k in range(150):  # 3 s of replanning eastwards: at cruise speed
+        if k % 12 == 0:
+            tracker.set_plan(east, pose, t)
+        v, w = tracker.update(pose, (0.0, 0.0) if k == 0 else commands[-1], t)
+        commands.append((v, w))
+        pose, t = integrate_twist(pose, v, w, dt), t + dt
+    assert commands[-1][0] == pytest.approx(cfg.speed.cruise_speed, abs=0.05)
+    def northwards(pose):  # 8 waypoints 0.25 m apart due north of the robot, in its frame
+        d = np.arange(1, 9) * 0.25
+        return np.column_stack([d * np.cos(np.pi / 2 - pose[2]), d * np.sin(np.pi / 2 - pose[2])])
+
+    turned = []
+    for k in range(200):
+        if k % 12 == 0:
+            tracker.set_plan(northwards(pose), pose, t)
+        v, w = tracker.update(pose, commands[-1], t)
+        commands.append((v, w))
+        turned.append((v, w))
+        pose, t = integrate_twist(pose, v, w, dt), t + dt
+    turned = np.array(turned)
+    assert np.abs(turned[:, 1]).max() <= cfg.gains.approach_yaw_rate + 1e-9  # no fast spin
+    assert turned[:25, 0].max() <= cfg.speed.cruise_speed and turned[40, 0] < 0.2  # it brakes
+    assert abs(np.angle(np.exp(1j * (pose[2] - np.pi / 2)))) < 0.15  # then heads north
+    assert turned[-1, 0] > 0.5  # and drives off along the new path

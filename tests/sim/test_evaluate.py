@@ -41,6 +41,35 @@ def test_results_do_not_depend_on_the_number_of_workers(serial, tmp_path):
     assert parallel["cells"] == payload["cells"]
 
 
+def test_learned_episodes_do_not_depend_on_the_number_of_workers(tmp_path):
+    """StepNav and a baseline: in process (``workers=1``) and in a pool of two, every record is
+    the same, because one setting decides the policy's torch threads on both paths."""
+    from pathlib import Path
+
+    shipped = str(Path(__file__).resolve().parents[2] / "checkpoints")
+    spec = EvalSpec(methods=("stepnav", "flownav"), tasks=("basic",), kinds=("indoor",),
+                    episodes=2, groups=1, max_plans=12, checkpoints=shipped)
+    run(spec, tmp_path / "one", workers=1, progress=False)
+    run(spec, tmp_path / "two", workers=2, progress=False)
+    one, two = read_episodes(tmp_path / "one"), read_episodes(tmp_path / "two")
+    assert one.keys() == two.keys() and len(one) == 4
+    varying = ("plan_ms_median", "machine")  # wall-clock figures
+    for key in one:
+        a, b = ({k: v for k, v in r.items() if k not in varying} for r in (one[key], two[key]))
+        assert a == b, key
+        assert one[key]["threads"] == 1
+
+
+def test_the_thread_count_is_one_setting_with_its_own_key():
+    (job,) = jobs_of(dataclasses.replace(SPEC, methods=("stepnav",), episodes=1, groups=1,
+                                          threads=2))
+    assert job.threads == 2 and job.key.endswith("|w0.3|t2")
+    (job,) = jobs_of(dataclasses.replace(SPEC, methods=("stepnav",), episodes=1, groups=1))
+    assert job.threads == 1 and job.key.endswith("|w0.3")  # the key rows had before it existed
+    with pytest.raises(ValueError, match="threads must be a positive integer"):
+        EvalSpec(threads=0)
+
+
 def test_resume_skips_finished_episodes(serial):
     out, payload = serial
     before = (out / "episodes.jsonl").read_text()

@@ -351,14 +351,14 @@ def test_tracks_under_latency_low_friction_and_a_weak_motor(shifted_runs, name):
 
 def test_latency_compensation_is_what_keeps_a_misaligned_start_on_the_path():
     # From 0.3 m and -30 degrees off a tight S-bend, uncompensated feedback on a 150 ms late,
-    # slipping base winds up and loses the path; the predictor keeps it within the bend.
+    # slipping base swings about the path (without the restart at rest, it wound up and lost
+    # the path for good, 2.7 m off); the predictor keeps it within the bend.
     xy = s_bend()
-    route = Route(xy)
-    x0, y0, h0 = route.start_pose
+    x0, y0, h0 = Route(xy).start_pose
     start = (x0 - 0.3 * np.sin(h0), y0 + 0.3 * np.cos(h0), h0 - np.radians(30.0))
     worst = {}
     for latency in (0.0, SHIFT.latency_s):
-        base = shifted_base()
+        route, base = Route(xy), shifted_base()  # a route remembers where it was last near
         tracker = Tracker(dataclasses.replace(CONFIG, command_latency=latency))
         obs = base.reset(start)
         next_plan, travelled, previous, worst[latency] = 0.0, 0.0, obs.pose[:2].copy(), 0.0
@@ -381,4 +381,4 @@ def test_latency_compensation_is_what_keeps_a_misaligned_start_on_the_path():
             assert tracker.mode is Mode.ARRIVED
     print(f"s-bend under the shift: max cross-track {worst[0.0] * 100:.0f} cm uncompensated, "
           f"{worst[SHIFT.latency_s] * 100:.1f} cm compensated")
-    assert worst[SHIFT.latency_s] <= 0.15 < worst[0.0]
+    assert worst[SHIFT.latency_s] <= 0.1 and worst[0.0] > 0.25

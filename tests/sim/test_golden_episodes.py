@@ -1,0 +1,35 @@
+"""The shipped StepNav on fixed test seeds reaches its recorded outcomes exactly.
+
+Episodes repeat exactly on one machine, not across CPUs (floating-point sums differ), so the
+records hold only on the machine they were recorded on: ``MACHINE``, the CPU and the versions
+``sim.pipelines.provenance.machine`` names. Elsewhere the test says so and skips, a reason
+outside the project. Rerecord with the snippet in ``record()`` after a change that is meant to
+change episodes, and say why in the commit.
+"""
+
+import pytest
+
+from sim.pipelines.evaluate import Job, run_job
+from sim.pipelines.provenance import machine
+
+MACHINE = ("AMD EPYC; mujoco 4.0.1, numpy 2.4.6, scipy 1.17.1, ruckig 0.19.4, "
+           "torch 2.13.0+cpu")
+# test seed -> (outcome, plans, path length in m, sim seconds), basic indoor, 1 torch thread
+GOLDEN = {
+    32: ("collision", 27, 5.383417782745464, 6.6599999999994886),
+    192: ("collision", 11, 1.4082552439538714, 2.619999999999933),
+    237: ("success", 96, 16.246119542753164, 23.879999999997644),
+}
+
+
+def record(seed: int) -> tuple:
+    r = run_job(Job("stepnav", 5, "basic", "indoor", seed, 0, plan_weight=0.3, threads=1))
+    return r["outcome"], r["plans"], r["path_length"], r["sim_seconds"]
+
+
+@pytest.mark.parametrize("seed", sorted(GOLDEN))
+def test_the_shipped_stepnav_repeats_its_recorded_episodes(seed):
+    here = machine()
+    if here != MACHINE:
+        pytest.skip(f"outside the project: the records are from {MACHINE!r}, this is {here!r}")
+    assert record(seed) == GOLDEN[seed]
