@@ -285,6 +285,21 @@ class MavlinkBase:
             self._timesync.pop(ts1, None)
         raise TimeoutError(f"no TIMESYNC answer within {timeout} s")
 
+    def command_latency(self, samples: int = 5, timeout: float = 1.0) -> float:
+        """The link's one-way latency, s: half the median of ``samples`` TIMESYNC round trips.
+        What the tracker compensates (a lower bound on the real base: the autopilot's own
+        processing and the motors add to it)."""
+        trips = []
+        for _ in range(samples):
+            try:
+                trips.append(self.round_trip(timeout))
+            except TimeoutError:
+                continue
+        if not trips:
+            raise TimeoutError(f"no TIMESYNC answer in {samples} tries: the link's latency is "
+                               f"unknown")
+        return float(np.median(trips)) / 2.0
+
     def mute(self, heartbeat: bool = False, setpoints: bool = False, seconds: float = 0.0) -> None:
         """Withhold heartbeats and/or setpoints for ``seconds``: how the vehicle's failsafes are tested."""
         until = time.monotonic() + float(seconds)

@@ -75,6 +75,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--max-plans", type=int, default=500,
                    help="give up after this many plans, 4 a second (default: 500, the paper's budget)")
     q.add_argument("--plan-weight", type=float, default=None, help=PLAN_WEIGHT_HELP)
+    q.add_argument("--command-latency", type=float, default=None, metavar="SECONDS",
+                   help="command latency the tracker compensates (default: half the link's "
+                        "median TIMESYNC round trip, measured at the start; the base's own "
+                        "actuation delay adds to it)")
     q.add_argument("--out", default=None, help="write the run's summary here as JSON")
     q.add_argument("--arm", action="store_true", help="switch to GUIDED and arm (never done without it)")
 

@@ -116,18 +116,27 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--camera is required: the policy plans from camera frames")
     if args.max_plans < 1:
         raise ValueError(f"--max-plans must be a positive integer, got {args.max_plans}")
+    if args.command_latency is not None and not 0 <= args.command_latency < 1:
+        raise ValueError(f"--command-latency must be in [0, 1) s, got {args.command_latency}")
     _logging(args)
     policy = load_run_policy(args)  # before connecting: a missing checkpoint never arms the robot
     from hil.bridge import CommandRejected, MavlinkBase, install_signal_stop
     from hil.link import MODE_GUIDED
     from stepnav.navigator import Navigator, NavigatorConfig, Waypoint
 
-    # On hardware a plan takes effect when it is ready, so its latency is the time it took.
-    config = NavigatorConfig(latency="measured", max_plans=args.max_plans,
-                             plan_weight=args.plan_weight)
+    from controllers.tracker import TrackerConfig
+
     with MavlinkBase(bridge_config(args), camera_config(args)) as base:
         install_signal_stop(base)
         start = base.reset()
+        # The tracker compensates the command latency: given, or the link's, measured now.
+        latency = (base.command_latency() if args.command_latency is None
+                   else args.command_latency)
+        logging.getLogger("hil.run").info("compensating %.1f ms of command latency", 1e3 * latency)
+        # On hardware a plan takes effect when it is ready, so its latency is the time it took.
+        config = NavigatorConfig(latency="measured", max_plans=args.max_plans,
+                                 plan_weight=args.plan_weight,
+                                 tracker=TrackerConfig(command_latency=latency))
         target = goal_in_odometry(goal, start.pose, args.goal_frame)
         if args.arm:
             base.set_mode(MODE_GUIDED)
@@ -144,6 +153,7 @@ def run(args: argparse.Namespace) -> int:
                 except (TimeoutError, CommandRejected) as exc:
                     logging.getLogger("hil.run").error("disarm not confirmed: %s", exc)
         result = summarise(trace, target, time.monotonic() - t0)
+        result["command_latency_s"] = round(latency, 4)
     text = json.dumps(result)
     if args.out:
         out = Path(args.out)

@@ -31,6 +31,8 @@ def test_run_refuses_a_missing_checkpoint_method_goal_or_camera_before_connectin
         assert r.returncode == 2 and f"--method {sim_only} plans on the simulator" in r.stderr
     r = cli(*link, "--goal", "3")
     assert r.returncode == 2 and "--goal must be X,Y" in r.stderr
+    r = cli(*link, "--command-latency", "-0.1")
+    assert r.returncode == 2 and "--command-latency must be in [0, 1) s" in r.stderr
     r = cli("hil", "run", "--connect", "udpout:127.0.0.1:9")
     assert r.returncode == 2 and "--camera is required" in r.stderr
     bad = tmp_path / "policy.pt"
@@ -63,6 +65,8 @@ def test_run_drives_the_navigator_with_a_checkpoint_over_mavlink(cli, vehicle, t
     assert result["outcome"] in ("success", "timeout") and result["plans"] <= 12
     assert result["goal"] == [3.0, 1.0]  # the start is the origin, facing +x
     assert result["plan_ms_median"] > 0 and result["ticks"] >= result["plans"]
+    # the tracker compensated the link's latency, measured by TIMESYNC: on loopback, under 50 ms
+    assert 0 < result["command_latency_s"] < 0.05
     s = veh.finish()
     assert s["arms"] == 1 and s["disarms"] == 1 and not s["armed"]
     assert s["setpoints_obeyed"] > 50 and s["gcs_failsafes"] == 0
