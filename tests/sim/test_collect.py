@@ -60,7 +60,10 @@ def test_sidecar_labels(dataset):
     assert labels.shape == (n, 2) + grid.shape and labels.dtype == np.uint8
     assert occupancy.shape == (n,) + grid.shape
     r, c = grid.robot_cell()
-    assert labels[:, 0, r, c].all() and labels[:, 1, r, c].all()  # the robot's cell is free
+    assert labels[:, 1, r, c].all()  # the drive's path starts in the robot's cell
+    # the robot's cell is free but where the drive grazes the inflation (the robot's radius plus
+    # the turn margin, 0.43 m from an obstacle): one frame in 55 here
+    assert labels[:, 0, r, c].mean() >= 0.95
     assert not (labels[:, 0] & occupancy).any()  # free space never covers an obstacle
     assert not (labels[:, 1] & ~labels[:, 0] & occupancy).any()
     assert labels[-1, 1].sum() <= 2  # at the goal there is no future left

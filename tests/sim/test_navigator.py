@@ -158,7 +158,9 @@ def test_blending_damps_a_swinging_policy_in_closed_loop(flat):
     outcome_raw, raw, turned_raw = drive(1.0)
     outcome_blended, blended, turned_blended = drive(0.3)
     assert outcome_raw == outcome_blended == "success"
-    assert raw > 0.3 and turned_raw > 10.0  # the robot swings with the plans (rad turned)
+    # the robot swings with the plans (rad turned; the tracker's restart at rest, when a plan
+    # swings more than 1 rad off the heading, already cuts some of it)
+    assert raw > 0.3 and turned_raw > 5.0
     assert blended < 0.2 and turned_blended < 0.25 * turned_raw  # and hardly, averaged
 
 
