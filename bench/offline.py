@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.machine import describe
-from stepnav.arguments import comma_list
+from stepnav.arguments import comma_list, method_names
 
 
 def _synthetic(field_shape: tuple[int, int], seed: int = 0, size: int = 96):
@@ -148,9 +148,7 @@ def main(argv=None) -> int:
     from stepnav.training.train import data_config_for
 
     try:
-        names = comma_list(args.methods, "methods") if args.methods.strip() else methods.names()
-        for n in names:
-            methods.get(n)
+        names = method_names(args.methods)
         steps_list = list(comma_list(args.steps, "steps", int))
     except ValueError as exc:
         ap.error(str(exc))

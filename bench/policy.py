@@ -35,7 +35,7 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from bench.machine import describe  # noqa: E402
-from stepnav.arguments import comma_list  # noqa: E402
+from stepnav.arguments import comma_list, method_names  # noqa: E402
 
 CONTEXT = 4
 
@@ -217,12 +217,8 @@ def main(argv=None) -> int:
 
     import torch
 
-    from stepnav import methods
-
     try:
-        names = comma_list(args.methods, "methods") if args.methods.strip() else methods.names()
-        for n in names:
-            methods.get(n)
+        names = method_names(args.methods)
         steps_list = list(comma_list(args.steps, "steps", int))
     except ValueError as exc:
         ap.error(str(exc))

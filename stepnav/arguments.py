@@ -33,3 +33,14 @@ def add_backend_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--address", default=None,
                    help="Ray cluster to join, e.g. auto or HOST:6379 (default: a local Ray "
                         "instance of --workers CPUs)")
+
+
+def method_names(text: str) -> tuple[str, ...]:
+    """``--methods``: the registered methods ``text`` lists, each checked by name, or every
+    registered method when it is blank."""
+    from stepnav import methods
+
+    names = comma_list(text, "methods") if text.strip() else tuple(methods.names())
+    for name in names:
+        methods.get(name)  # an unknown name is refused, naming the registered ones
+    return names

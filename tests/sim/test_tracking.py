@@ -280,36 +280,41 @@ def s_bend() -> np.ndarray:
     return np.vstack([[0.0, 0.0], np.cumsum(step, axis=0)])
 
 
-@pytest.mark.parametrize("lateral, heading", [(0.4, 30.0), (0.3, -30.0)])
-def test_tracks_a_tight_s_bend_from_a_misaligned_start(sim, lateral, heading):
-    # The start is off the path by ``lateral`` m to the left and ``heading`` degrees, as the
-    # expert's first plan finds the robot; every plan is 8 x 0.25 m on the path ahead of the
-    # robot's nearest point. Feedforward yaw acceleration beyond what the smoother passes made
-    # the heading loop saturate and oscillate here, 0.5 to 0.7 m off the path, for ever.
-    xy = s_bend()
-    route = Route(xy)
+def follow_s_bend(base, tracker: Tracker, lateral: float, heading: float) -> tuple[Mode, float]:
+    """Drive the S-bend from ``lateral`` m left of its start and ``heading`` degrees off it;
+    (the tracker's last mode, the largest cross-track error after the first metre)."""
+    route = Route(s_bend())  # a route remembers where it was last near: one per drive
     x0, y0, h0 = route.start_pose
     start = (x0 - lateral * np.sin(h0), y0 + lateral * np.cos(h0), h0 + np.radians(heading))
-    tracker = Tracker(CONFIG)
-    obs = sim.reset(start)
+    obs = base.reset(start)
     next_plan, travelled, worst = 0.0, 0.0, 0.0
     previous = obs.pose[:2].copy()
     for _ in range(int(20.0 / DT)):
-        obs = sim.observe()
+        obs = base.observe()
         if obs.stamp >= next_plan - 1e-9:
             plan, final = route.plan(obs.pose)
             tracker.set_plan(plan, obs.pose, obs.stamp, final)
             next_plan += REPLAN_PERIOD
-        sim.command(*tracker.update(obs.pose, obs.velocity, obs.stamp))
-        sim.step()
+        base.command(*tracker.update(obs.pose, obs.velocity, obs.stamp))
+        base.step()
         travelled += float(np.linalg.norm(obs.pose[:2] - previous))
         previous = obs.pose[:2].copy()
         if travelled > 1.0:
             worst = max(worst, route.cross_track(obs.pose[:2]))
         if tracker.mode is Mode.ARRIVED:
             break
+    return tracker.mode, worst
+
+
+@pytest.mark.parametrize("lateral, heading", [(0.4, 30.0), (0.3, -30.0)])
+def test_tracks_a_tight_s_bend_from_a_misaligned_start(sim, lateral, heading):
+    # The start is off the path by ``lateral`` m to the left and ``heading`` degrees, as the
+    # expert's first plan finds the robot; every plan is 8 x 0.25 m on the path ahead of the
+    # robot's nearest point. Feedforward yaw acceleration beyond what the smoother passes made
+    # the heading loop saturate and oscillate here, 0.5 to 0.7 m off the path, for ever.
+    mode, worst = follow_s_bend(sim, Tracker(CONFIG), lateral, heading)
     print(f"s-bend from {lateral} m, {heading} deg: max cross-track {worst * 100:.1f} cm after 1 m")
-    assert tracker.mode is Mode.ARRIVED
+    assert mode is Mode.ARRIVED
     assert worst <= 0.15
 
 
@@ -353,32 +358,14 @@ def test_latency_compensation_is_what_keeps_a_misaligned_start_on_the_path():
     # From 0.3 m and -30 degrees off a tight S-bend, uncompensated feedback on a 150 ms late,
     # slipping base swings about the path (without the restart at rest, it wound up and lost
     # the path for good, 2.7 m off); the predictor keeps it within the bend.
-    xy = s_bend()
-    x0, y0, h0 = Route(xy).start_pose
-    start = (x0 - 0.3 * np.sin(h0), y0 + 0.3 * np.cos(h0), h0 - np.radians(30.0))
     worst = {}
     for latency in (0.0, SHIFT.latency_s):
-        route, base = Route(xy), shifted_base()  # a route remembers where it was last near
+        base = shifted_base()
         tracker = Tracker(dataclasses.replace(CONFIG, command_latency=latency))
-        obs = base.reset(start)
-        next_plan, travelled, previous, worst[latency] = 0.0, 0.0, obs.pose[:2].copy(), 0.0
-        for _ in range(int(20.0 / DT)):
-            obs = base.observe()
-            if obs.stamp >= next_plan - 1e-9:
-                plan, final = route.plan(obs.pose)
-                tracker.set_plan(plan, obs.pose, obs.stamp, final)
-                next_plan += REPLAN_PERIOD
-            base.command(*tracker.update(obs.pose, obs.velocity, obs.stamp))
-            base.step()
-            travelled += float(np.linalg.norm(obs.pose[:2] - previous))
-            previous = obs.pose[:2].copy()
-            if travelled > 1.0:
-                worst[latency] = max(worst[latency], route.cross_track(obs.pose[:2]))
-            if tracker.mode is Mode.ARRIVED:
-                break
+        mode, worst[latency] = follow_s_bend(base, tracker, 0.3, -30.0)
         base.close()
         if latency:
-            assert tracker.mode is Mode.ARRIVED
+            assert mode is Mode.ARRIVED
     print(f"s-bend under the shift: max cross-track {worst[0.0] * 100:.0f} cm uncompensated, "
           f"{worst[SHIFT.latency_s] * 100:.1f} cm compensated")
     assert worst[SHIFT.latency_s] <= 0.1 and worst[0.0] > 0.25

@@ -69,3 +69,13 @@ def test_comma_lists_are_refused_by_name():
         comma_list(" , ", "kinds")
     with pytest.raises(ValueError, match="--steps must list values of type int"):
         comma_list("1,x", "steps", int)
+
+
+def test_method_lists_are_checked_by_name():
+    from stepnav import methods
+    from stepnav.arguments import method_names
+
+    assert method_names("stepnav, flownav") == ("stepnav", "flownav")
+    assert method_names(" ") == tuple(methods.names())
+    with pytest.raises(ValueError, match="method must be one of"):
+        method_names("stepnav,nope")
