@@ -97,6 +97,8 @@ class TrackerConfig:
 # Turning in place to face a path is only worth it with this much path left ahead; on less, a
 # skid-steer base scrubs more sideways while turning than the path is long.
 ALIGN_MIN_LENGTH = 0.2  # m
+# Slower than this (m/s) the robot counts as at rest.
+STILL_SPEED = 0.05
 
 
 class Mode(enum.Enum):
@@ -179,9 +181,13 @@ class Tracker:
         if self.reference is not None and self.mode in (Mode.TRACKING, Mode.APPROACH):
             self.reference = self.reference.rebased(path)
         else:
-            s, _ = path.project(here[:2], heading=here[2])
             v, _ = self.smoother.velocity
             a, _ = self.smoother.acceleration
+            # The heading keeps a moving robot off the other branch of a path that crosses
+            # itself; a robot at rest turns in place, so the nearest point is where it starts
+            # (filtered by heading, a robot that faces away from the path, as after stepping
+            # aside, would start the reference on the next bend, metres ahead).
+            s, _ = path.project(here[:2], heading=here[2] if abs(v) > STILL_SPEED else None)
             self.reference = ArcLengthReference(path, self._reference_limits, cfg.speed, s=s, v=v, a=a)
         self.goal = goal
         self.mode = Mode.TRACKING
@@ -218,7 +224,7 @@ class Tracker:
             ref = self.reference.step(dt)
             self.reference_point = ref
             self.error = tracking_error(pose, ref.x, ref.y, ref.heading)
-            if abs(self.error.heading) > cfg.realign_angle and abs(ref.v) > 0.05 \
+            if abs(self.error.heading) > cfg.realign_angle and abs(ref.v) > STILL_SPEED \
                     and self._restart_at_rest(pose):
                 ref, turn_in_place = None, True
         if turn_in_place:
@@ -258,7 +264,7 @@ class Tracker:
         """Whether to turn in place towards the path instead of stepping the reference."""
         cfg = self.config
         ref = self.reference.point()
-        if not self.aligning and (abs(ref.v) > 0.05 or ref.finished
+        if not self.aligning and (abs(ref.v) > STILL_SPEED or ref.finished
                                   or self.reference.path.length - ref.s < ALIGN_MIN_LENGTH):
             return False
         self.reference_point = ref

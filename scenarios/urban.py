@@ -297,9 +297,10 @@ def _furniture(rng, sides, ws, density, m):
                     return out
                 kind = rng.choice(["pole", "tree", "bench", "bin"], p=[0.35, 0.2, 0.25, 0.2])
                 half = {"pole": 0.1, "tree": 0.15, "bench": 0.9, "bin": 0.3}[kind]
-                if u1 - u0 < 2 * half + 0.2:
+                lo, hi = u0 + half + 0.1, u1 - half - 0.1
+                if u1 - u0 < 2 * half + 0.2 or hi < lo:  # too short (hi < lo: float sums round)
                     continue
-                u = snap(rng.uniform(u0 + half + 0.1, u1 - half - 0.1))
+                u = snap(rng.uniform(lo, hi))
                 if any(abs(u - t) < half + h2 + 0.8 for t, h2 in taken):
                     continue
                 taken.append((u, half))

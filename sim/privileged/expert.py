@@ -69,6 +69,10 @@ class ExpertConfig:
     aside_max: float = 0.6  # m, the furthest it steps off the path to do so
     aside_bend: float = 0.35  # rad the path may turn within 1 m behind and 1.5 m ahead of it
     min_follow: int = 2  # waypoints short of an agent's berth worth driving to; fewer: hold
+    patience: int = 8  # plans held in a row (2 s at 4 Hz) before the robot passes closer
+    close_margin: float = 0.1  # m kept from an agent's body while passing closer
+    close_static_margin: float = 0.03  # m beyond the inflation kept from walls meanwhile
+    close_plans: int = 16  # plans (4 s) for which it does so
 
 
 def clearance_map(layout: SceneLayout) -> np.ndarray:
@@ -129,6 +133,8 @@ class ExpertPolicy:
         self.heading = np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0]))
         self.progress = 0.0
         self.yields = 0
+        self.held = 0  # plans held in a row
+        self.close = 0  # plans left that keep only ``close_margin`` from the agents
         self.profile: tuple[np.ndarray, np.ndarray] | None = None  # the last plan's (s, offset)
         self.aside: np.ndarray | None = None  # where the robot waits while it holds
 
@@ -176,6 +182,9 @@ class ExpertPolicy:
                 offset = d[:keep + 1]
         if offset is None:
             self.yields += 1
+            self.held += 1
+            if self.held >= self.config.patience:
+                self.close = self.config.close_plans
             self.profile = None
             if self.aside is None and abs(observation.speed) < self.config.moving_speed:
                 self.aside = self._aside(base[0], normal[0], here)
@@ -185,6 +194,7 @@ class ExpertPolicy:
             return Plan(waypoints=np.zeros((1, 2), np.float32))  # stay: the tracker holds
         n = len(offset)
         self.profile, self.aside = (s[:n], offset), None
+        self.held, self.close = 0, max(self.close - 1, 0)
         # The plan ends on the goal: an offset fades out over the path's last ``end_taper`` m.
         fade = np.clip((self.cum[-1] - s[1:n]) / self.config.end_taper, 0.0, 1.0)
         waypoints = base[1:n] + (fade * offset[1:])[:, None] * normal[1:n]
@@ -265,7 +275,7 @@ class ExpertPolicy:
                                   0.05, start=here)
         if not grid.is_traversable(fine).all():
             return False
-        need = np.minimum(_sample(self.clearance, grid, base), cfg.robot_radius + cfg.static_margin)
+        need = np.minimum(_sample(self.clearance, grid, base), cfg.robot_radius + self._static())
         return bool((_sample(self.clearance, grid, pts) >= need - 1e-6).all())
 
     def _smooth(self, pts, base, here) -> bool:
@@ -293,8 +303,21 @@ class ExpertPolicy:
         circles = np.vstack([self.agents(dt) for dt in self.config.agent_horizon])
         return circles if len(circles) else None
 
+    def _margin(self) -> float:
+        """The room kept from an agent's body: ``agent_margin``, or ``close_margin`` for a
+        while after the robot has held for ``patience`` plans. A walker that stands waiting for
+        the robot in its way, or whose beat takes it back and forth across the robot's way,
+        would hold a robot that keeps the full margin for ever, as it does a goal within the
+        margin of its beat; people pass a waiting walker closer."""
+        return self.config.close_margin if self.close else self.config.agent_margin
+
+    def _static(self) -> float:
+        """The room kept beyond the inflation by a plan shifted round an agent: less while
+        passing closer, so that a robot fits between a walker and a kerb on a sidewalk."""
+        return self.config.close_static_margin if self.close else self.config.static_margin
+
     def _keep(self, circles) -> np.ndarray:
-        return circles[:, 2] + self.config.robot_radius + self.config.agent_margin
+        return circles[:, 2] + self.config.robot_radius + self._margin()
 
     def _passes(self, pts, here, circles) -> bool:
         """No waypoint comes deeper into an agent's berth than the robot already is, and the
@@ -342,7 +365,7 @@ class ExpertPolicy:
             # agent and a kerb leaves the tracker no room for error. And free space joins it to
             # the path: a push may not jump a kerb or a wall.
             roomy = (need == 0) | (_sample(self.clearance, self.layout.grid, pts)
-                                   >= cfg.robot_radius + cfg.static_margin)
+                                   >= cfg.robot_radius + self._static())
             across = waypoints[:, None] + np.linspace(0.0, 1.0, 11)[None, :, None] * (
                 pts - waypoints)[:, None]
             if roomy.all() and self.layout.grid.is_traversable(across.reshape(-1, 2)).all() and (
@@ -383,7 +406,7 @@ class ExpertPolicy:
             for a in np.arange(0.05, cfg.aside_max + 1e-9, 0.05):
                 p = base + side * a * normal
                 if not grid.is_traversable(p[None]).all() or _sample(
-                        self.clearance, grid, p[None])[0] < cfg.robot_radius + cfg.static_margin:
+                        self.clearance, grid, p[None])[0] < cfg.robot_radius + self._static():
                     break
                 reach = a
             if best is None or reach > best[0]:
@@ -422,7 +445,7 @@ class ExpertPolicy:
                                   0.05, start=here)
         line = np.vstack([here, line])
         gap = np.linalg.norm(line[:, None] - circles[None, :, :2], axis=2) - keep[None]
-        return bool((gap >= -self.config.agent_margin).all())
+        return bool((gap >= -self._margin()).all())
 
 
 def _length(line: np.ndarray) -> float:

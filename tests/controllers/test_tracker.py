@@ -132,6 +132,26 @@ def test_plan_behind_the_robot_turns_in_place_first():
     assert np.linalg.norm(robot.pose[:2] - goal) < 0.03
 
 
+def test_a_robot_at_rest_facing_away_from_a_bending_plan_starts_where_it_stands():
+    """At rest and facing north, after stepping aside, a plan that runs east for 1.5 m and then
+    turns north: the reference starts level with the robot, not on the bend, the one stretch
+    that points the robot's way. Started there, the reference would lead the robot by 1.5 m and
+    the heading feedback would cut the corner."""
+    east = np.column_stack([np.arange(1, 7) * 0.25, np.zeros(6)])
+    north = np.column_stack([np.full(4, 1.5), np.arange(1, 5) * 0.25])
+    pose = np.array([0.0, 0.0, np.pi / 2])
+    tracker = Tracker()
+    tracker.set_plan(local(np.vstack([east, north]), pose), pose, 0.0)
+    assert tracker.reference.point().s < 0.05
+    robot = Unicycle(pose)
+    worst = 0.0
+    for _ in range(int(6.0 / DT)):
+        robot.step(*tracker.update(robot.pose, robot.velocity, robot.t))
+        if robot.pose[0] < 1.2:  # on the eastward stretch, before the bend
+            worst = max(worst, abs(robot.pose[1]))
+    assert worst < 0.1
+
+
 def test_config_validation():
     with pytest.raises(ValueError, match="plan_timeout"):
         TrackerConfig(plan_timeout=0.0)

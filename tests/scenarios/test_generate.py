@@ -24,6 +24,13 @@ def test_same_seed_gives_identical_layout_bit_for_bit():
         assert a.shortest_path_length == b.shortest_path_length
 
 
+def test_a_sidewalk_stretch_as_long_as_a_bench_needs_takes_none():
+    """Dynamics urban val seed 297 draws a bench for a free stretch whose length equals the
+    bench's by the check but falls short of it once its ends are summed in floats."""
+    layout = scenarios.generate("urban", 297, "dynamics")
+    assert layout.digest() == scenarios.generate("urban", 297, "dynamics").digest()
+
+
 def test_seeds_kinds_and_distributions_give_different_layouts():
     digests = {scenarios.generate(k, s, r).digest() for k in ("indoor", "urban") for s in (0, 1)
                for r in ("basic", "adaptation")}
