@@ -152,6 +152,33 @@ def test_a_robot_at_rest_facing_away_from_a_bending_plan_starts_where_it_stands(
     assert worst < 0.1
 
 
+@pytest.mark.parametrize("kick", [0.3, 0.6, 0.9])
+def test_a_kick_at_cruise_speed_settles_instead_of_winding_up_into_a_weave(kick):
+    """At 1 m/s along y = 0, the robot is knocked 0.15 m sideways and ``kick`` rad round (a
+    bump, a slip, a swerve round an agent). Uncapped, the heading feedback asks for more yaw
+    acceleration than the smoother passes, lags, and winds up into a weave that grows (0.36 m
+    and 0.36 rad four seconds later after a 0.3 rad kick); with the correction capped at
+    ``max_steer`` it is back on the path within 4 s."""
+    from controllers.latency import integrate_twist
+
+    cfg = TrackerConfig()
+    tracker = Tracker(cfg)
+    pose, dt, t, command = np.zeros(3), cfg.control_period, 0.0, (0.0, 0.0)
+    late = []
+    for k in range(int(11.0 / dt)):
+        if k == int(3.0 / dt):
+            pose = pose + [0.0, 0.15, kick]
+        if k % 12 == 0:  # the path y = 0 ahead of the robot, 2 m of it
+            ahead = np.column_stack([pose[0] + np.arange(1, 9) * 0.25, np.zeros(8)])
+            tracker.set_plan(local(ahead, pose), pose, t)
+        command = tracker.update(pose, command, t)
+        pose, t = integrate_twist(pose, *command, dt), t + dt
+        if t > 7.0:
+            late.append(pose.copy())
+    late = np.array(late)
+    assert np.abs(late[:, 1]).max() < 0.02 and np.abs(late[:, 2]).max() < 0.02
+
+
 def test_config_validation():
     with pytest.raises(ValueError, match="plan_timeout"):
         TrackerConfig(plan_timeout=0.0)

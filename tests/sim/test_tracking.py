@@ -357,7 +357,8 @@ def test_tracks_under_latency_low_friction_and_a_weak_motor(shifted_runs, name):
 def test_latency_compensation_is_what_keeps_a_misaligned_start_on_the_path():
     # From 0.3 m and -30 degrees off a tight S-bend, uncompensated feedback on a 150 ms late,
     # slipping base swings about the path (without the restart at rest, it wound up and lost
-    # the path for good, 2.7 m off); the predictor keeps it within the bend.
+    # the path for good, 2.7 m off; with the yaw-rate correction unbounded it swung 33 cm off);
+    # the predictor keeps it within the bend, at a third of that or less.
     worst = {}
     for latency in (0.0, SHIFT.latency_s):
         base = shifted_base()
@@ -368,4 +369,4 @@ def test_latency_compensation_is_what_keeps_a_misaligned_start_on_the_path():
             assert mode is Mode.ARRIVED
     print(f"s-bend under the shift: max cross-track {worst[0.0] * 100:.0f} cm uncompensated, "
           f"{worst[SHIFT.latency_s] * 100:.1f} cm compensated")
-    assert worst[SHIFT.latency_s] <= 0.1 and worst[0.0] > 0.25
+    assert worst[SHIFT.latency_s] <= 0.1 and worst[0.0] > 3 * worst[SHIFT.latency_s]
