@@ -71,7 +71,6 @@ class ExpertConfig:
     min_follow: int = 2  # waypoints short of an agent's berth worth driving to; fewer: hold
     patience: int = 8  # plans held in a row (2 s at 4 Hz) before the robot passes closer
     close_margin: float = 0.1  # m kept from an agent's body while passing closer
-    close_static_margin: float = 0.03  # m beyond the inflation kept from walls meanwhile
     close_plans: int = 16  # plans (4 s) for which it does so
 
 
@@ -275,7 +274,7 @@ class ExpertPolicy:
                                   0.05, start=here)
         if not grid.is_traversable(fine).all():
             return False
-        need = np.minimum(_sample(self.clearance, grid, base), cfg.robot_radius + self._static())
+        need = np.minimum(_sample(self.clearance, grid, base), cfg.robot_radius + cfg.static_margin)
         return bool((_sample(self.clearance, grid, pts) >= need - 1e-6).all())
 
     def _smooth(self, pts, base, here) -> bool:
@@ -310,11 +309,6 @@ class ExpertPolicy:
         would hold a robot that keeps the full margin for ever, as it does a goal within the
         margin of its beat; people pass a waiting walker closer."""
         return self.config.close_margin if self.close else self.config.agent_margin
-
-    def _static(self) -> float:
-        """The room kept beyond the inflation by a plan shifted round an agent: less while
-        passing closer, so that a robot fits between a walker and a kerb on a sidewalk."""
-        return self.config.close_static_margin if self.close else self.config.static_margin
 
     def _keep(self, circles) -> np.ndarray:
         return circles[:, 2] + self.config.robot_radius + self._margin()
@@ -365,7 +359,7 @@ class ExpertPolicy:
             # agent and a kerb leaves the tracker no room for error. And free space joins it to
             # the path: a push may not jump a kerb or a wall.
             roomy = (need == 0) | (_sample(self.clearance, self.layout.grid, pts)
-                                   >= cfg.robot_radius + self._static())
+                                   >= cfg.robot_radius + cfg.static_margin)
             across = waypoints[:, None] + np.linspace(0.0, 1.0, 11)[None, :, None] * (
                 pts - waypoints)[:, None]
             if roomy.all() and self.layout.grid.is_traversable(across.reshape(-1, 2)).all() and (
@@ -406,7 +400,7 @@ class ExpertPolicy:
             for a in np.arange(0.05, cfg.aside_max + 1e-9, 0.05):
                 p = base + side * a * normal
                 if not grid.is_traversable(p[None]).all() or _sample(
-                        self.clearance, grid, p[None])[0] < cfg.robot_radius + self._static():
+                        self.clearance, grid, p[None])[0] < cfg.robot_radius + cfg.static_margin:
                     break
                 reach = a
             if best is None or reach > best[0]:
