@@ -24,11 +24,13 @@ class TrackingGains:
     k_y = 6 /m^2 settles a lateral offset within about 1.5 m of travel; k_theta = 2 sqrt(k_y)
     would be critical damping, a little less (0.9) answers faster and overshoots by under 1%.
     ``max_correction`` bounds the along-track speed correction k_x e_x, so a robot held back
-    (by a bump, or by wheel slip) catches up gently instead of at full speed. ``max_steer``
+    (by a bump, or by wheel slip) catches up gently instead of at full speed. ``steer_accel``
     bounds the yaw-rate correction likewise: after a kick of 0.3 rad at 1 m/s the unbounded law
     asks for more yaw acceleration than the command smoother passes (3 rad/s^2), lags it, and
-    winds up into a weave of +-0.4 rad that grows instead of decaying; bounded, the loop stays
-    out of that saturation and settles.
+    winds up into a weave of +-0.4 rad that grows instead of decaying. The loop swings at
+    v sqrt(k_y) rad/s, so a correction bounded by steer_accel / (v sqrt(k_y)) (1 rad/s at
+    1 m/s, 2 rad/s at 0.5 m/s) stays out of that saturation and settles, and a slow robot
+    still turns hard onto a path it faces away from.
 
     The lateral and heading terms are scaled by max(v_r, ``min_gain_speed``) rather than v_r:
     starting from rest misaligned with the path, or at the end of a plan, v_r is near zero and
@@ -44,7 +46,7 @@ class TrackingGains:
     k_y: float = 6.0  # 1/m^2, lateral
     k_theta: float = 4.4  # 1/m, heading
     max_correction: float = 0.3  # m/s
-    max_steer: float = 1.0  # rad/s, the largest yaw-rate correction
+    steer_accel: float = 2.4  # rad/s^2: the yaw acceleration a correction may ask for
     min_gain_speed: float = 0.25  # m/s
     k_rho: float = 2.0  # 1/s, final approach: speed per metre to the goal
     k_alpha: float = 2.5  # 1/s, final approach: yaw rate per radian of bearing to the goal
@@ -54,7 +56,7 @@ class TrackingGains:
         if not self.k_alpha > self.k_rho:
             raise ValueError(f"k_alpha ({self.k_alpha}) must exceed k_rho ({self.k_rho}) "
                              "for the final approach to converge")
-        for name in ("k_x", "k_y", "k_theta", "max_correction", "max_steer", "min_gain_speed", "k_rho",
+        for name in ("k_x", "k_y", "k_theta", "max_correction", "steer_accel", "min_gain_speed", "k_rho",
                      "k_alpha", "approach_yaw_rate"):
             positive(name, getattr(self, name))
 
@@ -81,7 +83,10 @@ def kanayama(error: TrackingError, v_ref: float, omega_ref: float,
     v = v_ref * np.cos(error.heading) + correction
     gain_speed = max(abs(v_ref), gains.min_gain_speed)
     steer = gain_speed * (gains.k_y * error.y + gains.k_theta * np.sin(error.heading))
-    omega = omega_ref + float(clamp(steer, -gains.max_steer, gains.max_steer))
+    # The loop swings at v sqrt(k_y) rad/s: a correction of amplitude c asks for c v sqrt(k_y)
+    # of yaw acceleration, held within steer_accel.
+    cap = gains.steer_accel / (gain_speed * np.sqrt(gains.k_y))
+    omega = omega_ref + float(clamp(steer, -cap, cap))
     return float(v), float(omega)
 
 

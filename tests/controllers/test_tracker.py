@@ -158,7 +158,7 @@ def test_a_kick_at_cruise_speed_settles_instead_of_winding_up_into_a_weave(kick)
     bump, a slip, a swerve round an agent). Uncapped, the heading feedback asks for more yaw
     acceleration than the smoother passes, lags, and winds up into a weave that grows (0.36 m
     and 0.36 rad four seconds later after a 0.3 rad kick); with the correction capped at
-    ``max_steer`` it is back on the path within 4 s."""
+    ``steer_accel`` (controllers.tracking.TrackingGains) it is back on the path within 4 s."""
     from controllers.latency import integrate_twist
 
     cfg = TrackerConfig()
