@@ -1,4 +1,5 @@
-"""The simulator's subcommands: ``scenes``, ``collect``, ``relabel``, ``eval`` and ``demo``.
+"""The simulator's subcommands: ``scenes``, ``collect``, ``relabel``, ``eval``, ``demo`` and
+``pipeline`` (training recipes).
 
 Each handler imports what it needs when it runs, so that building the parser stays instant.
 """
@@ -186,6 +187,30 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_eval)
 
 
+def _pipeline(args: argparse.Namespace) -> int:
+    from sim.pipelines.recipe import Runner, load
+
+    runner = Runner(load(args.recipe), args.workdir)
+    if args.until is not None:
+        runner.recipe.stage(args.until)  # a bad name is refused before anything runs
+    runner.run(until=args.until, dry_run=args.dry_run)
+    return 0
+
+
+def _add_pipeline(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("pipeline", help="a training recipe (recipes/*.toml): collection, "
+                                        "training, DAgger rounds and shipping, stage by stage, "
+                                        "resumed where it stopped")
+    p.add_argument("recipe", help="the recipe, e.g. recipes/stepnav-sim.toml")
+    p.add_argument("--workdir", default=None,
+                   help="where the stages write (default: runs/NAME, NAME the recipe's)")
+    p.add_argument("--until", default=None, metavar="STAGE",
+                   help="stop after this stage (default: run them all)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="say what each stage would do, and which are done, without running")
+    p.set_defaults(handler=_pipeline)
+
+
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    for add in (_add_demo, _add_scenes, _add_collect, _add_relabel, _add_eval):
+    for add in (_add_demo, _add_scenes, _add_collect, _add_relabel, _add_eval, _add_pipeline):
         add(sub)

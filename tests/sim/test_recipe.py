@@ -1,0 +1,169 @@
+"""Training recipes (``stepnav pipeline``): real stages in subprocesses, on a tiny recipe."""
+
+import json
+import re
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from sim.pipelines.recipe import RecipeError, Runner, load
+
+TINY = """
+name = "tiny"
+method = "stepnav"
+
+[[stages]]
+name = "expert"
+command = "collect"
+args = {{ kinds = "indoor", split = "train", episodes = {episodes} }}
+
+[[stages]]
+name = "expert-val"
+command = "collect"
+args = {{ kinds = "indoor", split = "val", episodes = 1 }}
+
+[[stages]]
+name = "train"
+command = "train"
+args = {{ epochs = {epochs}, batch_size = 16, max_samples = 32, threads = 1 }}
+
+[[stages]]
+name = "ship"
+command = "ship"
+args = {{ checkpoint = "@train", dtype = "float16" }}
+"""
+
+
+def _recipe(tmp_path: Path, episodes: int = 1, epochs: int = 1) -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY.format(episodes=episodes, epochs=epochs))
+    return path
+
+
+def _pipeline(*args, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "stepnav.cli", "pipeline", *map(str, args)],
+                          capture_output=True, text=True, timeout=600, **kw)
+
+
+def _statuses(stdout: str) -> dict[str, str]:
+    """The runner's line per stage (stage: status (fingerprint)...), the stages' own output left
+    out."""
+    found = (re.match(r"([\w-]+): (done|run|resume|stale) \(", line) for line in stdout.splitlines())
+    return {m[1]: m[2] for m in found if m}
+
+
+def test_a_dry_run_says_what_each_stage_would_run_and_writes_nothing(tmp_path):
+    work = tmp_path / "work"
+    result = _pipeline(_recipe(tmp_path), "--workdir", work, "--dry-run")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert [line.split(":")[0] for line in lines] == ["expert", "expert-val", "train", "ship"]
+    assert all(": run (" in line for line in lines)
+    assert f"--data {work / 'data'} --out {work / 'train.pt'}" in lines[2]
+    assert f"ship --checkpoint {work / 'train.pt'} --dtype float16 --out " \
+           f"{work / 'ship' / 'stepnav-sim.pt'}" in lines[3]
+    assert not work.exists()
+
+
+def test_a_recipe_runs_then_skips_what_is_done_and_redoes_what_changed(tmp_path):
+    work = tmp_path / "work"
+    first = _pipeline(_recipe(tmp_path), "--workdir", work)
+    assert first.returncode == 0, first.stderr
+    shipped = work / "ship" / "stepnav-sim.pt"
+    card = shipped.with_suffix(".md").read_text()
+    runner = Runner(load(_recipe(tmp_path)), work)
+    prints = runner.fingerprints()
+    # every stage before the shipping, which writes the card, with its fingerprint
+    assert "## Recipe" in card and all(f"`{prints[s]}`" in card for s in prints if s != "ship")
+    records = {s.name: runner.record(s) for s in runner.recipe.stages}
+    assert records["train"]["epochs"] == 1 and records["train"]["val_loss"] > 0
+    assert records["expert"]["trajectories_logged"] == 1
+    assert not list((work / "stages").glob("*.started.json"))
+
+    again = _pipeline(_recipe(tmp_path), "--workdir", work)
+    assert again.returncode == 0, again.stderr
+    assert list(_statuses(again.stdout).values()) == ["done"] * 4
+    assert runner.record(runner.recipe.stage("train")) == records["train"]  # not rerun
+
+    more = _pipeline(_recipe(tmp_path, epochs=2), "--workdir", work)
+    assert more.returncode == 0, more.stderr
+    assert _statuses(more.stdout) == {"expert": "done", "expert-val": "done", "train": "stale",
+                                      "ship": "stale"}
+    rerun = Runner(load(_recipe(tmp_path, epochs=2)), work)
+    assert rerun.record(rerun.recipe.stage("train"))["epochs"] == 2  # from scratch, not resumed
+
+    changed = _pipeline(_recipe(tmp_path, episodes=2), "--workdir", work)
+    assert changed.returncode == 2 and changed.stdout == ""
+    assert changed.stderr.count("\n") == 1 and "new --workdir" in changed.stderr
+
+
+def test_a_stage_killed_midway_resumes_where_it_stopped(tmp_path):
+    work = tmp_path / "work"
+    recipe = _recipe(tmp_path, episodes=3)
+    proc = subprocess.Popen([sys.executable, "-m", "stepnav.cli", "pipeline", str(recipe),
+                             "--workdir", str(work), "--until", "expert"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    log = work / "data" / "collect_log.jsonl"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not (log.is_file() and log.read_text().strip()):
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)  # the runner and its collect, at once
+    proc.wait()
+    assert (work / "stages" / "expert.started.json").is_file()
+    assert not (work / "stages" / "expert.json").exists()
+    logged = len(log.read_text().splitlines())
+    assert 1 <= logged < 3
+
+    resumed = _pipeline(recipe, "--workdir", work, "--until", "expert")
+    assert resumed.returncode == 0, resumed.stderr
+    assert resumed.stdout.startswith("expert: resume (")
+    record = json.loads((work / "stages" / "expert.json").read_text())
+    assert record["resumed"] and record["trajectories_logged"] == 3
+
+
+@pytest.mark.parametrize("body, reason", [
+    ('name = "x"\nmethod = "stepnav"\n[[stages]]\nname = "a"\ncommand = "fly"\n',
+     "command must be one of"),
+    ('name = "x"\nmethod = "stepnav"\n[[stages]]\nname = "a"\ncommand = "collect"\n'
+     'args = { out = "elsewhere" }\n', "'out' is set by the runner"),
+    ('name = "x"\nmethod = "stepnav"\n[[stages]]\nname = "a"\ncommand = "ship"\n'
+     'args = { checkpoint = "@train" }\n', "@train names no earlier stage"),
+    ('name = "x"\nmethod = "stepnav"\n[[stages]]\nname = "a"\ncommand = "train"\n'
+     '[[stages]]\nname = "a"\ncommand = "ship"\n', "taken by an earlier stage"),
+    ('name = "x"\nmethod = "stepnav"\n', "has no [[stages]]"),
+    ('name = "x"\nmethod = ', "is not valid TOML"),
+    ('method = "stepnav"\n[[stages]]\nname = "a"\ncommand = "train"\n', "needs a string 'name'"),
+])
+def test_a_bad_recipe_is_refused_with_the_reason(tmp_path, body, reason):
+    path = tmp_path / "bad.toml"
+    path.write_text(body)
+    with pytest.raises(RecipeError, match=reason.replace("[", r"\[").replace("]", r"\]")):
+        load(path)
+    result = _pipeline(path, "--workdir", tmp_path / "work")
+    assert result.returncode == 2 and reason in result.stderr
+    assert result.stderr.count("\n") == 1 and not (tmp_path / "work").exists()
+
+
+def test_a_missing_recipe_or_stage_is_one_line_before_anything_runs(tmp_path):
+    missing = _pipeline(tmp_path / "none.toml")
+    assert missing.returncode == 2 and "no such file" in missing.stderr
+    until = _pipeline(_recipe(tmp_path), "--workdir", tmp_path / "work", "--until", "nowhere")
+    assert until.returncode == 2 and "--until must name a stage" in until.stderr
+    assert until.stderr.count("\n") == 1 and not (tmp_path / "work").exists()
+
+
+def test_the_shipped_recipe_loads_and_chains_its_rounds():
+    recipe = load(Path(__file__).resolve().parents[2] / "recipes" / "stepnav-sim.toml")
+    runner = Runner(recipe, "runs/x")
+    stages = {s.name: s for s in recipe.stages}
+    assert runner.output(stages["ship"]) == Path("checkpoints/stepnav-sim.pt")
+    assert "--checkpoints runs/x/ship0" in " ".join(runner.argv(stages["dagger1"]))
+    starts = [s.args.get("start", 0) for s in recipe.stages if s.command == "collect"
+              and s.args.get("split") == "train"]
+    assert len(set(starts)) == len(starts)  # no round reuses another's seeds
