@@ -39,7 +39,7 @@ from stepnav.nets.images import to_tensor
 from stepnav.nets.normalisation import Normalisation
 from stepnav.plan import PlanSpec
 from stepnav.planning.field_grid import FieldGrid
-from stepnav.planning.prior import PriorConfig
+from stepnav.planning.prior import PriorConfig, PriorExtractor
 
 
 @dataclass(frozen=True)
@@ -96,6 +96,10 @@ class StepNavModel(nn.Module):
                                          nn.Linear(cfg.regress_hidden, 2 * k))
         self.velocity = VelocityNet(cfg.cond_dim, cfg.cfm)  # the noise predictor under "ddim"
         self.diffusion = Diffusion(cfg.diffusion) if cfg.refinement == "ddim" else None
+        # Share of training samples whose prior comes from the model's own field (set by the
+        # training loop, stepnav.training.train.TrainConfig.own_priors), the rest from the label's.
+        self.own_prior_share = 0.0
+        self._extractor: PriorExtractor | None = None
 
     @property
     def frame_encoder(self) -> nn.Module:
@@ -149,9 +153,13 @@ class StepNavModel(nn.Module):
             if cfg.field_kind == "regress":
                 tau0_m = self.norm.to_metres(reg.detach())
             else:
-                idx = torch.multinomial(batch["prior_weights"].to(cond.dtype) + 1e-12, 1,
+                prior, weights = batch["prior"], batch["prior_weights"]
+                if self.own_prior_share > 0:
+                    prior, weights = self.own_priors(logits, batch, self.own_prior_share,
+                                                     generator)
+                idx = torch.multinomial(weights.to(cond.dtype) + 1e-12, 1,
                                         generator=generator)[:, 0]
-                tau0_m = batch["prior"][torch.arange(b, device=dev), idx].to(cond.dtype)
+                tau0_m = prior[torch.arange(b, device=dev), idx].to(cond.dtype)
             tau0_m = tau0_m + cfg.cfm.prior_noise * torch.randn(tau0_m.shape, generator=generator,
                                                                 device=dev)
             tau0 = self.norm.to_net(tau0_m)
@@ -172,6 +180,28 @@ class StepNavModel(nn.Module):
                  + cfg.cfm.kappa * l_safe)
         return {"loss": total, "field": l_field.detach(), "fm": l_fm.detach(),
                 "smooth": l_smooth.detach(), "safe": l_safe.detach()}
+
+
+    def own_priors(self, logits: torch.Tensor, batch: dict, share: float,
+                   generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The batch's priors and weights with those of a random ``share`` of its samples
+        extracted from the model's own field (``logits``, detached), as at inference, and the
+        goal position where the sample has one: the velocity net then learns to correct the
+        priors it will start from, not only the label's."""
+        prior, weights = batch["prior"].clone(), batch["prior_weights"].clone()
+        pick = torch.rand(logits.shape[0], generator=generator, device=logits.device) < share
+        if not bool(pick.any()):
+            return prior, weights
+        if self._extractor is None:
+            self._extractor = PriorExtractor(self.cfg.grid, self.cfg.plan, self.cfg.prior)
+        fields = torch.sigmoid(logits.detach().float()).cpu().numpy()
+        goals = batch["goal_position"].detach().float().cpu().numpy()
+        has_goal = batch["has_position"].cpu().numpy()
+        for j in torch.nonzero(pick).flatten().tolist():
+            res = self._extractor.extract(fields[j], goals[j] if has_goal[j] else None)
+            prior[j] = torch.from_numpy(res.priors).to(prior)
+            weights[j] = torch.from_numpy(res.weights).to(weights)
+        return prior, weights
 
 
 def drop_goals(batch: dict, p: float, generator: torch.Generator | None = None) -> dict:

@@ -12,7 +12,7 @@ def _train(args: argparse.Namespace) -> int:
     cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                       workers=args.workers, threads=args.threads, max_samples=args.max_samples,
                       device=args.device, lr_schedule=args.lr_schedule, init=args.init or "",
-                      warm_start=args.warm_start or "")
+                      warm_start=args.warm_start or "", own_priors=args.own_priors)
     summary = train(args.method, Path(args.data), Path(args.out), cfg, resume=not args.no_resume,
                     progress=not args.no_progress,
                     metric_waypoint_spacing=args.metric_waypoint_spacing)
@@ -42,6 +42,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--warm-start", default=None, metavar="CHECKPOINT",
                    help="start from a checkpoint of another method or config: its frame encoder, "
                         "and for the same model class every tensor of equal name and shape")
+    p.add_argument("--own-priors", type=float, default=0.0, metavar="SHARE",
+                   help="share of samples whose structured prior is extracted from the model's "
+                        "own field, as at inference, instead of the label's (default: 0)")
     p.add_argument("--seed", type=int, default=0, help="(default: 0)")
     p.add_argument("--workers", type=int, default=0, help="loader processes (default: 0)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (default: all cores)")

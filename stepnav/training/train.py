@@ -45,6 +45,7 @@ class TrainConfig:
     lr_schedule: str = "constant"  # or "cosine": from lr to 0 over all epochs' steps
     init: str = ""  # a checkpoint of the same method and config to start from (fine-tuning)
     warm_start: str = ""  # a checkpoint of any method whose fitting weights start this one
+    own_priors: float = 0.0  # share of samples whose prior comes from the model's own field
 
     def __post_init__(self):
         for name in ("epochs", "batch_size"):
@@ -54,6 +55,8 @@ class TrainConfig:
             raise ValueError(f"lr must be positive, got {self.lr}")
         if self.lr_schedule not in ("constant", "cosine"):
             raise ValueError(f"lr_schedule must be constant or cosine, got {self.lr_schedule!r}")
+        if not 0.0 <= self.own_priors <= 1.0:
+            raise ValueError(f"own_priors must be a share in [0, 1], got {self.own_priors!r}")
         if self.init and self.warm_start:
             raise ValueError("init and warm_start are exclusive: init continues a run of the same "
                              "method and config, warm_start starts another from its weights")
@@ -180,6 +183,13 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
         norm = Normalisation.fit(train_ds.all_waypoints())
 
     model = spec.build_model(model_cfg, norm).to(device)
+    if cfg.own_priors:
+        mc = model_cfg
+        if not (getattr(mc, "prior_kind", "") == "structured" and getattr(mc, "field_kind", "")
+                == "learned" and getattr(mc, "refinement", "") != "ddim"):
+            raise ValueError(f"own_priors: method {method!r} refines no structured prior drawn "
+                             "from a learned field")
+        model.own_prior_share = cfg.own_priors  # validation draws the same mix, so it measures it
     loss_fn = distributed.loss_fn(model, world, device)
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=cfg.lr,
                             weight_decay=cfg.weight_decay)

@@ -242,3 +242,57 @@ def test_half_precision_shipping_halves_the_file_and_keeps_the_plans(trained, tm
     assert np.abs(a.waypoints - b.waypoints).max() < 0.02  # m
     with pytest.raises(ValueError, match="dtype must be one of"):
         ship(out, tmp_path / "x.pt", dtype="int8")
+
+
+def test_training_priors_come_from_the_models_own_field_where_asked(trained):
+    """With ``own_priors`` the velocity net trains on priors extracted from the model's own
+    (detached) field, as at inference: given a field that bends left where the label runs
+    straight, the chosen samples' priors bend left, the others keep the label's, and no
+    gradient reaches the field through them."""
+    from torch.utils.data import DataLoader
+
+    from stepnav.planning.field_grid import FieldGrid
+    from stepnav.training.data import TrajectoryDataset
+    from stepnav.training.train import data_config_for
+
+    root, out, *_ = trained
+    ds = TrajectoryDataset(root, "train", data_config_for(TINY))
+    batch = next(iter(DataLoader(ds, batch_size=8)))
+    model = StepNavModel(TINY)
+    grid = FieldGrid()
+    c = grid.centres()
+    left = np.full(grid.shape, 0.02, np.float32)  # ahead for 1 m, then a corridor to the left
+    left[(np.abs(c[..., 1]) < 0.4) & (c[..., 0] > -0.3) & (c[..., 0] < 1.4)] = 0.98
+    left[(np.abs(c[..., 0] - 1.0) < 0.4) & (c[..., 1] > 0.0)] = 0.98
+    logits = torch.logit(torch.from_numpy(left)).expand(8, *grid.shape).clone().requires_grad_()
+    batch["goal_position"] = torch.tensor([[1.0, 3.0]]).expand(8, 2).clone()
+    gen = torch.Generator().manual_seed(0)
+    prior, weights = model.own_priors(logits, batch, 1.0, gen)
+    assert not prior.requires_grad and torch.allclose(weights.sum(1), torch.ones(8))
+    best = prior[torch.arange(8), weights.argmax(1)]
+    assert (best[:, -1, 1] > 0.5).all() and (best[:, -1, 0] < 1.5).all()
+    assert not (batch["prior"][:, :, -1, 1] > 0.5).all()  # the labels' priors differ
+    kept, _ = model.own_priors(logits, batch, 0.0, gen)
+    assert torch.equal(kept, batch["prior"])
+    half, _ = model.own_priors(logits, batch, 0.5, torch.Generator().manual_seed(1))
+    changed = (half != batch["prior"]).flatten(1).any(1)
+    assert 0 < int(changed.sum()) < 8
+    # and the loss draws its tau_0 from what own_priors returns
+    model.eval()  # no goal dropout, batch norm fixed: only the priors differ
+    model.own_prior_share = 1.0
+    seen = []
+
+    def shifted(by):
+        def own(logits, batch, share, generator):
+            seen.append(share)
+            return batch["prior"] + by, batch["prior_weights"]
+        return own
+
+    fm = []
+    for by in (0.0, 0.5):
+        model.own_priors = shifted(by)
+        fm.append(model.loss(batch, torch.Generator().manual_seed(2))["fm"])
+    assert seen == [1.0, 1.0] and not torch.isclose(fm[0], fm[1])
+    with pytest.raises(ValueError, match="own_priors"):
+        TrainConfig(own_priors=1.5)
+
