@@ -33,6 +33,12 @@ starting from the best-scoring one. Weights ``pi = softmax(S / temperature)`` wi
 
 (the goal term only when a goal position is known). Each candidate is resampled to the plan's
 K waypoints at the plan's arc-length spacing, starting at the robot.
+
+``selection="horizon"`` tells the modes apart on those resampled priors instead, the part of a
+candidate a plan uses: whole candidates that part only beyond the 2 m horizon are one mode
+there. It keeps modes ``mode_separation`` apart, softens the weights at ``mode_temperature``
+so that each branch of a junction keeps weight, and drops priors that end behind the robot
+when the goal is ahead. The shipped models were trained with ``selection="path"``.
 """
 
 from __future__ import annotations
@@ -53,6 +59,7 @@ _BLOCKED = 1e12  # weight of an edge removed from the graph; any distance above 
 _REACH = 1e11
 # queue entries: exact spur, lower bound, resolved path, and a batch of the first two
 _SPUR, _BOUND, _PATH, _BATCH = 0, 1, 2, 3
+SELECTIONS = ("path", "horizon")
 
 
 @dataclass(frozen=True)
@@ -70,11 +77,24 @@ class PriorConfig:
     w_curvature: float = 0.05  # per rad^2
     w_goal: float = 0.3  # per metre between a candidate's end and the goal
     hausdorff_samples: int = 16  # points per candidate for the Hausdorff distance
+    # "path": diversity by the Hausdorff distance of the whole candidates, weights at
+    # ``temperature`` (the shipped models'); "horizon": diversity on the priors themselves (the
+    # plan's horizon), modes at least ``mode_separation`` apart, weights at ``mode_temperature``,
+    # no prior heading away from a goal ahead (see ``PriorExtractor._select_horizon``)
+    selection: str = "path"
+    mode_separation: float = 1.0  # m, the least Hausdorff distance between two horizon modes
+    mode_temperature: float = 1.0
 
     def __post_init__(self):
-        for name in ("delta", "length_cost", "temperature"):
+        for name in ("delta", "length_cost", "temperature", "mode_temperature"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"PriorConfig.{name} must be positive, got {getattr(self, name)}")
+        if self.selection not in SELECTIONS:
+            raise ValueError(f"PriorConfig.selection must be one of {SELECTIONS}, got "
+                             f"{self.selection!r}")
+        if not self.mode_separation >= 0:
+            raise ValueError(f"PriorConfig.mode_separation must be >= 0 m, got "
+                             f"{self.mode_separation!r}")
         for name in ("k_paths", "modes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"PriorConfig.{name} must be >= 1, got {getattr(self, name)}")
@@ -370,11 +390,14 @@ class PriorExtractor:
             pts[0] = 0.0
             polylines.append(pts)
             costs.append(float(d_s[c]))
+        if self.cfg.selection == "horizon":
+            return self._select_horizon(polylines, np.asarray(costs), field, goal_pt)
         return self._select(polylines, np.asarray(costs), field, goal_pt)
 
-    def _select(self, polylines, costs, field, goal_pt) -> PriorResult:
-        cfg, k, spacing = self.cfg, self.plan.waypoints, self.plan.spacing
-        n, q = len(polylines), cfg.hausdorff_samples
+    def _scores(self, polylines, field, goal_pt):
+        """S of every candidate (module docstring), its dense resampling (n, q, 2) and the
+        arc-length sampler of the candidates."""
+        cfg, q = self.cfg, self.cfg.hausdorff_samples
         length, sample = _batch_arclength(polylines)
         dense = sample(length[:, None] * np.linspace(0.0, 1.0, q)[None, :])  # (n, q, 2)
         fvals = self.grid.sample(field, dense)
@@ -386,12 +409,13 @@ class PriorExtractor:
         if goal_pt is not None:
             end = dense[:, -1] - goal_pt
             score = score - cfg.w_goal * np.sqrt((end ** 2).sum(axis=1))
+        return score, dense, length, sample
 
-        # symmetric Hausdorff distances between all candidates, from one distance matrix over
-        # all their points: h[a, b] = max over a's points of the distance to b's nearest
-        pd = cdist(dense.reshape(n * q, 2), dense.reshape(n * q, 2)).reshape(n, q, n, q)
-        h = pd.min(axis=3).max(axis=1)
-        hausdorff = np.maximum(h, h.T)
+    def _select(self, polylines, costs, field, goal_pt) -> PriorResult:
+        cfg, k, spacing = self.cfg, self.plan.waypoints, self.plan.spacing
+        n = len(polylines)
+        score, dense, length, sample = self._scores(polylines, field, goal_pt)
+        hausdorff = _hausdorff(dense)
 
         chosen = [int(np.argmax(score))]
         mind = hausdorff[chosen[0]]
@@ -406,6 +430,46 @@ class PriorExtractor:
         w = w / w.sum()
         along = np.minimum(spacing * np.arange(1, k + 1)[None, :], length[:, None])
         priors = sample(along)[chosen]
+        return self._result(polylines, costs, n, chosen, priors, w)
+
+    def _select_horizon(self, polylines, costs, field, goal_pt) -> PriorResult:
+        """Modes told apart where they are used: on the priors, cut to the plan's horizon.
+
+        Whole candidates differ by metres beyond the horizon while their first 2 m coincide,
+        and Yen's alternates to one goal cell differ by a cell: diversity on the whole paths
+        then picks near-copies of one prior. Here the Hausdorff distance is taken between the
+        priors (with the robot's origin), a mode must lie ``mode_separation`` from every mode
+        kept before it, and the weights soften at ``mode_temperature`` so that a branch the goal
+        does not favour still carries weight. A mode other than the best goes at least 3/4 of
+        the best one's way within the horizon. With a goal ahead (x > 0), a prior that ends
+        behind the robot is no mode, unless nothing else is left."""
+        cfg, k, spacing = self.cfg, self.plan.waypoints, self.plan.spacing
+        n = len(polylines)
+        score, _, length, sample = self._scores(polylines, field, goal_pt)
+        along = np.minimum(spacing * np.arange(1, k + 1)[None, :], length[:, None])
+        every = sample(along)  # (n, K, 2)
+        usable = np.ones(n, bool)
+        if goal_pt is not None and goal_pt[0] > 0:
+            usable = every[:, -1, 0] >= 0.0
+            if not usable.any():
+                usable[:] = True
+        hausdorff = _hausdorff(np.concatenate([np.zeros((n, 1, 2)), every], axis=1))
+        ranked = [int(i) for i in np.argsort(-score) if usable[i]]
+        chosen = [ranked[0]]
+        # another mode reaches most of the way the best one goes: a peak a metre off is a
+        # wiggle of the same corridor, not a branch
+        reach = 0.75 * min(k * spacing, float(length[ranked[0]]))
+        for i in ranked[1:]:
+            if len(chosen) == cfg.modes:
+                break
+            if length[i] >= reach and hausdorff[i, chosen].min() >= max(cfg.mode_separation, 1e-9):
+                chosen.append(i)
+        s = score[chosen]
+        w = np.exp((s - s.max()) / cfg.mode_temperature)
+        return self._result(polylines, costs, n, chosen, every[chosen], w / w.sum())
+
+    def _result(self, polylines, costs, n, chosen, priors, w) -> PriorResult:
+        cfg = self.cfg
         pad = cfg.modes - len(chosen)
         if pad:  # a fixed M keeps batches rectangular; copies get no weight
             reps = np.arange(pad) % len(chosen)
@@ -414,6 +478,15 @@ class PriorExtractor:
             chosen = chosen + [chosen[r] for r in reps]
         return PriorResult(priors.astype(np.float32), w.astype(np.float32),
                            [polylines[c] for c in chosen], costs[chosen], n)
+
+
+def _hausdorff(points: np.ndarray) -> np.ndarray:
+    """(n, n) symmetric Hausdorff distances between n point sets (n, q, 2), from one distance
+    matrix over all their points: h[a, b] = max over a's points of the distance to b's nearest."""
+    n, q = points.shape[:2]
+    pd = cdist(points.reshape(n * q, 2), points.reshape(n * q, 2)).reshape(n, q, n, q)
+    h = pd.min(axis=3).max(axis=1)
+    return np.maximum(h, h.T)
 
 
 def _batch_arclength(polylines):

@@ -155,3 +155,54 @@ def test_yen_matches_textbook_yen_on_a_larger_grid_with_obstacles():
     ref_paths, ref_costs = _reference_yen(graph, cost, 3, 45, 10)
     paths, costs = k_shortest_paths(graph, cost, 3, 45, 10)
     assert np.allclose(costs, ref_costs, atol=1e-9)
+
+
+def _four_way(grid):
+    # corridors ahead and to both sides, crossing at x = 1.2 m
+    c = grid.centres()
+    f = np.full(grid.shape, 0.02)
+    f[(np.abs(c[..., 1]) < 0.6) & (c[..., 0] > -0.5)] = 0.98
+    f[np.abs(c[..., 0] - 1.2) < 0.6] = 0.98
+    return f
+
+
+HORIZON = PriorConfig(selection="horizon")
+
+
+@pytest.mark.parametrize("junction, branches", [(_t_junction, 2), (_four_way, 3)])
+def test_horizon_modes_keep_every_branch_of_a_junction_with_weight(junction, branches):
+    """With the goal straight ahead, the whole-path selection leaves one mode of weight >= 0.15
+    (the straight one, 0.98 at the T); on the horizon every branch is a mode of weight >= 0.15,
+    their ends >= 1 m apart, the straight one the heaviest."""
+    grid = FieldGrid()
+    field = junction(grid)
+    old = PriorExtractor(grid).extract(field, goal=np.array([6.0, 0.0]))
+    assert (old.weights >= 0.15).sum() == 1
+    res = PriorExtractor(grid, config=HORIZON).extract(field, goal=np.array([6.0, 0.0]))
+    heavy = res.weights >= 0.15
+    assert heavy.sum() >= branches
+    ends = res.priors[heavy, -1]
+    apart = np.linalg.norm(ends[:, None] - ends[None], axis=2)
+    assert apart[np.triu_indices(len(ends), 1)].min() >= 1.0
+    assert res.priors[np.argmax(res.weights), -1, 0] > 1.5  # the goal's branch leads
+    assert np.isclose(res.weights.sum(), 1.0) and res.priors.shape == (5, 8, 2)
+    for p in res.priors[heavy]:
+        assert grid.sample(field, p).min() > 0.5
+
+
+def test_horizon_modes_never_head_back_from_a_goal_ahead():
+    """An open field with the goal ahead: no prior ends behind the robot, though peaks there
+    are candidates; without a goal they may."""
+    grid = FieldGrid()
+    field = np.full(grid.shape, 0.98)
+    ex = PriorExtractor(grid, config=HORIZON)
+    res = ex.extract(field, goal=np.array([5.0, 1.0]))
+    assert (res.priors[res.weights > 0, -1, 0] >= 0.0).all()
+    assert res.n_candidates > int((res.weights > 0).sum())
+
+
+def test_bad_selection_settings_are_refused():
+    with pytest.raises(ValueError, match="selection"):
+        PriorConfig(selection="best")
+    with pytest.raises(ValueError, match="mode_separation"):
+        PriorConfig(selection="horizon", mode_separation=-1.0)
