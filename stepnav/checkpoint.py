@@ -14,7 +14,7 @@ from pathlib import Path
 import torch
 
 from stepnav.atomic import atomic_path
-from stepnav.config import differences
+from stepnav.config import differences, from_dict, to_dict
 
 FORMAT = 1
 
@@ -40,7 +40,11 @@ def save(path: Path | str, payload: dict) -> None:
         torch.save(payload, tmp)
 
 
-def load(path: Path | str, method: str | None = None, config: dict | None = None) -> dict:
+def load(path: Path | str, method: str | None = None, config: dict | None = None,
+         config_cls=None) -> dict:
+    """A checkpoint, refused unless it holds ``method`` trained with ``config`` (a dict of
+    ``config_cls``). With ``config_cls`` the stored config is read through it first, so that a
+    field added since with a default that keeps the old behaviour is no difference."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist")
@@ -54,7 +58,8 @@ def load(path: Path | str, method: str | None = None, config: dict | None = None
         raise ValueError(f"checkpoint {str(path)!r} holds method {ck.get('method')!r}, "
                          f"expected {method!r}")
     if config is not None:
-        diff = differences(ck["config"], config)
+        stored = to_dict(from_dict(config_cls, ck["config"])) if config_cls else ck["config"]
+        diff = differences(stored, config)
         if diff:
             raise ValueError(f"checkpoint {str(path)!r} was trained with a different config: "
                              + "; ".join(diff))

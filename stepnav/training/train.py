@@ -158,7 +158,8 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
 
     start_epoch, history, state, lineage = 0, [], None, []
     if out.exists() and resume:
-        state = checkpoint.load(out, method=method, config=to_dict(model_cfg))
+        state = checkpoint.load(out, method=method, config=to_dict(model_cfg),
+                                config_cls=type(model_cfg))
         if state.get("data_fingerprint") != fingerprint:
             raise ValueError(f"checkpoint {str(out)!r} was trained on other data (fingerprint "
                              f"{state.get('data_fingerprint')}, this data {fingerprint}); "
@@ -169,7 +170,8 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
         log(f"resuming {out} after epoch {start_epoch}")
     elif cfg.init:
         # Fine-tuning keeps the initial model's normalisation: its outputs mean what they meant.
-        initial = checkpoint.load(cfg.init, method=method, config=to_dict(model_cfg))
+        initial = checkpoint.load(cfg.init, method=method, config=to_dict(model_cfg),
+                                  config_cls=type(model_cfg))
         norm = from_dict(Normalisation, initial["normalisation"])
         # The runs this one continues, oldest first, for the model card.
         lineage = [*initial.get("lineage", []), _run_record(initial, cfg.init)]

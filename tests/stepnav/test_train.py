@@ -296,3 +296,25 @@ def test_training_priors_come_from_the_models_own_field_where_asked(trained):
     with pytest.raises(ValueError, match="own_priors"):
         TrainConfig(own_priors=1.5)
 
+
+def test_a_checkpoint_from_before_a_new_config_field_still_fine_tunes(trained, tmp_path):
+    """A field added since a checkpoint was trained, with a default that keeps the behaviour it
+    was trained with, is no config difference: the shipped models fine-tune after
+    PriorConfig.selection was added. A field that does differ is still refused."""
+    from stepnav.checkpoint import load, save
+
+    root, out, *_ = trained
+    old = load(out)
+    for key in ("selection", "mode_separation", "mode_temperature"):
+        old["config"]["prior"].pop(key)
+    old.pop("format")
+    before = tmp_path / "before.pt"
+    save(before, old)
+    cfg = TrainConfig(epochs=1, batch_size=32, lr=1e-12, threads=2, init=str(before))
+    train("stepnav", root, tmp_path / "tuned.pt", cfg, model_config=TINY, progress=False,
+          log=lambda *_: None)
+    other = dataclasses.replace(TINY, prior=dataclasses.replace(TINY.prior, selection="horizon"))
+    with pytest.raises(ValueError, match="prior.selection"):
+        train("stepnav", root, tmp_path / "other.pt", cfg, model_config=other, progress=False,
+              log=lambda *_: None)
+
