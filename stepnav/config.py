@@ -49,3 +49,28 @@ def differences(stored: dict, given: dict, prefix: str = "") -> list[str]:
         elif a != b:
             out.append(f"{prefix}{k}: stored {a!r}, given {b!r}")
     return out
+
+
+def with_overrides(cfg, assignments: list[str]):
+    """``cfg`` with dotted ``field.sub=value`` assignments applied (``prior.selection=horizon``);
+    a value is read as JSON where it parses (numbers, true, false, lists) and as text otherwise.
+    ValueError names an assignment that is malformed or names no field."""
+    import json
+
+    data = to_dict(cfg)
+    for text in assignments:
+        key, sep, raw = text.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set takes FIELD=VALUE, e.g. prior.selection=horizon, got {text!r}")
+        node, parts = data, key.split(".")
+        for part in parts[:-1]:
+            if not isinstance(node.get(part), dict):
+                raise ValueError(f"--set: {type(cfg).__name__} has no section {key!r}")
+            node = node[part]
+        if parts[-1] not in node or isinstance(node[parts[-1]], dict):
+            raise ValueError(f"--set: {type(cfg).__name__} has no field {key!r}")
+        try:
+            node[parts[-1]] = json.loads(raw)
+        except json.JSONDecodeError:
+            node[parts[-1]] = raw
+    return from_dict(type(cfg), data)

@@ -101,7 +101,8 @@ def load_policy(name: str | None = None, checkpoint: Path | str | None = None, *
         hint = "" if spec is None else (f" (train it with: stepnav train --method {spec.base} "
                                         f"--out {path})")
         raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist{hint}")
-    ck = checkpoints_.load(path, config=None if config is None else to_dict(config))
+    ck = checkpoints_.load(path, config=None if config is None else to_dict(config),
+                           config_cls=None if config is None else type(config))
     if spec is None:
         spec = get(ck.get("method"))
     elif ck.get("method") not in (spec.name, spec.base):

@@ -9,11 +9,17 @@ endpoint ``tau_1_hat = tau_t + (1 - t) v`` in metres.
 ``L_smooth`` sums squared third differences (jerk) of the waypoints, the robot's position
 prepended so that the first waypoints count too.
 
-``L_safe`` is the barrier ``-log(d - eps)`` with clearance ``d = F(x)``: the field itself, which
-grows toward safe space (the paper's ``d ~ 1 - F`` would pull plans into obstacles). Below
-``d - eps = floor`` the barrier continues along its tangent line, so it stays finite with a
-gradient that still points out of the obstacle (a flat floor would stop pushing exactly where
-it matters).
+``L_safe`` is the barrier ``-log(d - eps)`` on a clearance ``d``. Below ``d - eps = floor`` it
+continues along its tangent line, so it stays finite with a gradient that still points out of
+the obstacle (a flat floor would stop pushing exactly where it matters). ``barrier_input``
+says what ``d`` is:
+
+- ``"field"`` (the shipped models'): the label's free space, box-filtered over 3 x 3 cells
+  (``stepnav.planning.prior.label_field``). It is flat, so the barrier has no gradient in free
+  space and none 0.1 m or more inside an obstacle: it pushes only within a cell of an edge.
+- ``"distance"``: the label's signed distance to the nearest obstacle cell in metres (negative
+  inside), the paper's clearance, with ``distance_eps`` and ``distance_floor`` in metres: a
+  gradient everywhere, out of obstacles and away from their edges.
 
 Inference: N Euler steps ``tau <- tau + v / N`` from the prior; N is chosen per call.
 """
@@ -36,14 +42,21 @@ class CFMConfig:
     kappa: float = 0.02  # weight of L_safe
     barrier_eps: float = 0.1  # clearance (in F) below which the barrier would be infinite
     barrier_floor: float = 0.05  # where the log turns into its tangent line
+    barrier_input: str = "field"  # or "distance": what the barrier reads (module docstring)
+    distance_eps: float = 0.05  # m, with barrier_input "distance"
+    distance_floor: float = 0.05  # m
     prior_noise: float = 0.05  # m, std of noise added to training prior samples
     steps: int = 5  # default Euler steps at inference
 
     def __post_init__(self):
         if self.steps < 1:
             raise ValueError(f"CFMConfig.steps must be >= 1, got {self.steps}")
-        if not self.barrier_floor > 0:
-            raise ValueError(f"CFMConfig.barrier_floor must be positive, got {self.barrier_floor}")
+        for name in ("barrier_floor", "distance_floor"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"CFMConfig.{name} must be positive, got {getattr(self, name)}")
+        if self.barrier_input not in ("field", "distance"):
+            raise ValueError(f"CFMConfig.barrier_input must be 'field' or 'distance', got "
+                             f"{self.barrier_input!r}")
 
 
 def time_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:

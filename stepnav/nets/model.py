@@ -174,8 +174,13 @@ class StepNavModel(nn.Module):
         l_fm = F.mse_loss(v, tau1 - tau0)
         end = self.norm.to_metres(tau_t + (1 - t)[:, None, None] * v)
         l_smooth = jerk_penalty(end).mean()
-        clearance = cfg.grid.sample_torch(batch["clearance"].to(end.dtype), end)
-        l_safe = barrier(clearance, cfg.cfm.barrier_eps, cfg.cfm.barrier_floor).sum(1).mean()
+        if cfg.cfm.barrier_input == "distance":
+            clearance = cfg.grid.sample_torch(batch["signed_distance"].to(end.dtype), end)
+            eps, floor = cfg.cfm.distance_eps, cfg.cfm.distance_floor
+        else:
+            clearance = cfg.grid.sample_torch(batch["clearance"].to(end.dtype), end)
+            eps, floor = cfg.cfm.barrier_eps, cfg.cfm.barrier_floor
+        l_safe = barrier(clearance, eps, floor).sum(1).mean()
         total = (cfg.field_weight * l_field + l_fm + cfg.cfm.rho * l_smooth
                  + cfg.cfm.kappa * l_safe)
         return {"loss": total, "field": l_field.detach(), "fm": l_fm.detach(),

@@ -117,6 +117,22 @@ def label_field(free: np.ndarray) -> np.ndarray:
     return uniform_filter(np.asarray(free, dtype=np.float32), size=3, mode="nearest")
 
 
+def label_distance(free: np.ndarray, grid: FieldGrid) -> np.ndarray:
+    """Signed distance (m, float32) from each cell centre of a FieldGrid to the edge of the free
+    space ``free``: positive in free space, negative inside obstacles, the edge half a cell from
+    the centres on either side of it. Capped at the grid's diagonal where one side is empty."""
+    from scipy.ndimage import distance_transform_edt
+
+    free = np.asarray(free, dtype=bool)
+    cap = float(np.hypot(grid.rows * grid.dx, grid.cols * grid.dy))
+    if free.all() or not free.any():
+        return np.full(free.shape, cap if free.all() else -cap, np.float32)
+    half = 0.5 * min(grid.dx, grid.dy)
+    outside = distance_transform_edt(free, sampling=(grid.dx, grid.dy)) - half
+    inside = distance_transform_edt(~free, sampling=(grid.dx, grid.dy)) - half
+    return np.where(free, outside, -inside).astype(np.float32)
+
+
 class GridGraph:
     """The 8-connected graph of a FieldGrid, its structure built once, its weights per field."""
 

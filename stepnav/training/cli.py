@@ -7,13 +7,21 @@ from pathlib import Path
 
 
 def _train(args: argparse.Namespace) -> int:
+    from stepnav import methods
+    from stepnav.config import with_overrides
     from stepnav.training.train import TrainConfig, train
+
+    model_config = None
+    if args.set:
+        model_config = with_overrides(methods.get(args.method).default_config(),
+                                      [a for part in args.set for a in part.split(",") if a])
 
     cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                       workers=args.workers, threads=args.threads, max_samples=args.max_samples,
                       device=args.device, lr_schedule=args.lr_schedule, init=args.init or "",
                       warm_start=args.warm_start or "", own_priors=args.own_priors)
-    summary = train(args.method, Path(args.data), Path(args.out), cfg, resume=not args.no_resume,
+    summary = train(args.method, Path(args.data), Path(args.out), cfg, model_config=model_config,
+                    resume=not args.no_resume,
                     progress=not args.no_progress,
                     metric_waypoint_spacing=args.metric_waypoint_spacing)
     if summary["rank"] != 0:  # under torchrun, rank 0 speaks for all
@@ -42,6 +50,10 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--warm-start", default=None, metavar="CHECKPOINT",
                    help="start from a checkpoint of another method or config: its frame encoder, "
                         "and for the same model class every tensor of equal name and shape")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="a model config field other than the method's default, e.g. "
+                        "prior.selection=horizon or cfm.barrier_input=distance; repeat it, or "
+                        "separate several by commas (stored in the checkpoint)")
     p.add_argument("--own-priors", type=float, default=0.0, metavar="SHARE",
                    help="share of samples whose structured prior is extracted from the model's "
                         "own field, as at inference, instead of the label's (default: 0)")

@@ -45,8 +45,10 @@ A sample (numpy, collated by torch's default collate) holds ``context`` (T, S, S
 oldest first; ``goal_image`` (S, S, 3); ``has_image``/``has_position`` (True);
 ``goal_position`` (2,) m in the robot frame; ``goal_heatmap`` (H, W); ``speed`` m/s;
 ``waypoints`` (K, 2) m, the expert's future at the plan's arc-length spacing;
-``field_label`` (2, H, W) uint8; ``clearance`` (H, W), channel 0 lightly smoothed (the barrier's
-clearance and the field from which training priors are drawn); ``prior`` (M, K, 2) m and
+``field_label`` (2, H, W) uint8; ``clearance`` (H, W), channel 0 lightly smoothed (the field
+from which training priors are drawn, and the barrier's clearance under ``barrier_input``
+"field"); ``signed_distance`` (H, W) m, channel 0's signed distance (the barrier's clearance
+under "distance", ``stepnav.planning.prior.label_distance``); ``prior`` (M, K, 2) m and
 ``prior_weights`` (M,). Everything is in metres: normalisation happens only inside the model
 (``stepnav.nets.normalisation``).
 
@@ -70,7 +72,7 @@ from stepnav.nets.images import resize_frames
 from stepnav.plan import PlanSpec
 from stepnav.planning.field_grid import FieldGrid
 from stepnav.planning.geometry import resample_arclength, to_robot_frame
-from stepnav.planning.prior import PriorConfig, PriorExtractor, label_field
+from stepnav.planning.prior import PriorConfig, PriorExtractor, label_distance, label_field
 
 SIDECAR = "sidecar.npz"
 TRAJ_DATA = "traj_data.pkl"
@@ -346,7 +348,8 @@ class TrajectoryDataset:
                 "has_image": True, "has_position": True, "goal_position": goal,
                 "goal_heatmap": cfg.grid.heatmap(goal, cfg.goal_sigma),
                 "speed": np.float32(speed), "waypoints": self.waypoints(i),
-                "field_label": lab, "clearance": clearance, "prior": prior,
+                "field_label": lab, "clearance": clearance,
+                "signed_distance": label_distance(lab[0], cfg.grid), "prior": prior,
                 "prior_weights": weights}
 
     def report(self) -> str:

@@ -141,3 +141,29 @@ def test_vjepa2_adapter_with_a_tiny_random_model(tmp_path):
     assert z.shape == (2, 3, 8) and torch.isfinite(z).all()
     enc.train()
     assert not enc.backbone.training
+
+
+def test_the_distance_barrier_pushes_plans_everywhere_the_field_barrier_is_flat():
+    """The safety term's gradient on the waypoints, for a wall at y = 0.5 m ahead: read off the
+    box-filtered label ("field") it vanishes in free space and deep in the wall; read off the
+    signed distance ("distance") it pushes away from the wall at every point."""
+    from stepnav.planning.field_grid import FieldGrid
+    from stepnav.planning.prior import label_distance, label_field
+
+    grid = FieldGrid()
+    free = grid.centres()[..., 1] < 0.5
+    maps = {"field": torch.from_numpy(label_field(free)),
+            "distance": torch.from_numpy(label_distance(free, grid))}
+    cfg = CFMConfig()
+    points = torch.tensor([[[1.0, -1.5], [1.0, 0.0], [1.0, 1.2]]], requires_grad=True)
+    grads = {}
+    for kind, layer in maps.items():
+        eps, floor = ((cfg.barrier_eps, cfg.barrier_floor) if kind == "field"
+                      else (cfg.distance_eps, cfg.distance_floor))
+        d = grid.sample_torch(layer[None], points)
+        (g,) = torch.autograd.grad(barrier(d, eps, floor).sum(), points)
+        grads[kind] = g[0, :, 1]  # along y, towards the wall
+    assert torch.allclose(grads["field"][[0, 2]], torch.zeros(2))  # free space, deep inside
+    assert (grads["distance"] > 0).all()  # lower y, away from the wall, lowers it everywhere
+    with pytest.raises(ValueError, match="barrier_input"):
+        CFMConfig(barrier_input="mask")

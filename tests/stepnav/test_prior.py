@@ -206,3 +206,17 @@ def test_bad_selection_settings_are_refused():
         PriorConfig(selection="best")
     with pytest.raises(ValueError, match="mode_separation"):
         PriorConfig(selection="horizon", mode_separation=-1.0)
+
+
+def test_label_distance_is_signed_in_metres_with_the_edge_between_cells():
+    from stepnav.planning.prior import label_distance
+
+    grid = FieldGrid()
+    free = np.zeros(grid.shape, bool)
+    free[:, :32] = True  # free where y < 0, a wall beyond
+    d = label_distance(free, grid)
+    c = grid.centres()
+    expect = -c[..., 1]  # the edge is the line y = 0
+    assert np.allclose(d, expect, atol=1e-5)
+    assert (label_distance(np.ones(grid.shape, bool), grid) > 5).all()
+    assert (label_distance(np.zeros(grid.shape, bool), grid) < -5).all()
