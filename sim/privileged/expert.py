@@ -67,7 +67,7 @@ class ExpertConfig:
     max_push: float = 1.25  # m: the furthest a plan is pushed aside to pass an agent
     aside_reach: float = 2.0  # m from an agent's body within which a held robot steps aside
     aside_max: float = 0.6  # m, the furthest it steps off the path to do so
-    aside_bend: float = 0.35  # rad the path may turn within 1 m behind and 1.5 m ahead of it
+    aside_bend: float = 3.5  # rad the path may turn within 1 m behind and 1.5 m ahead of it
     min_follow: int = 2  # waypoints short of an agent's berth worth driving to; fewer: hold
     patience: int = 8  # plans held in a row (2 s at 4 Hz) before the robot passes closer
     close_margin: float = 0.1  # m kept from an agent's body while passing closer
