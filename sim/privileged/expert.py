@@ -388,7 +388,8 @@ class ExpertPolicy:
         later = self.agents(cfg.agent_horizon[-1])
         if gap[k] > cfg.aside_reach or np.linalg.norm(later[k, :2] - now[k, :2]) > 1e-3:
             return None
-        # Only on a straight stretch: on the inside of a bend an offset folds the way back.
+        # Not on a hairpin, where an offset folds the way back; on a corner it is what lets a
+        # walker cornered at the end of its beat by (the plan then starts from the robot).
         bend = np.interp(self.progress + np.linspace(-1.0, 1.5, 26), self.cum, self.heading)
         if np.ptp(bend) > cfg.aside_bend:
             return None

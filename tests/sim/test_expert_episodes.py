@@ -21,6 +21,9 @@ CASES = {
     ("basic", "indoor", 76): "collision",
     # a pingpong walker's beat on a narrow leg of the route, under every shift at once
     ("stress", "indoor", 108): "timeout",
+    # walkers at the end of their beat wait at a corridor corner, the robot for them: it now
+    # steps aside on a bend too
+    ("crowd", "indoor", 76): "timeout",
 }
 
 
