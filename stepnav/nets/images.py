@@ -3,6 +3,8 @@ deployment alike (a mismatch between the two is a silent sim-to-real gap)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 
@@ -24,3 +26,63 @@ def to_tensor(frames: np.ndarray, device=None):
 
     t = torch.from_numpy(np.ascontiguousarray(frames)).to(device)
     return t.movedim(-1, -3).float().div_(255.0)
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Training-time image augmentation, all off by default. Per sample, one draw for all its
+    frames (the context and the goal image come from one camera): brightness scales by
+    1 +- ``brightness``, contrast about the frame mean by 1 +- ``contrast``, saturation about
+    the grey level by 1 +- ``saturation``, then pixel noise of std ``noise`` and a shift of up
+    to ``shift`` pixels each way (edges replicated), the camera mount's play. Never at
+    inference."""
+
+    brightness: float = 0.0
+    contrast: float = 0.0
+    saturation: float = 0.0
+    noise: float = 0.0
+    shift: int = 0
+
+    def __post_init__(self):
+        for name in ("brightness", "contrast", "saturation", "noise"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"AugmentConfig.{name} must be in [0, 1), got {getattr(self, name)!r}")
+        if not (isinstance(self.shift, int) and self.shift >= 0):
+            raise ValueError(f"AugmentConfig.shift must be a whole number of pixels >= 0, got "
+                             f"{self.shift!r}")
+
+    @property
+    def active(self) -> bool:
+        return any((self.brightness, self.contrast, self.saturation, self.noise, self.shift))
+
+
+def augment(frames, cfg: AugmentConfig, generator=None):
+    """(B, T, 3, H, W) float frames in [0, 1] -> the same, augmented per sample (see
+    ``AugmentConfig``), clamped to [0, 1]."""
+    import torch
+    import torch.nn.functional as F
+
+    if not cfg.active:
+        return frames
+    b, dev = frames.shape[0], frames.device
+
+    def factor(spread):
+        u = torch.rand(b, generator=generator, device=dev) * 2 - 1
+        return (1 + spread * u).view(b, 1, 1, 1, 1)
+
+    out = frames * factor(cfg.brightness)
+    mean = out.mean(dim=(2, 3, 4), keepdim=True)
+    out = mean + (out - mean) * factor(cfg.contrast)
+    grey = out.mean(dim=2, keepdim=True)
+    out = grey + (out - grey) * factor(cfg.saturation)
+    if cfg.noise:
+        out = out + cfg.noise * torch.randn(out.shape, generator=generator, device=dev)
+    if cfg.shift:
+        s = cfg.shift
+        h, w = out.shape[-2:]
+        padded = F.pad(out.flatten(0, 1), (s, s, s, s), mode="replicate").view(
+            *out.shape[:3], h + 2 * s, w + 2 * s)
+        dy = torch.randint(0, 2 * s + 1, (b,), generator=generator, device=dev)
+        dx = torch.randint(0, 2 * s + 1, (b,), generator=generator, device=dev)
+        out = torch.stack([padded[i, ..., dy[i]:dy[i] + h, dx[i]:dx[i] + w] for i in range(b)])
+    return out.clamp(0.0, 1.0)

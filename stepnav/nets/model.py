@@ -35,7 +35,7 @@ from stepnav.nets.diffusion import Diffusion, DiffusionConfig
 from stepnav.nets.difp import DIFP
 from stepnav.nets.encoders import EncoderConfig, build_encoder
 from stepnav.nets.field import FieldDecoder, field_loss
-from stepnav.nets.images import to_tensor
+from stepnav.nets.images import AugmentConfig, augment, to_tensor
 from stepnav.nets.normalisation import Normalisation
 from stepnav.plan import PlanSpec
 from stepnav.planning.field_grid import FieldGrid
@@ -63,6 +63,7 @@ class StepNavConfig:
     refinement: str = "cfm"  # or "ddim": diffusion refinement (DDPM training, DDIM sampling)
     diffusion: DiffusionConfig = _default(default_factory=DiffusionConfig)  # read by "ddim" only
     regress_hidden: int = 256  # width of the regression head (field_kind="regress")
+    augment: AugmentConfig = _default(default_factory=AugmentConfig)  # training frames only
 
     def __post_init__(self):
         if self.field_kind not in ("learned", "regress"):
@@ -106,10 +107,14 @@ class StepNavModel(nn.Module):
         return self.encoder
 
     # -- stages ----------------------------------------------------------------------------
-    def features(self, batch) -> torch.Tensor:
-        """Encoder over context and goal image in one pass -> (B, T+1, D)."""
+    def features(self, batch, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Encoder over context and goal image in one pass -> (B, T+1, D); in training the
+        frames are augmented first (``StepNavConfig.augment``)."""
         frames = torch.cat([batch["context"], batch["goal_image"][:, None]], dim=1)
-        return self.encoder(to_tensor(frames) if frames.dtype == torch.uint8 else frames)
+        frames = to_tensor(frames) if frames.dtype == torch.uint8 else frames
+        if self.training and self.cfg.augment.active:
+            frames = augment(frames, self.cfg.augment, generator)
+        return self.encoder(frames)
 
     def condition(self, feats, batch):
         """DIFP on the context features, then fusion with goal and speed -> (cond, z_c)."""
@@ -135,7 +140,7 @@ class StepNavModel(nn.Module):
         cfg = self.cfg
         if self.training and cfg.goal_dropout > 0:
             batch = drop_goals(batch, cfg.goal_dropout, generator)
-        feats = self.features(batch)
+        feats = self.features(batch, generator)
         cond, _ = self.condition(feats, batch)
         tau1 = self.norm.to_net(batch["waypoints"].to(cond.dtype))
         b = tau1.shape[0]

@@ -167,3 +167,43 @@ def test_the_distance_barrier_pushes_plans_everywhere_the_field_barrier_is_flat(
     assert (grads["distance"] > 0).all()  # lower y, away from the wall, lowers it everywhere
     with pytest.raises(ValueError, match="barrier_input"):
         CFMConfig(barrier_input="mask")
+
+
+def test_augmentation_draws_once_per_sample_and_never_runs_at_inference():
+    from stepnav.nets.images import AugmentConfig, augment
+
+    frames = torch.rand(3, 5, 3, 16, 16, generator=torch.Generator().manual_seed(0))
+    assert augment(frames, AugmentConfig()) is frames  # off by default
+    cfg = AugmentConfig(brightness=0.3, contrast=0.3, saturation=0.3)
+    a = augment(frames, cfg, torch.Generator().manual_seed(1))
+    b = augment(frames, cfg, torch.Generator().manual_seed(1))
+    assert torch.equal(a, b) and a.min() >= 0 and a.max() <= 1 and not torch.equal(a, frames)
+    # one brightness for all of a sample's frames: a dark scene stays one scene
+    flat = torch.full((2, 4, 3, 8, 8), 0.5)
+    out = augment(flat, AugmentConfig(brightness=0.4), torch.Generator().manual_seed(2))
+    assert torch.allclose(out, out[:, :1].expand_as(out)) and not torch.allclose(out[0], out[1])
+    # a shift moves the picture by whole pixels, the same for every frame of a sample
+    ramp = torch.arange(8.0).view(1, 1, 1, 1, 8).expand(1, 2, 3, 8, 8) / 8
+    moved = augment(ramp, AugmentConfig(shift=2), torch.Generator().manual_seed(3))
+    step = (moved - ramp)[0, :, :, 4, 4]
+    assert torch.allclose(step, step[0, 0].expand_as(step))
+    assert float(step[0, 0] * 8) in (-2.0, -1.0, 0.0, 1.0, 2.0)
+    with pytest.raises(ValueError, match="shift"):
+        AugmentConfig(shift=-1)
+    with pytest.raises(ValueError, match="brightness"):
+        AugmentConfig(brightness=1.5)
+
+    from stepnav.nets.encoders import EncoderConfig
+    from stepnav.nets.model import StepNavConfig, StepNavModel
+
+    model = StepNavModel(StepNavConfig(encoder=EncoderConfig(dim=16, image_size=16,
+                                                             channels=(8, 8, 8, 8)),
+                                       augment=AugmentConfig(brightness=0.5, noise=0.1)))
+    batch = {"context": torch.randint(0, 255, (2, 4, 16, 16, 3), dtype=torch.uint8),
+             "goal_image": torch.randint(0, 255, (2, 16, 16, 3), dtype=torch.uint8)}
+    model.eval()
+    assert torch.equal(model.features(batch, torch.Generator().manual_seed(4)),
+                       model.features(batch, torch.Generator().manual_seed(5)))
+    model.train()
+    assert not torch.equal(model.features(batch, torch.Generator().manual_seed(4)),
+                           model.features(batch, torch.Generator().manual_seed(5)))
