@@ -40,9 +40,11 @@ def field_energy(f: torch.Tensor, y: torch.Tensor, mu: float, nu: float) -> torc
     return (f - y).pow(2).sum((1, 2)) + mu * grad + nu * hess
 
 
-def field_loss(logits: torch.Tensor, label: torch.Tensor, mu: float, nu: float) -> torch.Tensor:
-    """BCE(F, y) + (mu |grad F|^2 + nu |Hess F|^2), all per cell, averaged over the batch."""
-    bce = F.binary_cross_entropy_with_logits(logits, label)
+def field_loss(logits: torch.Tensor, label: torch.Tensor, mu: float, nu: float,
+               weight: torch.Tensor | None = None) -> torch.Tensor:
+    """BCE(F, y) + (mu |grad F|^2 + nu |Hess F|^2), all per cell, averaged over the batch;
+    ``weight`` (same shape) weighs each cell's BCE."""
+    bce = F.binary_cross_entropy_with_logits(logits, label, weight=weight)
     grad, hess = derivative_penalties(torch.sigmoid(logits))
     cells = logits.shape[-1] * logits.shape[-2]
     return bce + (mu * grad + nu * hess).mean() / cells

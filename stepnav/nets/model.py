@@ -54,6 +54,10 @@ class StepNavConfig:
     field_mu: float = 0.01
     field_nu: float = 0.001
     field_weight: float = 1.0
+    # BCE weight of the cells no context frame sees (1: every cell alike, the shipped models):
+    # below 1 the field is not pushed to recall what the camera could not have shown, yet
+    # still guesses on past corners where plans go
+    field_unseen_weight: float = 1.0
     prior: PriorConfig = _default(default_factory=PriorConfig)
     prior_kind: str = "structured"  # or "gaussian": Reg-CFM from N(0, I) in network units
     prior_selection: str = "best"  # "best" (highest weight) or "sample" (by the weights)
@@ -66,6 +70,8 @@ class StepNavConfig:
     augment: AugmentConfig = _default(default_factory=AugmentConfig)  # training frames only
 
     def __post_init__(self):
+        if not 0.0 <= self.field_unseen_weight <= 1.0:
+            raise ValueError(f"field_unseen_weight must be in [0, 1], got {self.field_unseen_weight!r}")
         if self.field_kind not in ("learned", "regress"):
             raise ValueError(f"field_kind must be 'learned' or 'regress', got {self.field_kind!r}")
         if self.refinement not in ("cfm", "ddim"):
@@ -147,8 +153,12 @@ class StepNavModel(nn.Module):
         dev = tau1.device
         if cfg.field_kind == "learned":
             logits = self.field_logits(cond, batch)
+            weight = None
+            if cfg.field_unseen_weight < 1.0 and "visible" in batch:
+                seen = batch["visible"].to(logits.dtype)
+                weight = seen + cfg.field_unseen_weight * (1 - seen)
             l_field = field_loss(logits, batch["field_label"][:, 0].to(logits.dtype), cfg.field_mu,
-                                 cfg.field_nu)
+                                 cfg.field_nu, weight)
         else:
             reg = self.regressed(cond)
             l_field = F.mse_loss(reg, tau1)

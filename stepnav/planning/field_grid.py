@@ -179,3 +179,33 @@ class FieldGrid:
     def as_dict(self) -> dict:
         return {"x_min": self.x_min, "x_max": self.x_max, "y_min": self.y_min,
                 "y_max": self.y_max, "rows": int(self.rows), "cols": int(self.cols)}
+
+
+def visible_cells(occupied: np.ndarray, grid: FieldGrid, viewpoints: np.ndarray,
+                  fov_deg: float = 90.0, rays: int = 128) -> np.ndarray:
+    """(rows, cols) bool: the cells of ``grid`` a camera sees from any of ``viewpoints`` (n, 3)
+    x, y, yaw in the grid's frame, over a horizontal field of view ``fov_deg``, with
+    ``occupied`` (rows, cols) blocking the view beyond the first occupied cell on each ray (that
+    cell itself is seen). Rays are cast every half cell out to the grid's far corner."""
+    occupied = np.asarray(occupied, dtype=bool)
+    if occupied.shape != grid.shape:
+        raise ValueError(f"occupied must have shape {grid.shape}, got {occupied.shape}")
+    views = np.asarray(viewpoints, dtype=np.float64).reshape(-1, 3)
+    step = 0.5 * min(grid.dx, grid.dy)
+    reach = float(np.hypot(grid.x_max - grid.x_min, grid.y_max - grid.y_min))
+    r = np.arange(1, int(reach / step) + 1) * step
+    half = np.radians(fov_deg) / 2
+    seen = np.zeros(grid.rows * grid.cols, bool)
+    for x, y, yaw in views:
+        angles = yaw + np.linspace(-half, half, rays)
+        pts = np.stack([x + np.cos(angles)[:, None] * r, y + np.sin(angles)[:, None] * r], -1)
+        cell = grid.to_cell(pts)
+        inside = (cell[..., 0] >= 0) & (cell[..., 0] < grid.rows) & (cell[..., 1] >= 0) \
+            & (cell[..., 1] < grid.cols)
+        flat = np.where(inside, cell[..., 0] * grid.cols + cell[..., 1], 0)
+        hit = occupied.ravel()[flat] & inside
+        # a ray sees up to and including its first occupied cell, and stops at the grid's edge
+        blocked = np.cumsum(hit, axis=1) - hit > 0
+        keep = inside & ~blocked
+        seen[flat[keep]] = True
+    return seen.reshape(grid.shape)

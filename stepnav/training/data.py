@@ -49,7 +49,8 @@ oldest first; ``goal_image`` (S, S, 3); ``has_image``/``has_position`` (True);
 from which training priors are drawn, and the barrier's clearance under ``barrier_input``
 "field"); ``signed_distance`` (H, W) m, channel 0's signed distance (the barrier's clearance
 under "distance", ``stepnav.planning.prior.label_distance``); ``prior`` (M, K, 2) m and
-``prior_weights`` (M,). Everything is in metres: normalisation happens only inside the model
+``prior_weights`` (M,); ``visible`` (H, W) uint8, the cells the context frames see (all ones
+unless ``DataConfig.visibility``). Everything is in metres: normalisation happens only inside the model
 (``stepnav.nets.normalisation``).
 
 Bad trajectories (no folder, no or unreadable ``traj_data.pkl``, poses and frames of different
@@ -70,7 +71,7 @@ import numpy as np
 
 from stepnav.nets.images import resize_frames
 from stepnav.plan import PlanSpec
-from stepnav.planning.field_grid import FieldGrid
+from stepnav.planning.field_grid import FieldGrid, visible_cells
 from stepnav.planning.geometry import resample_arclength, to_robot_frame
 from stepnav.planning.prior import PriorConfig, PriorExtractor, label_distance, label_field
 
@@ -97,6 +98,8 @@ class DataConfig:
     goal_sigma: float = 0.5  # m, goal heatmap width
     label_radius: float = 0.3  # m, inflation of the path for labels without a sidecar
     seed: int = 0  # the goal-frame draw
+    visibility: bool = False  # compute ``visible``, the cells the context frames see
+    fov_deg: float = 90.0  # the camera's horizontal field of view, for ``visible``
 
 
 def read_dataset_info(data_dir: Path) -> dict:
@@ -350,7 +353,22 @@ class TrajectoryDataset:
                 "speed": np.float32(speed), "waypoints": self.waypoints(i),
                 "field_label": lab, "clearance": clearance,
                 "signed_distance": label_distance(lab[0], cfg.grid), "prior": prior,
-                "prior_weights": weights}
+                "prior_weights": weights, "visible": self.visible(i, ctx_idx)}
+
+    def visible(self, i: int, ctx_idx: np.ndarray) -> np.ndarray:
+        """(H, W) uint8: the cells that some context frame's camera sees, on the occupancy at
+        the sample's frame (``stepnav.planning.field_grid.visible_cells``); all ones without
+        ``visibility`` or without an occupancy in the sidecar."""
+        cfg = self.cfg
+        occ = self.occupancy(i) if cfg.visibility else None
+        if occ is None:
+            return np.ones(cfg.grid.shape, np.uint8)
+        ti, t, _ = self._index[i]
+        tr = self.trajs[ti]
+        pose = (*tr["position"][t], tr["yaw"][t])
+        views = np.c_[to_robot_frame(pose, tr["position"][ctx_idx]),
+                      tr["yaw"][ctx_idx] - tr["yaw"][t]]
+        return visible_cells(occ > 0, cfg.grid, views, cfg.fov_deg).astype(np.uint8)
 
     def report(self) -> str:
         s = (f"{self.name}: {len(self.trajs)} trajectories, {len(self)} samples, "

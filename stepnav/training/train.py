@@ -71,7 +71,8 @@ class TrainConfig:
 
 def data_config_for(cfg) -> DataConfig:
     return DataConfig(grid=cfg.grid, plan=cfg.plan, prior=cfg.prior, context=cfg.context,
-                      image_size=cfg.encoder.image_size, goal_sigma=cfg.goal_sigma)
+                      image_size=cfg.encoder.image_size, goal_sigma=cfg.goal_sigma,
+                      visibility=getattr(cfg, "field_unseen_weight", 1.0) < 1.0)
 
 
 def _cores() -> int:

@@ -207,3 +207,21 @@ def test_augmentation_draws_once_per_sample_and_never_runs_at_inference():
     model.train()
     assert not torch.equal(model.features(batch, torch.Generator().manual_seed(4)),
                            model.features(batch, torch.Generator().manual_seed(5)))
+
+
+def test_the_field_loss_can_weigh_unseen_cells_down():
+    logits = torch.full((1, 8, 8), -2.0)
+    label = torch.zeros(1, 8, 8)
+    other = label.clone()
+    other[0, 4:] = 1.0  # the labels differ only in the unseen half
+    seen = torch.ones(1, 8, 8)
+    seen[0, 4:] = 0.0
+    ignore = seen + 0.0 * (1 - seen)
+    assert torch.isclose(field_loss(logits, label, 0.0, 0.0, ignore),
+                         field_loss(logits, other, 0.0, 0.0, ignore))
+    assert not torch.isclose(field_loss(logits, label, 0.0, 0.0),
+                             field_loss(logits, other, 0.0, 0.0))
+    from stepnav.nets.model import StepNavConfig
+
+    with pytest.raises(ValueError, match="field_unseen_weight"):
+        StepNavConfig(field_unseen_weight=1.5)

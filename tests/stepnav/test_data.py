@@ -83,6 +83,26 @@ def test_sidecar_labels_are_used_and_checked(tmp_path):
     assert (ds[0]["field_label"] == labels[3]).all()
 
 
+def test_visible_cells_come_from_the_context_poses_and_the_occupancy(tmp_path):
+    """With ``visibility`` each sample says which cells its context frames saw: a wall 2 m
+    ahead hides what lies behind it; without an occupancy, or without the option, all count."""
+    names = write_dataset(tmp_path, n_traj=2, frames=10, test_names=1)
+    g = FieldGrid()
+    c = g.centres()
+    occ = np.zeros((10,) + g.shape, np.uint8)
+    occ[:, (np.abs(c[..., 0] - 2.0) < 0.2) & (np.abs(c[..., 1]) < 3.0)] = 1
+    grid = np.array([g.x_min, g.x_max, g.y_min, g.y_max, g.rows, g.cols], np.float64)
+    np.savez(tmp_path / names[0] / "sidecar.npz", field_labels=np.zeros((10, 2) + g.shape,
+             np.uint8), grid=grid, goal_poses=np.zeros((10, 3)), scene_seed=np.int64(7),
+             occupancy=occ)
+    ds = TrajectoryDataset(tmp_path, "train", DataConfig(image_size=32, visibility=True))
+    seen = ds[3]["visible"]
+    behind = (c[..., 0] > 2.5) & (np.abs(c[..., 1]) < 1.0)
+    ahead = (c[..., 0] > 0.5) & (c[..., 0] < 1.5) & (np.abs(c[..., 1]) < 0.3)
+    assert seen[ahead].all() and not seen[behind].any() and seen.dtype == np.uint8
+    assert TrajectoryDataset(tmp_path, "train", CFG)[3]["visible"].all()
+
+
 def test_missing_inputs_are_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="data directory"):
         TrajectoryDataset(tmp_path / "nope")

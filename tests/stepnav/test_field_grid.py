@@ -74,3 +74,27 @@ def test_bad_grids_are_refused():
         FieldGrid(x_min=1, x_max=0)
     with pytest.raises(ValueError, match="rows"):
         FieldGrid(rows=1)
+
+
+def test_visible_cells_stop_at_the_first_wall_and_outside_the_view():
+    from stepnav.planning.field_grid import visible_cells
+
+    grid = FieldGrid()
+    c = grid.centres()
+    wall = (np.abs(c[..., 0] - 2.0) < 0.08) & (np.abs(c[..., 1]) < 1.0)
+    seen = visible_cells(wall, grid, [(0.0, 0.0, 0.0)], fov_deg=90.0)
+
+    def at(x, y):
+        i, j = grid.to_cell(np.array([x, y]))
+        return bool(seen[i, j])
+
+    assert at(1.0, 0.0) and at(1.94, 0.0)  # in front, and the near face of the wall
+    assert not at(3.0, 0.0) and not at(4.0, 0.5)  # behind the wall
+    assert at(3.0, 2.5)  # past the wall's end, still in view
+    assert not at(-1.0, 0.0) and not at(0.5, 2.0)  # behind the camera, outside its 90 degrees
+    # a second viewpoint, turned left, adds what it sees
+    both = visible_cells(wall, grid, [(0.0, 0.0, 0.0), (0.0, 0.0, np.pi / 2)])
+    i, j = grid.to_cell(np.array([0.5, 2.0]))
+    assert both[i, j] and (both >= seen).all()
+    with pytest.raises(ValueError, match="occupied"):
+        visible_cells(np.zeros((3, 3), bool), grid, [(0.0, 0.0, 0.0)])
