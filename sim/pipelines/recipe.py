@@ -120,11 +120,11 @@ def load(path: Path | str) -> Recipe:
 class Runner:
     """Runs a recipe's stages in order in ``workdir``; see the module docstring."""
 
-    def __init__(self, recipe: Recipe, workdir: Path | str | None = None, python: str = sys.executable):
+    def __init__(self, recipe: Recipe, workdir: Path | str | None = None,
+                 python: str = sys.executable):
         self.recipe = recipe
         self.workdir = Path(workdir) if workdir else Path("runs") / recipe.name
         self.python = python
-        self._prints = []
 
     # -- paths and fingerprints ------------------------------------------------------------
     def output(self, stage: Stage) -> Path:
@@ -135,7 +135,9 @@ class Runner:
         out = stage.args.get("out")
         if out:
             return Path(out)
-        from stepnav.methods import checkpoint_path  # the name a driver's folder must hold
+        from stepnav.methods import (
+            checkpoint_path,  # the name a driver's folder must hold
+        )
 
         return checkpoint_path(self.recipe.method, self.workdir / stage.name)
 
@@ -149,13 +151,9 @@ class Runner:
     def argv(self, stage: Stage) -> list[str]:
         argv = [self.python, "-m", "stepnav.cli", stage.command]
         args = {k: self._value(stage, k, v) for k, v in stage.args.items()}
-        if stage.command == "collect":
-            args["out"] = self.output(stage)
-        elif stage.command == "train":
-            args = {"method": self.recipe.method, **args, "data": self.workdir / stage.dataset,
-                    "out": self.output(stage)}
-        else:
-            args["out"] = self.output(stage)
+        if stage.command == "train":
+            args = {"method": self.recipe.method, **args, "data": self.workdir / stage.dataset}
+        args["out"] = self.output(stage)
         for key, value in args.items():
             flag = "--" + key.replace("_", "-")
             if value is True:
@@ -239,8 +237,13 @@ class Runner:
         argv = self.argv(stage)
         if stage.command == "ship":
             argv = self._with_card_notes(stage, argv)
-        started = {"fingerprint": fingerprint, "command": shlex.join(argv)}
-        write_text(self._started_path(stage), json.dumps(started, indent=1) + "\n")
+        started_path = self._started_path(stage)
+        if status == "resume":  # keep what the first try counted before it began
+            started = json.loads(started_path.read_text())
+        else:
+            started = {"fingerprint": fingerprint, "command": shlex.join(argv),
+                       "logged_before": self._logged(stage)}
+            write_text(started_path, json.dumps(started, indent=1) + "\n")
         t0 = time.monotonic()
         result = subprocess.run(argv)
         if result.returncode != 0:
@@ -249,16 +252,22 @@ class Runner:
         record = {"stage": stage.name, "command": stage.command, "fingerprint": fingerprint,
                   "argv": shlex.join(argv[1:]), "output": str(out), "commit": git_commit(),
                   "wall_s": round(time.monotonic() - t0, 1),
-                  "resumed": status == "resume", **self._summary(stage, out)}
+                  "resumed": status == "resume",
+                  **self._summary(stage, out, started.get("logged_before", 0))}
         write_text(self.record_path(stage), json.dumps(record, indent=1) + "\n")
         self._started_path(stage).unlink(missing_ok=True)
         return record
 
-    def _summary(self, stage: Stage, out: Path) -> dict:
-        if stage.command == "collect":
-            log = out / "collect_log.jsonl"
-            lines = log.read_text().splitlines() if log.is_file() else []
-            return {"trajectories_logged": len(lines)}
+    def _logged(self, stage: Stage) -> int:
+        """Lines in the collection log of a collect stage's dataset (0 for other stages)."""
+        log = self.output(stage) / "collect_log.jsonl"
+        if stage.command != "collect" or not log.is_file():
+            return 0
+        return sum(1 for line in log.read_text().splitlines() if line.strip())
+
+    def _summary(self, stage: Stage, out: Path, logged_before: int) -> dict:
+        if stage.command == "collect":  # this stage's own lines, the dataset being shared
+            return {"trajectories_logged": self._logged(stage) - logged_before}
         if stage.command == "train":
             from stepnav.checkpoint import load
 

@@ -1,8 +1,8 @@
 """Training recipes (``stepnav pipeline``): real stages in subprocesses, on a tiny recipe."""
 
 import json
-import re
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -83,6 +83,7 @@ def test_a_recipe_runs_then_skips_what_is_done_and_redoes_what_changed(tmp_path)
     records = {s.name: runner.record(s) for s in runner.recipe.stages}
     assert records["train"]["epochs"] == 1 and records["train"]["val_loss"] > 0
     assert records["expert"]["trajectories_logged"] == 1
+    assert records["expert-val"]["trajectories_logged"] == 1  # its own, in the shared dataset
     assert not list((work / "stages").glob("*.started.json"))
 
     again = _pipeline(_recipe(tmp_path), "--workdir", work)
