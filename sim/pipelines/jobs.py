@@ -33,6 +33,20 @@ def read_jsonl(path: Path, key: str) -> dict[str, dict]:
     return records
 
 
+def drop_partial_line(path: Path) -> None:
+    """Cut a log back to its last complete line: a record cut short by a kill has no newline,
+    and a record appended after it would join it on one line that never parses again."""
+    path = Path(path)
+    if not path.is_file() or path.stat().st_size == 0:
+        return
+    with open(path, "rb+") as f:
+        f.seek(-1, os.SEEK_END)
+        if f.read(1) == b"\n":
+            return
+        f.seek(0)
+        f.truncate(f.read().rfind(b"\n") + 1)
+
+
 BACKENDS = ("local", "ray")
 
 
@@ -80,6 +94,7 @@ def run_logged(fn: Callable, todo: list, log: Path, workers: int, total: int, de
         pool = (mp.get_context("spawn").Pool(workers, initializer=one_thread_per_worker)
                 if workers > 1 and len(todo) > 1 else None)
         results = pool.imap_unordered(fn, todo) if pool else map(fn, todo)
+    drop_partial_line(log)
     try:
         with open(log, "a") as f:
             for rec in results:

@@ -1,6 +1,7 @@
 """Choosing where jobs run: the local backend never imports Ray, its workers run torch on one
 thread each, and bad choices are named."""
 
+import json
 import subprocess
 import sys
 
@@ -67,3 +68,27 @@ def test_the_command_line_names_the_argument(tmp_path):
                         "--out", str(tmp_path), "--backend", "foo"], capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 2 and "backend must be one of local, ray, got 'foo'" in r.stderr
+
+
+def _double(job):
+    return {"key": job, "value": 2 * job}
+
+
+def test_a_record_cut_short_by_a_kill_is_dropped_before_the_next_is_appended(tmp_path):
+    """A log whose last line lost its newline (the writer was killed mid-line): the next run
+    cuts it back to the last complete line, reruns that job, and every line parses again."""
+    from sim.pipelines.jobs import drop_partial_line, read_jsonl
+
+    log = tmp_path / "episodes.jsonl"
+    log.write_text('{"key": 1, "value": 2}\n{"key": 2, "val')
+    assert set(read_jsonl(log, "key")) == {1}
+    done = list(run_logged(_double, [2, 3], log, workers=1, total=3, desc="x", progress=False))
+    assert [r["key"] for r in done] == [2, 3]
+    lines = log.read_text().splitlines()
+    assert [json.loads(line)["key"] for line in lines] == [1, 2, 3]
+    drop_partial_line(log)  # a complete log is left as it is
+    assert log.read_text().splitlines() == lines
+    only = tmp_path / "only.jsonl"
+    only.write_text('{"key": 1')  # nothing complete at all
+    drop_partial_line(only)
+    assert only.read_text() == ""
