@@ -266,6 +266,7 @@ def collect(kinds: list[str], split: str, episodes: int, out: Path | str, worker
         jobs_of = [(r, 0.0) for r in range(1, replicas + 1)]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    _remove_orphaned_tmp(out)
     log = _read_log(out)
     jobs = [CollectJob(kind, seed, str(out), randomization, r, n, driver, float(beta),
                        str(checkpoints), float(plan_weight))
@@ -275,10 +276,42 @@ def collect(kinds: list[str], split: str, episodes: int, out: Path | str, worker
                           progress, backend, address):
         log[rec["name"]] = rec
     _write_index(out, split, [j.name for j in jobs])
-    done = [log[j.name] for j in jobs if j.name in log]
-    ok = [r for r in done if r.get("outcome") == "success" or (out / r["name"]).is_dir()]
-    return {"episodes": len(jobs), "trajectories": len(ok),
-            "failed": {r["name"]: r["outcome"] for r in done if r not in ok}}
+    # The folders are the truth: a worker that outlived a killed run renamed its trajectory
+    # into place without a log line.
+    present = {j.name for j in jobs if (out / j.name).is_dir()}
+    return {"episodes": len(jobs), "trajectories": len(present),
+            "failed": {j.name: log[j.name]["outcome"] for j in jobs
+                       if j.name in log and j.name not in present}}
+
+
+def _remove_orphaned_tmp(out: Path) -> None:
+    """Remove the half-written trajectory folders (``.NAME.tmp-PID``) of workers that are no
+    longer running: a killed worker never renames, nor removes, its own."""
+    for tmp in out.glob(".*.tmp-*"):
+        pid = tmp.name.rpartition(".tmp-")[2]
+        if tmp.is_dir() and pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
+def _spacing(folder: Path) -> float | None:
+    """Mean metres between consecutive frames of a trajectory folder, from its traj_data.pkl."""
+    try:
+        with open(folder / "traj_data.pkl", "rb") as f:
+            position = np.asarray(pickle.load(f)["position"], float)
+    except (OSError, KeyError, pickle.UnpicklingError, EOFError):
+        return None
+    return float(np.linalg.norm(np.diff(position, axis=0), axis=1).mean()) \
+        if len(position) > 1 else None
 
 
 def _write_index(out: Path, split: str, names: list[str]) -> None:
@@ -288,7 +321,9 @@ def _write_index(out: Path, split: str, names: list[str]) -> None:
     split_file = out / "data_splits" / "sim" / SPLIT_DIRS[split] / "traj_names.txt"
     previous = set(split_file.read_text().split()) if split_file.is_file() else set()
     atomic.write_text(split_file, "\n".join(sorted(previous | set(present))) + "\n")
-    spacings = [r["spacing_m"] for r in _read_log(out).values() if "spacing_m" in r]
+    # from every trajectory folder, logged or not (see collect)
+    spacings = [s for s in (_spacing(p) for p in sorted(out.iterdir()) if p.is_dir()
+                            and not p.name.startswith(".")) if s is not None]
     info = {"name": "sim", "metric_waypoint_spacing": round(float(np.mean(spacings)), 4)
             if spacings else 0.25, "frame_rate_hz": 4.0}
     atomic.write_text(out / "dataset.json", json.dumps(info, indent=2) + "\n")

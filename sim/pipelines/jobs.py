@@ -58,8 +58,31 @@ def check_backend(backend: str, address: str | None) -> None:
                          f"got backend {backend!r}")
 
 
+def init_worker() -> None:
+    """Initialiser of each local worker process when several run."""
+    one_thread_per_worker()
+    stop_with_parent()
+
+
+def stop_with_parent(period: float = 0.5) -> None:
+    """Exit this process once its parent is gone: a pool worker of a killed run (SIGKILL leaves
+    the pool no chance to stop it) would otherwise finish its episode, write its trajectory
+    without a log line, and take the next. A daemon thread watches for the reparenting."""
+    import threading
+    import time
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(period)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="stop-with-parent", daemon=True).start()
+
+
 def one_thread_per_worker() -> None:
-    """Initialiser of each local worker process when several run: torch at 1 intra-op thread.
+    """Torch at 1 intra-op thread in this worker process.
 
     Left alone, torch takes one thread per core in every worker: 2 workers of 2 threads on 2
     cores oversubscribe them, and a StepNav plan took 10 to 70 times as long. Torch is not
@@ -91,7 +114,7 @@ def run_logged(fn: Callable, todo: list, log: Path, workers: int, total: int, de
         results = ray_backend.imap_unordered(fn, todo, workers, address) if todo else iter(())
     else:
         # spawn: every worker opens its own EGL context; none is inherited through fork.
-        pool = (mp.get_context("spawn").Pool(workers, initializer=one_thread_per_worker)
+        pool = (mp.get_context("spawn").Pool(workers, initializer=init_worker)
                 if workers > 1 and len(todo) > 1 else None)
         results = pool.imap_unordered(fn, todo) if pool else map(fn, todo)
     drop_partial_line(log)

@@ -248,3 +248,29 @@ def test_bad_driven_requests(tmp_path):
     with pytest.raises(ValueError, match="plan_weight"):
         collect(["indoor"], "train", 1, tmp_path, driver="stepnav", replicas=1, plan_weight=0.0,
                 progress=False)
+
+
+def test_the_folders_are_the_truth_after_a_killed_run(tmp_path):
+    """What a SIGKILLed collection leaves: a trajectory a surviving worker renamed into place
+    without a log line, and a dead worker's half-written folder. The rerun counts the first,
+    takes the spacing from its traj_data.pkl (0.176 m, not the 0.25 m default), and removes the
+    second; a live process's folder is left alone."""
+    import os
+
+    from scenarios.splits import seeds
+
+    name = f"indoor_{seeds('train', 1, 8)[0]:06d}"
+    folder = tmp_path / name
+    folder.mkdir()
+    track = np.c_[np.arange(30) * 0.176, np.zeros(30)]
+    with open(folder / "traj_data.pkl", "wb") as f:
+        pickle.dump({"position": track, "yaw": np.zeros(30)}, f)
+    dead = tmp_path / ".indoor_000099.tmp-999999999"
+    live = tmp_path / f".indoor_000098.tmp-{os.getpid()}"
+    dead.mkdir()
+    live.mkdir()
+    summary = collect(**SEEDS, out=tmp_path, progress=False)
+    assert summary == {"episodes": 1, "trajectories": 1, "failed": {}}
+    info = json.loads((tmp_path / "dataset.json").read_text())
+    assert info["metric_waypoint_spacing"] == pytest.approx(0.176, abs=1e-4)
+    assert not dead.exists() and live.exists()

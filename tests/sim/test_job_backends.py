@@ -4,6 +4,7 @@ thread each, and bad choices are named."""
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -92,3 +93,55 @@ def test_a_record_cut_short_by_a_kill_is_dropped_before_the_next_is_appended(tmp
     only.write_text('{"key": 1')  # nothing complete at all
     drop_partial_line(only)
     assert only.read_text() == ""
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+POOL_SCRIPT = """
+import sys, time
+from pathlib import Path
+from sim.pipelines.jobs import run_logged
+for _ in run_logged(time.sleep, [60, 60], Path(sys.argv[1]), workers=2, total=2, desc="x",
+                    progress=False):
+    pass
+"""
+
+
+def test_pool_workers_stop_when_their_run_is_killed(tmp_path):
+    """SIGKILL the parent of a 2-worker pool in the middle of its jobs: the workers, whose
+    parent is gone, exit within seconds instead of finishing their jobs."""
+    import signal
+    import time
+
+    parent = subprocess.Popen([sys.executable, "-c", POOL_SCRIPT, str(tmp_path / "log.jsonl")])
+    deadline = time.monotonic() + 60
+    workers = []
+    while time.monotonic() < deadline and len(workers) < 2:
+        time.sleep(0.2)
+        workers = [p for p in _children(parent.pid) if _running(p)]
+    assert len(workers) >= 2, "the pool did not start"
+    time.sleep(1.0)  # both are inside their 60 s job now
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_running(p) for p in workers):
+        time.sleep(0.2)
+    assert not any(_running(p) for p in workers)
