@@ -44,3 +44,45 @@ def method_names(text: str) -> tuple[str, ...]:
     for name in names:
         methods.get(name)  # an unknown name is refused, naming the registered ones
     return names
+
+
+def writable_folder(path, what: str):
+    """``path`` as a Path, once it is a folder that exists or can be made and can be written,
+    else ValueError naming ``--what``. Checked before any work, so that a long run does not
+    fail at its first write."""
+    import os
+    from pathlib import Path
+
+    p = Path(path)
+    probe = p
+    while not probe.exists():  # the nearest existing ancestor must let us make the rest
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"--{what} {str(path)!r} must be a folder, but {str(probe)!r} is a file")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ValueError(f"--{what} {str(path)!r} is not writable ({str(probe)!r} refuses writes)")
+    return p
+
+
+def writable_file(path, what: str):
+    """``path`` as a Path, once its folder is writable (``writable_folder``) and it is not a
+    folder itself, else ValueError naming ``--what``."""
+    from pathlib import Path
+
+    p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"--{what} {str(path)!r} must be a file, but it is a folder")
+    writable_folder(p.parent, what)
+    if p.exists():
+        import os
+
+        if not os.access(p, os.W_OK):
+            raise ValueError(f"--{what} {str(path)!r} is not writable")
+    return p
+
+
+def positive_count(value: int, what: str) -> int:
+    """``value`` when it is a whole number >= 1, else ValueError naming ``--what``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"--{what} must be a whole number >= 1, got {value!r}")
+    return value

@@ -50,8 +50,10 @@ def load(path: Path | str, method: str | None = None, config: dict | None = None
         raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist")
     try:
         ck = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # a truncated or foreign file
-        raise ValueError(f"checkpoint {str(path)!r} could not be read: {exc}") from None
+    except Exception:  # a truncated or foreign file; torch's own advice (weights_only=False)
+        # would run whatever code the file holds, so it is not passed on
+        raise ValueError(f"checkpoint {str(path)!r} is not a checkpoint of this stack (it "
+                         "could not be read as one)") from None
     if not isinstance(ck, dict) or ck.get("format") != FORMAT:
         raise ValueError(f"checkpoint {str(path)!r} is not a stepnav checkpoint of format {FORMAT}")
     if method is not None and ck.get("method") != method:

@@ -9,7 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from stepnav.arguments import PLAN_WEIGHT_HELP, add_backend_args, comma_list
+from stepnav.arguments import (PLAN_WEIGHT_HELP, add_backend_args, comma_list, positive_count,
+                               writable_folder)
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -85,7 +86,9 @@ def _collect(args: argparse.Namespace) -> int:
     from sim.pipelines.collect import collect
 
     kinds = list(comma_list(args.kinds, "kinds"))
-    summary = collect(kinds, args.split, args.episodes, Path(args.out), workers=args.workers,
+    positive_count(args.episodes, "episodes")
+    out = writable_folder(args.out, "out")
+    summary = collect(kinds, args.split, args.episodes, out, workers=args.workers,
                       randomization=args.randomization, start=args.start,
                       progress=not args.no_progress, replicas=args.replicas, noise=args.noise,
                       backend=args.backend, address=args.address, driver=args.driver,
@@ -148,6 +151,8 @@ def _eval(args: argparse.Namespace) -> int:
     from sim.pipelines.evaluate import EvalSpec, run
 
     steps = comma_list(args.steps, "steps", int)
+    positive_count(args.episodes, "episodes")
+    writable_folder(args.out, "out")
     spec = EvalSpec(methods=comma_list(args.methods, "methods"), tasks=comma_list(args.tasks, "tasks"),
                     kinds=comma_list(args.kinds, "kinds"), episodes=args.episodes, groups=args.groups,
                     steps=steps, latency=args.latency, checkpoints=args.checkpoints,
@@ -191,6 +196,7 @@ def _pipeline(args: argparse.Namespace) -> int:
     from sim.pipelines.recipe import Runner, load
 
     runner = Runner(load(args.recipe), args.workdir)
+    writable_folder(runner.workdir, "workdir")
     if args.until is not None:
         runner.recipe.stage(args.until)  # a bad name is refused before anything runs
     runner.run(until=args.until, dry_run=args.dry_run)

@@ -8,8 +8,11 @@ from pathlib import Path
 
 def _train(args: argparse.Namespace) -> int:
     from stepnav import methods
+    from stepnav.arguments import writable_file
     from stepnav.config import with_overrides
     from stepnav.training.train import TrainConfig, train
+
+    writable_file(args.out, "out")  # before an epoch is spent, not after
 
     model_config = None
     if args.set:
@@ -70,7 +73,10 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
 
 
 def _ship(args: argparse.Namespace) -> int:
+    from stepnav.arguments import writable_file
     from stepnav.checkpoint import ship
+
+    writable_file(args.out, "out")
 
     notes = Path(args.notes).read_text() if args.notes else ""
     info = ship(Path(args.checkpoint), Path(args.out), notes, dtype=args.dtype)

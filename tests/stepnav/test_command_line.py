@@ -79,3 +79,25 @@ def test_method_lists_are_checked_by_name():
     assert method_names(" ") == tuple(methods.names())
     with pytest.raises(ValueError, match="method must be one of"):
         method_names("stepnav,nope")
+
+
+@pytest.mark.parametrize("command, said", [
+    (["collect", "--episodes", "1", "--out", "{file}"], "--out '{file}' must be a folder"),
+    (["collect", "--episodes", "1", "--out", "{file}/data"], "must be a folder, but '{file}' is a file"),
+    (["collect", "--episodes", "0", "--out", "{tmp}/data"], "--episodes must be a whole number >= 1, got 0"),
+    (["eval", "--episodes", "-1", "--out", "{tmp}/r"], "--episodes must be a whole number >= 1, got -1"),
+    (["eval", "--out", "{file}/r"], "must be a folder, but '{file}' is a file"),
+    (["train", "--data", "{tmp}", "--out", "{tmp}"], "--out '{tmp}' must be a file, but it is a folder"),
+    (["train", "--data", "{tmp}", "--out", "{file}/x.pt"], "must be a folder, but '{file}' is a file"),
+    (["ship", "--checkpoint", "{file}", "--out", "{file}/x.pt"], "must be a folder, but '{file}' is a file"),
+    (["ship", "--checkpoint", "{file}", "--out", "{tmp}/x.pt"], "is not a checkpoint of this stack"),
+])
+def test_a_bad_path_is_one_line_naming_the_argument_before_any_work(tmp_path, command, said):
+    plain = tmp_path / "plain.txt"
+    plain.write_text("not a checkpoint")
+    fill = {"file": str(plain), "tmp": str(tmp_path)}
+    r = _run(*[c.format(**fill) for c in command])
+    assert r.returncode == 2, r.stderr
+    assert said.format(**fill) in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert "Traceback" not in r.stderr and "weights_only" not in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plain.txt"]  # nothing written
