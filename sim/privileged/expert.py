@@ -28,8 +28,9 @@ from the robot's own offset and heading instead.
 
 Where no side is free, the plan goes as far as the way keeps the agents' berth and stops there,
 which follows a walker down a corridor; where even that is too short, the robot holds, and
-steps aside first when an agent is near (see ``_aside``). Near the goal every offset fades out,
-so that the plan ends on the goal.
+steps aside first when an agent is near (see ``_aside``). After ``patience`` plans held in a
+row it keeps only ``close_margin`` from the agents for a while (see ``_margin``). Near the goal
+every offset fades out, so that the plan ends on the goal.
 """
 
 from __future__ import annotations
