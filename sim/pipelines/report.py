@@ -125,6 +125,20 @@ def steps_table(summary: dict, methods, steps, tasks, kinds) -> str:
     return "\n".join(lines)
 
 
+def goals_table(summary: dict, methods, steps: int, tasks, kinds) -> str:
+    """Goals reached / collisions of the episodes, a column per task and kind, a row per
+    method: the counts behind SR and collision rate, compact enough for a README."""
+    spans = [(t, k) for t in tasks for k in kinds]
+    lines = ["| method | " + " | ".join(f"{t} {k}" for t, k in spans) + " |",
+             "|" + "---|" * (1 + len(spans))]
+    for m in methods:
+        cells = [summary.get(f"{m}|{steps}|{t}|{k}") for t, k in spans]
+        row = ["-" if c is None else
+               f"{c['outcomes']['success']} / {c['outcomes']['collision']}" for c in cells]
+        lines.append(f"| {m} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
 def paired_table(records: list[dict], reference: str, methods, steps: int, tasks, kinds) -> str:
     """Each method against ``reference`` on the same seeds: the episodes only the reference
     succeeds in, those only the other one does, and the exact two-sided sign test on them.
@@ -225,6 +239,10 @@ def write_reports(records: list[dict], spec, out: Path) -> dict:
             f"{_weight_clause(spec)}.\n",
             machines_line(ran_on),
             main_table(summary, spec.methods, steps, spec.tasks, spec.kinds), "",
+            "\n## Goals and collisions\n",
+            f"Goals reached / collisions of the {max(n)} episodes of a cell (the rest timed "
+            f"out).\n",
+            goals_table(summary, spec.methods, steps, spec.tasks, spec.kinds), "",
             "\n## Snap per second of driving\n",
             "Median of snap / sim seconds over the successful episodes (their count in "
             "brackets), m²/s⁸: the integral above grows with an episode's length, so an early "

@@ -6,7 +6,7 @@ import json
 import pytest
 
 from sim.pipelines.evaluate import EvalSpec, jobs_of, read_episodes, run
-from sim.pipelines.report import steps_table, summarise
+from sim.pipelines.report import goals_table, steps_table, summarise
 
 SPEC = EvalSpec(methods=("expert",), tasks=("basic",), kinds=("indoor",), episodes=2, groups=2,
                 max_plans=40)
@@ -171,6 +171,17 @@ def test_steps_table_pools_each_cell_over_its_episodes():
             for n in (1, 2) for i in range(4)]
     text = steps_table(summarise(rows), ("m",), (1, 2), ("basic",), ("urban",))
     assert "| basic | m | urban | 25 / 75 | 50 / 50 |" in text
+
+
+def test_goals_table_counts_successes_and_collisions_per_task_and_kind():
+    outcomes = ("success", "success", "collision", "timeout")
+    rows = [dict(method="m", steps=5, task=t, kind="indoor", group=i % 2, seed=i,
+                 success=float(o == "success"), spl=0.0, collision=float(o == "collision"),
+                 snap=1.0, sim_seconds=1.0, outcome=o)
+            for t, shift in (("basic", 0), ("crowd", 1)) for i, o in enumerate(outcomes[shift:])]
+    text = goals_table(summarise(rows), ("m", "absent"), 5, ("basic", "crowd"), ("indoor",))
+    assert text.splitlines()[0] == "| method | basic indoor | crowd indoor |"
+    assert "| m | 2 / 1 | 1 / 1 |" in text and "| absent | - | - |" in text
 
 
 def test_plan_weight_applies_to_the_learned_methods_and_keys_their_rows():
