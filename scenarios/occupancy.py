@@ -25,6 +25,7 @@ RESOLUTION = 0.05
 # A disc that covers the robot at every heading, because the robot turns in place. The map is
 # inflated by that plus TURN_MARGIN: a skid-steer base does not turn about its origin (in MuJoCo
 # the origin circles by about 6 cm when it turns in place), so its corners sweep wider.
+FOOTPRINT_HALF_LENGTH, FOOTPRINT_HALF_WIDTH = 0.229, 0.208  # the hull's rectangle, m
 FOOTPRINT_RADIUS = 0.31
 TURN_MARGIN = 0.06
 ROBOT_RADIUS = FOOTPRINT_RADIUS + TURN_MARGIN

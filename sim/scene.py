@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 
 from scenarios.layout import AgentTracks, Material, Primitive, SceneLayout
+from scenarios.occupancy import FOOTPRINT_HALF_LENGTH, FOOTPRINT_HALF_WIDTH
 from sim.camera import CameraConfig
 from sim.randomize import apply_dynamics, camera_config
 from sim.world import GROUND_BIT, OBSTACLE_BIT, World, compose
@@ -118,8 +119,11 @@ def world(layout: SceneLayout, camera: CameraConfig = CameraConfig(),
 
 
 # How far ahead of itself, and how far to each side, an agent looks for the robot before it
-# waits: a walker keeps 1.2 m, a car (up to 4.8 m long) 3.5 m from its centre.
-PEDESTRIAN_STOP_REACH, PEDESTRIAN_STOP_HALF_WIDTH = 1.2, 0.65
+# waits: a walker keeps 1.2 m, a car (up to 4.8 m long) 3.5 m from its centre. A walker waits
+# for a robot that its own body would pass within PEDESTRIAN_STOP_MARGIN of, the robot's hull
+# at its heading (a base waiting at a corridor wall is passed, as people pass it); a car for
+# anything within its half width.
+PEDESTRIAN_STOP_REACH, PEDESTRIAN_STOP_MARGIN = 1.2, 0.05
 CAR_STOP_REACH, CAR_STOP_HALF_WIDTH = 3.5, 1.3
 # A walker kept waiting this long turns back (pedestrians walk back and forth): in a corridor
 # too narrow to pass, someone has to give way.
@@ -131,6 +135,14 @@ CAR_CIRCLES = ((-1.6, 1.05), (0.0, 1.05), (1.6, 1.05))  # (offset along heading,
 
 # The agents move at the control rate: between two of their ticks they hold their poses.
 AGENT_RATE_HZ = 50.0
+
+
+def _body_radius(parts) -> float:
+    """The radius about its centre that covers an agent's parts in plan view."""
+    def reach(p: Primitive) -> float:
+        extent = np.hypot(p.size[0], p.size[1]) if p.shape == "box" else p.size[0]
+        return float(np.hypot(p.pos[0], p.pos[1]) + extent)
+    return max((reach(p) for p in parts), default=0.0)
 
 
 class AgentDriver:
@@ -161,9 +173,9 @@ class AgentDriver:
         self.robot = w.root_body
         cars = np.array([a.kind == "car" for a in layout.agents], bool)
         self._reach = np.where(cars, CAR_STOP_REACH, PEDESTRIAN_STOP_REACH)
-        self._half_width = np.where(cars, CAR_STOP_HALF_WIDTH, PEDESTRIAN_STOP_HALF_WIDTH)
         self._speed = np.array([a.speed for a in layout.agents], float)
         self._cars = cars
+        self._body = np.array([_body_radius(a.parts) for a in layout.agents], float)
         self._pingpong = np.array([a.mode == "pingpong" for a in layout.agents], bool)
         self._length = np.array([np.linalg.norm(np.diff(np.asarray(a.path, float), axis=0),
                                                 axis=1).sum() for a in layout.agents])
@@ -205,7 +217,14 @@ class AgentDriver:
         c, s = np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2])
         ahead = rel[:, 0] * c + rel[:, 1] * s
         side = -rel[:, 0] * s + rel[:, 1] * c
-        return (ahead > 0) & (ahead < self._reach) & (np.abs(side) < self._half_width)
+        xmat = self.data.xmat[self.robot]
+        turn = np.arctan2(xmat[3], xmat[0]) - self.pose[:, 2]  # robot yaw off each agent's
+        # the hull's half extent across the agent's way, plus the walker's body and margin
+        across = (FOOTPRINT_HALF_LENGTH * np.abs(np.sin(turn))
+                  + FOOTPRINT_HALF_WIDTH * np.abs(np.cos(turn)))
+        half_width = np.where(self._cars, CAR_STOP_HALF_WIDTH,
+                              self._body + PEDESTRIAN_STOP_MARGIN + across)
+        return (ahead > 0) & (ahead < self._reach) & (np.abs(side) < half_width)
 
     def _turn_back(self, agents: np.ndarray) -> None:
         """Mirror a back-and-forth walker's arc length: same place, opposite direction."""

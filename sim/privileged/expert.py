@@ -29,7 +29,8 @@ from the robot's own offset and heading instead.
 Where no side is free, the plan goes as far as the way keeps the agents' berth and stops there,
 which follows a walker down a corridor; where even that is too short, the robot holds, and
 steps aside first when an agent is near (see ``_aside``). After ``patience`` plans held in a
-row it keeps only ``close_margin`` from the agents for a while (see ``_margin``). Near the goal
+row it keeps only ``close_margin`` from the agents for a while, measured from its footprint
+instead of its disc (see ``_margin`` and ``_gaps``). Near the goal
 every offset fades out, so that the plan ends on the goal.
 """
 
@@ -40,8 +41,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from controllers.limits import JACKAL_LIMITS
+from controllers.tracker import TrackerConfig
 from scenarios.layout import SceneLayout
-from scenarios.occupancy import ROBOT_RADIUS
+from scenarios.occupancy import FOOTPRINT_HALF_LENGTH, FOOTPRINT_HALF_WIDTH, ROBOT_RADIUS, TURN_MARGIN
 from stepnav.plan import Plan, PlanSpec, PolicyObservation
 from stepnav.planning.geometry import resample_arclength, to_robot_frame
 
@@ -71,7 +74,7 @@ class ExpertConfig:
     aside_bend: float = 3.5  # rad the path may turn within 1 m behind and 1.5 m ahead of it
     min_follow: int = 2  # waypoints short of an agent's berth worth driving to; fewer: hold
     patience: int = 8  # plans held in a row (2 s at 4 Hz) before the robot passes closer
-    close_margin: float = 0.1  # m kept from an agent's body while passing closer
+    close_margin: float = 0.1  # m kept between the footprint and an agent's body when closer
     close_plans: int = 16  # plans (4 s) for which it does so
 
 
@@ -137,6 +140,7 @@ class ExpertPolicy:
         self.close = 0  # plans left that keep only ``close_margin`` from the agents
         self.profile: tuple[np.ndarray, np.ndarray] | None = None  # the last plan's (s, offset)
         self.aside: np.ndarray | None = None  # where the robot waits while it holds
+        self.stepping = False  # on its way there, or braking on it
 
     def _locate(self, xy: np.ndarray) -> float:
         """Arc length of the closest path point within the search window ahead."""
@@ -150,13 +154,18 @@ class ExpertPolicy:
         pose = np.asarray(self.pose(), float)
         here = pose[:2]
         self.progress = self._locate(here)
+        if self.stepping and abs(observation.speed) >= self.config.moving_speed:
+            # A step aside is finished before the robot plans on: one that turned onto the
+            # path at speed, heading across a corridor, braked too late and hit the far wall.
+            return self._step_aside(pose, float(observation.speed))
+        self.stepping = False
         # Stations at the plan's spacing along the path from the robot's progress, each with
         # the path's normal there; a plan is an offset along the normal at each station.
         s = np.minimum(self.progress + self.spec.spacing * np.arange(self.spec.waypoints + 1),
                        self.cum[-1])
         base, normal = self._frame(s)
         circles = self._circles()
-        target = self._around_agents(base[1:], normal[1:], here, circles)
+        target = self._around_agents(base[1:], normal[1:], here, circles, pose[2])
         wanted = np.zeros(len(s) - 1) if target is None else target
         starts = self._starts(s, base, normal, pose, float(observation.speed))
         # The plan starts as the last one went on, or from the robot, and turns towards the
@@ -169,17 +178,28 @@ class ExpertPolicy:
         offset = None
         if target is not None:
             offset = next((d for d in tries
-                           if self._passes(base[1:] + d[1:, None] * normal[1:], here, circles)),
+                           if self._passes(base[1:] + d[1:, None] * normal[1:], here, circles,
+                                           pose[2])),
                           None)
-            if offset is None and abs(observation.speed) < self.config.moving_speed:
+            if offset is None and abs(observation.speed) < self.config.moving_speed and (
+                    circles is None or self._free_to_turn(here, circles)):
                 offset = plain  # from rest the tracker turns in place to face any plan
         if offset is None:
             # No way past: drive as far as the way keeps the agents' berth and stop there, which
             # follows a walker down a corridor instead of waiting for it to leave the corridor.
             d = tries[0] if tries else plain
-            keep = self._short_of_agents(base[1:] + d[1:, None] * normal[1:], here, circles)
+            keep = self._short_of_agents(base[1:] + d[1:, None] * normal[1:], here, circles,
+                                         pose[2])
             if keep >= self.config.min_follow:
                 offset = d[:keep + 1]
+        if offset is not None and circles is not None and abs(observation.speed) < \
+                self.config.moving_speed and not self._free_to_turn(here, circles):
+            # from rest the tracker first turns in place to face a plan this far off its
+            # heading, and an agent reaches into the disc its corners sweep: wait instead
+            first = base[1] + offset[1] * normal[1] - here
+            turn = np.arctan2(first[1], first[0]) - pose[2]
+            if abs(np.arctan2(np.sin(turn), np.cos(turn))) > TrackerConfig().align_angle:
+                offset = None
         if offset is None:
             self.yields += 1
             self.held += 1
@@ -188,9 +208,8 @@ class ExpertPolicy:
             self.profile = None
             if self.aside is None and abs(observation.speed) < self.config.moving_speed:
                 self.aside = self._aside(base[0], normal[0], here)
-            if self.aside is not None and np.linalg.norm(self.aside - here) > 0.1:
-                # Make room for the agent to pass, then wait there.
-                return Plan(waypoints=to_robot_frame(pose, self.aside[None]).astype(np.float32))
+            if self.aside is not None:
+                return self._step_aside(pose, float(observation.speed))
             return Plan(waypoints=np.zeros((1, 2), np.float32))  # stay: the tracker holds
         n = len(offset)
         self.profile, self.aside = (s[:n], offset), None
@@ -199,6 +218,15 @@ class ExpertPolicy:
         fade = np.clip((self.cum[-1] - s[1:n]) / self.config.end_taper, 0.0, 1.0)
         waypoints = base[1:n] + (fade * offset[1:])[:, None] * normal[1:n]
         return Plan(waypoints=to_robot_frame(pose, waypoints).astype(np.float32))
+
+    def _step_aside(self, pose: np.ndarray, speed: float) -> Plan:
+        """Make room for an agent to pass, then wait there: told to stay once within its
+        braking distance of the spot, the robot stops on it instead of running on towards a
+        wall."""
+        self.stepping = True  # until the robot is at rest
+        if np.linalg.norm(self.aside - pose[:2]) > 0.1 + JACKAL_LIMITS.braking_distance(speed):
+            return Plan(waypoints=to_robot_frame(pose, self.aside[None]).astype(np.float32))
+        return Plan(waypoints=np.zeros((1, 2), np.float32))  # stay: the tracker holds
 
     def plan_batch(self, observations):
         return [self.plan(o) for o in observations]
@@ -312,21 +340,49 @@ class ExpertPolicy:
         return self.config.close_margin if self.close else self.config.agent_margin
 
     def _keep(self, circles) -> np.ndarray:
-        return circles[:, 2] + self.config.robot_radius + self._margin()
+        """Centre distances at which a robot beside each agent keeps its margin: its disc's
+        radius, or while closer (``_margin``) the footprint's half width, which faces an agent
+        that it passes."""
+        body = self.config.robot_radius if not self.close else FOOTPRINT_HALF_WIDTH + TURN_MARGIN
+        return circles[:, 2] + body + self._margin()
 
-    def _passes(self, pts, here, circles) -> bool:
+    def _gaps(self, line: np.ndarray, circles, yaw: float) -> np.ndarray:
+        """(P, M): the room between the robot's body at each point of ``line`` and each agent,
+        beyond the margin. Its body is the disc that covers it at every heading; while closer,
+        the footprint (grown by ``TURN_MARGIN``) heading along the line, at ``yaw`` on its
+        first point: the disc keeps 0.16 m more beside it than the base needs, which in a 1.5 m
+        corridor is the difference between passing a walker and waiting for ever."""
+        rel = circles[None, :, :2] - line[:, None]
+        if not self.close:
+            return np.linalg.norm(rel, axis=2) - self._keep(circles)[None]
+        step = np.diff(line, axis=0)
+        heading = np.arctan2(step[:, 1], step[:, 0])
+        heading = np.concatenate([[yaw], heading]) if len(line) > 1 else np.array([yaw])
+        c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+        ahead = np.abs(rel[..., 0] * c + rel[..., 1] * s) - (FOOTPRINT_HALF_LENGTH + TURN_MARGIN)
+        side = np.abs(-rel[..., 0] * s + rel[..., 1] * c) - (FOOTPRINT_HALF_WIDTH + TURN_MARGIN)
+        outside = np.hypot(np.clip(ahead, 0.0, None), np.clip(side, 0.0, None))
+        return outside + np.minimum(np.maximum(ahead, side), 0.0) - circles[None, :, 2] \
+            - self._margin()
+
+    def _passes(self, pts, here, circles, yaw: float) -> bool:
         """No waypoint comes deeper into an agent's berth than the robot already is, and the
         whole way keeps clear of the agents (see ``_clear_of``)."""
         if circles is None:
             return True
-        keep = self._keep(circles)
-        own = np.linalg.norm(here - circles[:, :2], axis=1) - keep
-        gap = np.linalg.norm(pts[:, None] - circles[None, :, :2], axis=2) - keep[None]
+        gaps = self._gaps(np.vstack([here, pts]), circles, yaw)
+        own, gap = gaps[0], gaps[1:]
         return bool((gap >= np.minimum(own, 0.0)[None] - 1e-6).all()) and self._clear_of(
-            pts, here, circles, keep)
+            pts, here, circles, yaw)
+
+    def _free_to_turn(self, here: np.ndarray, circles) -> bool:
+        """No agent reaches into the disc that the base sweeps turning in place: a walker may
+        pass a base at rest closer than that (sim.scene), and turning then hits it."""
+        gap = np.linalg.norm(circles[:, :2] - here, axis=1) - circles[:, 2]
+        return bool((gap >= self.config.robot_radius).all())
 
     def _around_agents(self, waypoints: np.ndarray, normal: np.ndarray, here: np.ndarray,
-                       circles) -> np.ndarray | None:
+                       circles, yaw: float) -> np.ndarray | None:
         """Offsets along ``normal`` that take ``waypoints`` past the agents on the side where
         there is room (zeros where no agent is in the way), or None when neither side is free."""
         none = np.zeros(len(waypoints))
@@ -366,7 +422,7 @@ class ExpertPolicy:
             if roomy.all() and self.layout.grid.is_traversable(across.reshape(-1, 2)).all() and (
                     best is None or need.max() < best[0]):
                 best = (need.max(), side * need, pts)
-        if best is None or not self._clear_of(best[2], here, circles, keep):
+        if best is None or not self._clear_of(best[2], here, circles, yaw):
             return None
         return best[1]
 
@@ -409,23 +465,24 @@ class ExpertPolicy:
                 best = (reach, base + side * reach * normal)
         point = best[1]
         line = here + np.linspace(0.0, 1.0, 11)[:, None] * (point - here)
-        closer = np.linalg.norm(now[:, :2] - point, axis=1) < np.linalg.norm(now[:, :2] - here,
-                                                                             axis=1) - 1e-6
+        # towards no agent near it (one across a wall in another corridor does not count)
+        near = gap <= cfg.aside_reach
+        closer = np.linalg.norm(now[near, :2] - point, axis=1) < np.linalg.norm(
+            now[near, :2] - here, axis=1) - 1e-6
         if np.linalg.norm(point - here) < 0.1 or not grid.is_traversable(line).all() \
                 or closer.any():
             return None
         return point
 
-    def _short_of_agents(self, pts: np.ndarray, here: np.ndarray, circles) -> int:
+    def _short_of_agents(self, pts: np.ndarray, here: np.ndarray, circles, yaw: float) -> int:
         """How many waypoints of ``pts`` come before the way first enters an agent's berth
         deeper than the robot already is."""
         if circles is None:
             return len(pts)
-        keep = self._keep(circles)
         line = resample_arclength(pts, max(int(np.ceil(20 * _length(np.vstack([here, pts])))), 2),
                                   0.05, start=here)
-        own = np.linalg.norm(here - circles[:, :2], axis=1) - keep
-        gap = np.linalg.norm(line[:, None] - circles[None, :, :2], axis=2) - keep[None]
+        gaps = self._gaps(np.vstack([here, line]), circles, yaw)
+        own, gap = gaps[0], gaps[1:]
         bad = np.flatnonzero(~(gap >= np.minimum(own, 0.0)[None] - 1e-6).all(axis=1))
         if not len(bad):
             return len(pts)
@@ -433,15 +490,13 @@ class ExpertPolicy:
         along = np.cumsum(np.linalg.norm(np.diff(np.vstack([here, pts]), axis=0), axis=1))
         return int((along <= reach + 1e-9).sum())
 
-    def _clear_of(self, pts, here, circles, keep) -> bool:
+    def _clear_of(self, pts, here, circles, yaw: float) -> bool:
         """The whole way from the robot through ``pts`` (sampled every 5 cm) keeps clear of the
         agents, the robot's own first stretch by the margin less: it may be closer already."""
         line = resample_arclength(pts, max(int(np.ceil(20 * (np.linalg.norm(pts[0] - here)
                                                               + self.spec.horizon))), 2),
                                   0.05, start=here)
-        line = np.vstack([here, line])
-        gap = np.linalg.norm(line[:, None] - circles[None, :, :2], axis=2) - keep[None]
-        return bool((gap >= -self._margin()).all())
+        return bool((self._gaps(np.vstack([here, line]), circles, yaw) >= -self._margin()).all())
 
 
 def _length(line: np.ndarray) -> float:

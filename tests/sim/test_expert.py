@@ -97,3 +97,74 @@ def test_walkers_wait_for_the_robot_then_give_way():
     assert not driver.waiting[0]
     heading = np.array([np.cos(driver.pose[0, 2]), np.sin(driver.pose[0, 2])])
     assert heading @ np.array([np.cos(yaw), np.sin(yaw)]) < -0.9
+
+
+def _walker_ahead(lay, offset: float, turn: float):
+    """Walker 0 of ``lay`` at its start, the robot 0.8 m ahead of it, ``offset`` to its side,
+    turned ``turn`` from the walker's heading; returns the driver after one tick."""
+    world = scene.world(lay)
+    driver = scene.AgentDriver(world, lay)
+    driver.update(0.0)
+    x, y, yaw = driver.pose[0]
+    root = world.root_body
+    world.data.xpos[root, :2] = [x + 0.8 * np.cos(yaw) - offset * np.sin(yaw),
+                                 y + 0.8 * np.sin(yaw) + offset * np.cos(yaw)]
+    c, s = np.cos(yaw + turn), np.sin(yaw + turn)
+    world.data.xmat[root] = [c, -s, 0, s, c, 0, 0, 0, 1]
+    driver.update(0.5)
+    return driver
+
+
+def test_a_walker_passes_a_robot_its_body_clears_at_the_robots_heading():
+    from scenarios.occupancy import FOOTPRINT_HALF_LENGTH, FOOTPRINT_HALF_WIDTH
+
+    lay = scenarios.generate("indoor", 0)
+    body = lay.agents[0].parts[0].size[0]  # the walker's capsule
+    assert 0.2 <= body <= 0.25
+    # beside its way, facing along it, the hull leaves the walker 2 cm beyond its margin
+    offset = body + scene.PEDESTRIAN_STOP_MARGIN + FOOTPRINT_HALF_WIDTH + 0.02
+    assert offset < body + scene.PEDESTRIAN_STOP_MARGIN + FOOTPRINT_HALF_LENGTH
+    assert not _walker_ahead(lay, offset, 0.0).waiting[0]
+    assert not _walker_ahead(lay, -offset, np.pi).waiting[0]  # either side, either way round
+    # turned across its way, the longer side (or a corner) reaches into it: the walker waits
+    for turn in (np.pi / 2, np.pi / 4):
+        assert _walker_ahead(lay, offset, turn).waiting[0]
+
+
+def test_passing_closer_measures_the_footprint_at_its_heading(layout):
+    from scenarios.occupancy import FOOTPRINT_HALF_LENGTH, FOOTPRINT_HALF_WIDTH, TURN_MARGIN
+
+    cfg = ExpertConfig()
+    expert = ExpertPolicy(layout, pose=lambda: np.zeros(3), agents=None)
+    walker = np.array([[0.0, 0.8, 0.3]])
+    beside = np.array([[0.0, 0.0], [0.1, 0.0]])  # heading along x, the walker 0.8 m to its left
+    disc = expert._gaps(beside, walker, 0.0)
+    np.testing.assert_allclose(disc[0], 0.8 - 0.3 - cfg.robot_radius - cfg.agent_margin)
+    expert.close = 1
+    hull = expert._gaps(beside, walker, 0.0)
+    np.testing.assert_allclose(hull[:, 0], 0.8 - 0.3 - FOOTPRINT_HALF_WIDTH - TURN_MARGIN
+                               - cfg.close_margin)
+    # facing the walker, the hull's front is what comes near it
+    facing = expert._gaps(beside[:1], walker, np.pi / 2)
+    np.testing.assert_allclose(facing, 0.8 - 0.3 - FOOTPRINT_HALF_LENGTH - TURN_MARGIN
+                               - cfg.close_margin)
+    # at 45 degrees a corner: nearer than either side
+    corner = expert._gaps(beside[:1], walker, np.pi / 4)
+    assert corner[0, 0] < facing[0, 0] < hull[0, 0] < 0.8 - 0.3 - cfg.robot_radius + 0.17
+
+
+def test_a_held_robot_steps_aside_whatever_stands_beyond_a_wall(layout):
+    expert, pose = _expert_at(layout, 2.0, agents=None)
+    here = pose[:2]
+    expert.progress = expert._locate(here)
+    base, normal = expert._frame(np.array([expert.progress]))
+    ahead = expert._path_from(expert.progress + 1.2)[0]
+    walker = np.array([[*ahead, 0.3]])
+    expert.agents = lambda dt: walker
+    point = expert._aside(base[0], normal[0], here)
+    assert point is not None
+    # an agent 6 m off on the side the robot steps to, across walls, changes nothing
+    side = np.sign(np.dot(point - here, normal[0]))
+    far = np.vstack([walker, [*(here + 6.0 * side * normal[0]), 0.3]])
+    expert.agents = lambda dt: far
+    np.testing.assert_allclose(expert._aside(base[0], normal[0], here), point)

@@ -22,8 +22,15 @@ CASES = {
     # a pingpong walker's beat on a narrow leg of the route, under every shift at once
     ("stress", "indoor", 108): "timeout",
     # walkers at the end of their beat wait at a corridor corner, the robot for them: it now
-    # steps aside on a bend too
+    # steps aside on a bend too; stepping across the corridor at 0.7 m/s it then turned onto the
+    # path before it stopped and hit the far wall: a step aside now ends at rest
     ("crowd", "indoor", 76): "timeout",
+    # five walkers pace a 1.4 m corridor; a walker waited for a base at the wall that its body
+    # clears by 5 cm at the base's heading, and the base for the walker
+    ("crowd", "indoor", 89): "timeout",
+    # a walker passed a base at rest closer than the base sweeps turning in place, and the
+    # base turned: it now waits until nothing reaches into that disc
+    ("crowd", "urban", 84): "collision",
 }
 
 
