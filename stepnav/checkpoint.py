@@ -140,7 +140,8 @@ seeds only; validation on val seeds, which the loader reads as the format's `tes
 
 | field | value |
 |---|---|
-| data | `{card_path(ck.get('data'))}` |
+| data | `{card_path(ck.get('data'))}`{f" ({ck['dataset']})" if ck.get('dataset') else ""} |
+| field labels | {ck.get('field_labels', '?')} |
 | data fingerprint | `{ck.get('data_fingerprint', '?')}` |
 | git commit | `{commit}` |
 | epochs | {ck.get('epoch', '?')} |

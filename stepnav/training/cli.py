@@ -6,6 +6,24 @@ import argparse
 from pathlib import Path
 
 
+def spacing_argument(text: str | None) -> float | dict | None:
+    """--metric-waypoint-spacing: "0.25", or "recon=0.25,scand=0.38"."""
+    if text is None:
+        return None
+    try:
+        if "=" not in text:
+            value = float(text)
+        else:
+            value = {k.strip(): float(v) for k, v in (part.split("=") for part in text.split(","))}
+    except ValueError:
+        raise ValueError(f"--metric-waypoint-spacing must be metres (0.25) or NAME=M pairs "
+                         f"(recon=0.25,scand=0.38), got {text!r}") from None
+    values = [value] if isinstance(value, float) else list(value.values())
+    if not all(v > 0 for v in values):
+        raise ValueError(f"--metric-waypoint-spacing must be positive, got {text!r}")
+    return value
+
+
 def _train(args: argparse.Namespace) -> int:
     from stepnav import methods
     from stepnav.arguments import writable_file
@@ -13,6 +31,7 @@ def _train(args: argparse.Namespace) -> int:
     from stepnav.training.train import TrainConfig, train
 
     writable_file(args.out, "out")  # before an epoch is spent, not after
+    spacing = spacing_argument(args.metric_waypoint_spacing)
 
     model_config = None
     if args.set:
@@ -26,7 +45,7 @@ def _train(args: argparse.Namespace) -> int:
     summary = train(args.method, Path(args.data), Path(args.out), cfg, model_config=model_config,
                     resume=not args.no_resume,
                     progress=not args.no_progress,
-                    metric_waypoint_spacing=args.metric_waypoint_spacing)
+                    metric_waypoint_spacing=spacing, dataset=args.dataset)
     if summary["rank"] != 0:  # under torchrun, rank 0 speaks for all
         return 0
     last = summary["history"][-1] if summary["history"] else {}
@@ -65,8 +84,14 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, default=0, help="torch threads (default: all cores)")
     p.add_argument("--max-samples", type=int, default=0, help="cap training samples (default: all)")
     p.add_argument("--device", default="auto", help="auto, cpu or cuda (default: auto)")
-    p.add_argument("--metric-waypoint-spacing", type=float, default=None,
-                   help="metres between frames, when the data has no dataset.json")
+    p.add_argument("--dataset", default=None, metavar="NAME[,NAME...]",
+                   help="the dataset under data_splits/ to train on, or several mixed (the "
+                        "public layout: ROOT/NAME/<trajectory>/); default: dataset.json's, or "
+                        "the only one")
+    p.add_argument("--metric-waypoint-spacing", default=None, metavar="M|NAME=M[,NAME=M...]",
+                   help="metres between frames, one per dataset when mixing several; default: "
+                        "dataset.json's, else the public data config's (recon, scand, "
+                        "go_stanford, sacson)")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if --out exists")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=_train)

@@ -1,6 +1,6 @@
 """Training samples from datasets in the GNM trajectory format, with or without a sidecar.
 
-Layout (as written by the public processing scripts, and by our simulator collector)::
+Layout (as written by our simulator collector)::
 
     DATA/
       <traj_name>/0.jpg .. <N-1>.jpg      frames, sampled at a fixed rate (4 Hz)
@@ -10,9 +10,15 @@ Layout (as written by the public processing scripts, and by our simulator collec
       data_splits/<name>/test/traj_names.txt
       dataset.json                        optional {"name": ..., "metric_waypoint_spacing": m}
 
-``metric_waypoint_spacing`` (metres between consecutive frames, as in the public data config:
-recon 0.25, scand 0.38, go_stanford 0.12, sacson 0.255) turns the goal distance range, given in
-metres, into frame offsets; positions themselves are already metric.
+The public layout (visualnav-transformer's processing and ``data_split.py``) keeps each
+dataset's trajectories in a folder of its own, ``ROOT/<name>/<traj_name>/``, beside
+``ROOT/data_splits/<name>/``: read as it comes, with ``name`` one dataset or several, mixed as
+the public trainer concatenates them.
+
+``metric_waypoint_spacing`` (metres between consecutive frames) turns the goal distance range,
+given in metres, into frame offsets; positions themselves are already metric. It is the given
+value (one per dataset when several), else ``dataset.json``'s, else the public data config's
+(``PUBLIC_SPACING``).
 
 Sidecar (``sidecar.npz``, one per trajectory, all arrays indexed by frame):
 
@@ -39,7 +45,15 @@ plan from each frame's pose (the sample's target instead of the driven future);
 the goal, as in closed loop.
 
 Without a sidecar, labels come from the expert's future path up to the sampled goal frame:
-channel 1 is the path splatted on the grid, channel 0 the path inflated by ``label_radius``.
+channel 1 is the path splatted on the grid, channel 0 the path inflated by ``label_radius``, a
+stand-in for the success field that the loader warns of (``path_labels`` counts them) and the
+model card names.
+
+Near a trajectory's end its future is shorter than the plan's horizon, and the waypoint labels
+collapse onto the last pose. Our trajectories end on the goal, where that is the stop the robot
+should make; public ones end anywhere, often in a collision, so for a trajectory without a
+sidecar a frame is a sample only while its future covers the horizon (the public trainer's
+``len_traj_pred`` bound).
 
 A sample (numpy, collated by torch's default collate) holds ``context`` (T, S, S, 3) uint8,
 oldest first; ``goal_image`` (S, S, 3); ``has_image``/``has_position`` (True);
@@ -75,6 +89,8 @@ from stepnav.planning.field_grid import FieldGrid, visible_cells
 from stepnav.planning.geometry import resample_arclength, to_robot_frame
 from stepnav.planning.prior import PriorConfig, PriorExtractor, label_distance, label_field
 
+# metres between frames, from visualnav-transformer's data_config.yaml
+PUBLIC_SPACING = {"recon": 0.25, "scand": 0.38, "go_stanford": 0.12, "sacson": 0.255}
 SIDECAR = "sidecar.npz"
 TRAJ_DATA = "traj_data.pkl"
 ON_POLICY = ("expert_waypoints", "goal_position", "speed", "goal_index", "goal_images")
@@ -117,52 +133,109 @@ def split_names(data_dir: Path, split: str, name: str | None = None) -> tuple[st
     if name is None:
         names = sorted(p.name for p in root.iterdir() if p.is_dir())
         if len(names) != 1:
-            raise ValueError(f"data_splits/ holds {names}: name the dataset to use")
+            raise ValueError(f"data_splits/ holds {names}: name the dataset to use (--dataset)")
         name = names[0]
     f = root / name / split / "traj_names.txt"
     if not f.is_file():
-        raise FileNotFoundError(f"split file {str(f)!r} does not exist")
+        held = sorted(p.name for p in root.iterdir() if p.is_dir())
+        raise FileNotFoundError(f"split file {str(f)!r} does not exist (data_splits/ holds "
+                                f"{held})")
     return name, [ln.strip() for ln in f.read_text().splitlines() if ln.strip()]
+
+
+def trajectory_root(data_dir: Path, name: str) -> Path:
+    """Where dataset ``name``'s trajectories lie: ``data_dir/name`` in the public layout,
+    ``data_dir`` itself in ours."""
+    public = Path(data_dir) / name
+    return public if public.is_dir() and not (public / TRAJ_DATA).is_file() else Path(data_dir)
+
+
+def dataset_list(name) -> list[str] | None:
+    """``name`` as a list of dataset names: None, one name, "a,b", or a sequence."""
+    if name is None:
+        return None
+    names = [n.strip() for n in name.split(",")] if isinstance(name, str) else list(name)
+    if not names or not all(names) or len(set(names)) != len(names):
+        raise ValueError(f"dataset must name one dataset or several, each once, got {name!r}")
+    return names
+
+
+def waypoint_spacing(name: str, given, info: dict, several: bool) -> float:
+    """Dataset ``name``'s metric_waypoint_spacing (see the module docstring)."""
+    if isinstance(given, dict):
+        given = given.get(name)
+    elif given is not None and several:
+        raise ValueError("metric_waypoint_spacing: give one per dataset (NAME=M) when mixing "
+                         "several")
+    spacing = given or (info.get("metric_waypoint_spacing") if info.get("name") in (None, name)
+                        else None) or PUBLIC_SPACING.get(name)
+    if spacing is None:
+        raise ValueError(f"metric_waypoint_spacing of dataset {name!r} is not given, and "
+                         "neither dataset.json nor the public data config has one")
+    if not spacing > 0:
+        raise ValueError(f"metric_waypoint_spacing must be positive, got {spacing}")
+    return float(spacing)
+
+
+def _last_full_horizon(position: np.ndarray, horizon: float) -> int:
+    """The number of leading frames from which the path ahead is at least ``horizon`` long."""
+    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(position, axis=0), axis=1))])
+    return min(len(position) - 1, int(np.searchsorted(along, along[-1] - horizon + 1e-9, side="right")))
 
 
 class TrajectoryDataset:
     """Map-style dataset over every valid sample of one split."""
 
     def __init__(self, data_dir: Path | str, split: str = "train", cfg: DataConfig = DataConfig(),
-                 name: str | None = None, metric_waypoint_spacing: float | None = None,
+                 name=None, metric_waypoint_spacing: float | dict | None = None,
                  max_samples: int = 0):
+        """``name``: the dataset, or several ("a,b" or a list) mixed; None: ``dataset.json``'s
+        or the only one in ``data_splits/``. ``metric_waypoint_spacing``: m, or {name: m}."""
         self.data_dir = Path(data_dir)
         if not self.data_dir.is_dir():
             raise FileNotFoundError(f"data directory {str(self.data_dir)!r} does not exist")
         self.cfg = cfg
         info = read_dataset_info(self.data_dir)
-        self.name, names = split_names(self.data_dir, split, name or info.get("name"))
-        spacing = metric_waypoint_spacing or info.get("metric_waypoint_spacing")
-        if spacing is None:
-            raise ValueError("metric_waypoint_spacing is not given and dataset.json has none")
-        if not spacing > 0:
-            raise ValueError(f"metric_waypoint_spacing must be positive, got {spacing}")
-        self.metric_waypoint_spacing = float(spacing)
+        wanted = dataset_list(name) or [info.get("name")]
+        several = len(wanted) > 1
         self.skipped: list[tuple[str, str]] = []
         self.trajs: list[dict] = []
-        digest = hashlib.sha256(f"{self.name}/{split}/{self.metric_waypoint_spacing}".encode())
-        for n in names:
-            traj, reason = self._load(n, digest)
-            if traj is None:
-                self.skipped.append((n, reason))
-                warnings.warn(f"skipping trajectory {n!r}: {reason}", stacklevel=2)
-            else:
-                self.trajs.append(traj)
+        self.spacings: dict[str, float] = {}
+        digest = hashlib.sha256()
+        for want in wanted:
+            dataset, names = split_names(self.data_dir, split, want)
+            spacing = self.spacings[dataset] = waypoint_spacing(
+                dataset, metric_waypoint_spacing, info, several)
+            root = trajectory_root(self.data_dir, dataset)
+            digest.update(f"{dataset}/{split}/{spacing}".encode())
+            for n in names:
+                label = f"{dataset}/{n}" if several else n
+                traj, reason = self._load(root, n, digest)
+                if traj is None:
+                    self.skipped.append((label, reason))
+                    warnings.warn(f"skipping trajectory {label!r}: {reason}", stacklevel=2)
+                else:
+                    self.trajs.append(traj | {"spacing": spacing})
+        self.name = "+".join(self.spacings)
+        # one dataset keeps its float (its fingerprint is as before); several, their table
+        self.metric_waypoint_spacing = (next(iter(self.spacings.values())) if not several
+                                        else dict(self.spacings))
+        self.path_labels = sum(tr["sidecar"] is None for tr in self.trajs)
+        if self.path_labels:
+            warnings.warn(f"{self.path_labels} of {len(self.trajs)} trajectories of "
+                          f"{self.name} {split} have no {SIDECAR}: their field labels are the "
+                          f"path inflated by {cfg.label_radius} m, not the success field",
+                          stacklevel=2)
         self.fingerprint = digest.hexdigest()[:16]
         self._index = self._build_index(max_samples)
         self._extractor = PriorExtractor(cfg.grid, cfg.plan, cfg.prior)
         self._prior_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     # -- scanning ------------------------------------------------------------------------------
-    def _load(self, name: str, digest) -> tuple[dict | None, str]:
+    def _load(self, root: Path, name: str, digest) -> tuple[dict | None, str]:
         import cv2
 
-        folder = self.data_dir / name
+        folder = root / name
         if not folder.is_dir():
             return None, "no such folder"
         pkl = folder / TRAJ_DATA
@@ -262,17 +335,20 @@ class TrajectoryDataset:
     def _build_index(self, max_samples: int) -> np.ndarray:
         cfg = self.cfg
         rng = np.random.default_rng(cfg.seed)
-        lo = max(1, int(round(cfg.goal_min_m / self.metric_waypoint_spacing)))
-        hi = max(lo, int(round(cfg.goal_max_m / self.metric_waypoint_spacing)))
         rows = []
         for ti, tr in enumerate(self.trajs):
             n = len(tr["position"])
             if _on_policy(tr):  # every frame, towards its own subgoal (goal index -1)
                 rows.extend((ti, t, -1) for t in range(n))
                 continue
+            lo = max(1, int(round(cfg.goal_min_m / tr["spacing"])))
+            hi = max(lo, int(round(cfg.goal_max_m / tr["spacing"])))
             # From the first frame on: the context before it repeats the first frame, as the
-            # Navigator pads it at the start of an episode.
-            for t in range(0, n - 1):
+            # Navigator pads it at the start of an episode. Without a sidecar, only frames whose
+            # future covers the plan's horizon (see the module docstring).
+            last = n - 1 if tr["sidecar"] is not None else _last_full_horizon(
+                tr["position"], cfg.plan.horizon)
+            for t in range(0, last):
                 g = min(n - 1, t + int(rng.integers(lo, hi + 1)))
                 rows.append((ti, t, g))
         idx = np.asarray(rows, dtype=np.int64).reshape(-1, 3)
@@ -369,6 +445,14 @@ class TrajectoryDataset:
         views = np.c_[to_robot_frame(pose, tr["position"][ctx_idx]),
                       tr["yaw"][ctx_idx] - tr["yaw"][t]]
         return visible_cells(occ > 0, cfg.grid, views, cfg.fov_deg).astype(np.uint8)
+
+    def label_source(self) -> str:
+        """What the field labels are, for the model card."""
+        n = len(self.trajs)
+        if not self.path_labels:
+            return "the success field of the sidecars"
+        return (f"the path inflated by {self.cfg.label_radius} m (no sidecar) for "
+                f"{self.path_labels} of {n} trajectories")
 
     def report(self) -> str:
         s = (f"{self.name}: {len(self.trajs)} trajectories, {len(self)} samples, "

@@ -116,18 +116,19 @@ def evaluate(model, loader, device, seed: int, world=distributed.World()) -> flo
 
 def train(method: str, data_dir: Path | str, out: Path | str, cfg: TrainConfig = TrainConfig(),
           model_config=None, resume: bool = True, progress: bool = True,
-          metric_waypoint_spacing: float | None = None, log=print) -> dict:
+          metric_waypoint_spacing: float | dict | None = None, log=print,
+          dataset=None) -> dict:
     from stepnav.policy import resolve_device
 
     world = distributed.from_env()
     with distributed.session(world, resolve_device(cfg.device)) as device:
         return _train(method, data_dir, out, cfg, model_config, resume, progress and world.main,
                       metric_waypoint_spacing, log if world.main else (lambda *_: None),
-                      world, device)
+                      world, device, dataset)
 
 
 def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_waypoint_spacing,
-           log, world, device) -> dict:
+           log, world, device, dataset=None) -> dict:
     from torch.utils.data import DataLoader, DistributedSampler, Subset
     from tqdm import tqdm
 
@@ -145,9 +146,10 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
     dcfg = data_config_for(model_cfg)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        train_ds = TrajectoryDataset(data_dir, "train", dcfg, max_samples=cfg.max_samples,
+        train_ds = TrajectoryDataset(data_dir, "train", dcfg, name=dataset,
+                                     max_samples=cfg.max_samples,
                                      metric_waypoint_spacing=metric_waypoint_spacing)
-        val_ds = TrajectoryDataset(data_dir, "test", dcfg,
+        val_ds = TrajectoryDataset(data_dir, "test", dcfg, name=dataset,
                                    metric_waypoint_spacing=metric_waypoint_spacing)
     for w in caught:
         log(f"warning: {w.message}")
@@ -255,6 +257,7 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
                 "data_fingerprint": fingerprint, "git_commit": commit, "data": str(data_dir),
                 "model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1,
                 "history": history, "lineage": lineage, "train_config": to_dict(cfg),
+                "dataset": train_ds.name, "field_labels": train_ds.label_source(),
                 "threads": threads,
                 "world_size": world.size})
     return {"out": str(out), "history": history, "threads": threads,

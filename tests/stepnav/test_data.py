@@ -15,8 +15,16 @@ CFG = DataConfig(image_size=32)
 
 def test_samples_have_the_documented_shapes_and_frames(tmp_path):
     write_dataset(tmp_path, n_traj=3, frames=20, test_names=1)
-    ds = TrajectoryDataset(tmp_path, "train", CFG)
-    assert len(ds.trajs) == 2 and len(ds) == 2 * (20 - 1) and not ds.skipped
+    with pytest.warns(UserWarning, match="2 of 2 trajectories .* no sidecar.npz"):
+        ds = TrajectoryDataset(tmp_path, "train", CFG)
+    assert len(ds.trajs) == 2 and not ds.skipped and ds.path_labels == 2
+    assert "inflated by 0.3 m (no sidecar) for 2 of 2" in ds.label_source()
+    # without a sidecar a frame is a sample while the path ahead covers the plan's 2 m horizon
+    ahead = [np.linalg.norm(np.diff(tr["position"], axis=0), axis=1)[::-1].cumsum()[::-1]
+             for tr in ds.trajs]
+    assert len(ds) == sum(int((a >= 2.0 - 1e-9).sum()) for a in ahead) < 2 * (20 - 1)
+    last = ds.waypoints(len(ds) - 1)
+    assert np.linalg.norm(np.diff(np.vstack([[0, 0], last]), axis=0), axis=1).sum() > 1.9
     s = ds[0]
     assert s["context"].shape == (4, 32, 32, 3) and s["context"].dtype == np.uint8
     assert s["goal_image"].shape == (32, 32, 3)
@@ -112,3 +120,66 @@ def test_missing_inputs_are_named(tmp_path):
     (tmp_path / "dataset.json").unlink()
     with pytest.raises(ValueError, match="metric_waypoint_spacing"):
         TrajectoryDataset(tmp_path)
+
+
+def _public_tree(root, datasets: dict[str, float], frames: int = 40) -> None:
+    """Datasets in visualnav-transformer's layout: ROOT/<name>/<traj>/, ROOT/data_splits/<name>/,
+    no dataset.json."""
+    import shutil
+
+    for k, (name, spacing) in enumerate(datasets.items()):
+        write_dataset(root / name, n_traj=3, frames=frames, seed=k, name=name, spacing=spacing,
+                      test_names=1)
+        (root / "data_splits").mkdir(exist_ok=True)
+        shutil.move(root / name / "data_splits" / name, root / "data_splits" / name)
+        (root / name / "data_splits").rmdir()
+        (root / name / "dataset.json").unlink()
+
+
+def test_the_public_layout_reads_one_dataset_or_several_each_at_its_spacing(tmp_path):
+    _public_tree(tmp_path, {"recon": 0.25, "mine": 0.5})
+    with pytest.raises(ValueError, match=r"holds \['mine', 'recon'\]: name the dataset .*--dataset"):
+        TrajectoryDataset(tmp_path, "train", CFG)
+    with pytest.warns(UserWarning, match="no sidecar"):
+        recon = TrajectoryDataset(tmp_path, "train", CFG, name="recon")
+    # recon's spacing is the public data config's; the trajectories lie under recon/
+    assert recon.metric_waypoint_spacing == 0.25 and len(recon.trajs) == 2 and len(recon) > 0
+    with pytest.raises(ValueError, match="metric_waypoint_spacing of dataset 'mine' is not given"):
+        TrajectoryDataset(tmp_path, "train", CFG, name="recon,mine")
+    with pytest.raises(ValueError, match="one per dataset"):
+        TrajectoryDataset(tmp_path, "train", CFG, name="recon,mine", metric_waypoint_spacing=0.3)
+    with pytest.warns(UserWarning, match="4 of 4 trajectories of recon\\+mine"):
+        mixed = TrajectoryDataset(tmp_path, "train", CFG, name=["recon", "mine"],
+                                  metric_waypoint_spacing={"mine": 0.5})
+    assert mixed.metric_waypoint_spacing == {"recon": 0.25, "mine": 0.5}
+    assert len(mixed.trajs) == 4 and len(mixed) > len(recon)
+    # each dataset's goal range (0.5-8 m) in its own frames: up to 32 at 0.25 m, 16 at 0.5 m
+    reach = {0.25: 0, 0.5: 0}
+    for ti, t, g in mixed._index:
+        spacing = mixed.trajs[ti]["spacing"]
+        reach[spacing] = max(reach[spacing], g - t)
+    assert reach[0.5] <= 16 < reach[0.25] <= 32
+    assert mixed.fingerprint != recon.fingerprint
+
+
+def test_the_train_command_takes_the_dataset_and_a_spacing_each(tmp_path):
+    import subprocess
+    import sys
+
+    _public_tree(tmp_path / "data", {"recon": 0.25, "mine": 0.5}, frames=24)
+    def train(*extra):
+        return subprocess.run([sys.executable, "-m", "stepnav.cli", "train", "--method", "vint",
+                               "--data", str(tmp_path / "data"), "--out",
+                               str(tmp_path / "m.pt"), "--epochs", "1", "--max-samples", "16",
+                               "--no-progress", *extra], capture_output=True, text=True,
+                              timeout=600)
+    bad = train("--dataset", "recon,mine", "--metric-waypoint-spacing", "mine=half")
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    assert "--metric-waypoint-spacing must be metres (0.25) or NAME=M pairs" in bad.stderr
+    ok = train("--dataset", "recon,mine", "--metric-waypoint-spacing", "mine=0.5")
+    assert ok.returncode == 0, ok.stderr
+    assert "recon+mine: 4 trajectories" in ok.stdout + ok.stderr
+    from stepnav import checkpoint
+
+    ck = checkpoint.load(tmp_path / "m.pt")
+    assert ck["dataset"] == "recon+mine" and "no sidecar" in ck["field_labels"]

@@ -42,7 +42,7 @@ def trained(tmp_path_factory):
 def test_training_lowers_the_loss_and_records_what_it_needs(trained):
     root, out, cfg, summary, logs = trained
     h = summary["history"]
-    assert summary["train_samples"] >= 200 and len(h) == 3
+    assert summary["train_samples"] == 6 * (40 - 8) and len(h) == 3  # 2 m ahead of each sample
     assert h[-1]["train_loss"] < h[0]["train_loss"] and h[-1]["val_loss"] < h[0]["val_loss"]
     ck = torch.load(out, weights_only=True)
     assert ck["method"] == "stepnav" and ck["epoch"] == 3 and len(ck["git_commit"]) >= 7
