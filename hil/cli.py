@@ -67,9 +67,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (default: checkpoints)")
     q.add_argument("--steps", type=int, default=None, help="refinement steps (default: the method's)")
     q.add_argument("--device", default="auto", help="auto, cpu or cuda[:N] (default: auto)")
-    q.add_argument("--goal", default="5,0", metavar="X,Y",
+    q.add_argument("--goal", action="append", default=None, metavar="X,Y",
                    help="goal in metres; in the start frame (x forward, y left) unless --goal-frame odom "
-                        "(default: 5,0)")
+                        "(default: 5,0). Repeat it for a route of subgoals, the last the goal: "
+                        "each no farther from the one before than the policy's trained goal "
+                        "range (8 m)")
     q.add_argument("--goal-frame", choices=("start", "odom"), default="start",
                    help="start: relative to the robot's pose at start; odom: the odometry frame, ENU")
     q.add_argument("--max-plans", type=int, default=500,

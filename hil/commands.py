@@ -83,6 +83,26 @@ def parse_goal(text: str) -> tuple[float, float]:
     return values
 
 
+def check_route(targets, start_xy) -> None:
+    """Every hop of the route (from the start to the first subgoal, then between subgoals) lies
+    within the goal range the policy was trained on: beyond it a plan is an extrapolation (a
+    905 m waypoint for a 300 m goal), every plan is rejected and the robot sits still."""
+    import numpy as np
+
+    from stepnav.training.data import DataConfig
+
+    reach = DataConfig().goal_max_m
+    points = np.vstack([np.asarray(start_xy, float)[None], np.asarray(targets, float)])
+    hops = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    far = np.flatnonzero(hops > reach + 1e-9)
+    if len(far):
+        k = int(far[0])
+        raise ValueError(f"--goal: {'the goal' if len(targets) == 1 else f'subgoal {k + 1}'} "
+                         f"lies {hops[k]:.1f} m from {'the start' if k == 0 else 'the one before'}"
+                         f", beyond the {reach:g} m goal range the policy was trained on: give "
+                         f"subgoals in between (repeat --goal X,Y)")
+
+
 def goal_in_odometry(goal: tuple[float, float], start_pose, frame: str):
     """The goal in the odometry frame (ENU): ``start`` goals are FLU offsets from ``start_pose``."""
     import numpy as np
@@ -111,7 +131,9 @@ def summarise(trace, goal, seconds: float) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     """The navigator over MAVLink: load the policy, connect, optionally arm, drive to the goal."""
-    goal = parse_goal(args.goal)
+    goals = [parse_goal(g) for g in (args.goal or ["5,0"])]
+    if args.goal_frame == "start":  # checked before connecting; odometry goals once it is known
+        check_route(goals, (0.0, 0.0))
     if not args.camera:
         raise ValueError("--camera is required: the policy plans from camera frames")
     if args.max_plans < 1:
@@ -137,13 +159,14 @@ def run(args: argparse.Namespace) -> int:
         config = NavigatorConfig(latency="measured", max_plans=args.max_plans,
                                  plan_weight=args.plan_weight,
                                  tracker=TrackerConfig(command_latency=latency))
-        target = goal_in_odometry(goal, start.pose, args.goal_frame)
+        route = [goal_in_odometry(g, start.pose, args.goal_frame) for g in goals]
+        check_route(route, start.pose[:2])  # before arming
         if args.arm:
             base.set_mode(MODE_GUIDED)
             base.arm()
         t0 = time.monotonic()
         try:
-            trace = Navigator(base, policy, config).run([Waypoint(target)])
+            trace = Navigator(base, policy, config).run([Waypoint(t) for t in route])
         finally:
             base.stop()
             if args.arm:  # whatever ended the run, we armed it, so we disarm it
@@ -152,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
                     base.disarm()
                 except (TimeoutError, CommandRejected) as exc:
                     logging.getLogger("hil.run").error("disarm not confirmed: %s", exc)
-        result = summarise(trace, target, time.monotonic() - t0)
+        result = summarise(trace, route[-1], time.monotonic() - t0)
         result["command_latency_s"] = round(latency, 4)
     text = json.dumps(result)
     if args.out:

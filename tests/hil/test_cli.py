@@ -31,6 +31,14 @@ def test_run_refuses_a_missing_checkpoint_method_goal_or_camera_before_connectin
         assert r.returncode == 2 and f"--method {sim_only} plans on the simulator" in r.stderr
     r = cli(*link, "--goal", "3")
     assert r.returncode == 2 and "--goal must be X,Y" in r.stderr
+    # beyond the trained goal range every plan is rejected and the robot sits: refused, with
+    # the way to go there
+    r = cli(*link, "--goal", "300,0")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert ("--goal: the goal lies 300.0 m from the start, beyond the 8 m goal range the policy "
+            "was trained on: give subgoals in between (repeat --goal X,Y)") in r.stderr
+    r = cli(*link, "--goal", "6,0", "--goal", "6,9")
+    assert r.returncode == 2 and "subgoal 2 lies 9.0 m from the one before" in r.stderr
     r = cli(*link, "--command-latency", "-0.1")
     assert r.returncode == 2 and "--command-latency must be in [0, 1) s" in r.stderr
     r = cli("hil", "run", "--connect", "udpout:127.0.0.1:9")
