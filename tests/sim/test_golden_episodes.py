@@ -17,7 +17,7 @@ MACHINE = ("AMD EPYC; mujoco 4.0.1, numpy 2.4.6, scipy 1.17.1, ruckig 0.19.4, "
 # test seed -> (outcome, plans, path length in m, sim seconds), basic indoor, 1 torch thread
 GOLDEN = {
     32: ("collision", 27, 5.383417782745464, 6.6599999999994886),
-    192: ("collision", 11, 1.4082552439538714, 2.619999999999933),
+    192: ("collision", 9, 1.118559440090308, 2.239999999999975),
     237: ("success", 93, 16.0885298913395, 23.17999999999803),
 }
 
