@@ -131,6 +131,10 @@ def summarise(trace, goal, seconds: float) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     """The navigator over MAVLink: load the policy, connect, optionally arm, drive to the goal."""
+    from stepnav.arguments import writable_file
+
+    if args.out:
+        writable_file(args.out, "out")  # the summary of a drive is not lost after it
     goals = [parse_goal(g) for g in (args.goal or ["5,0"])]
     if args.goal_frame == "start":  # checked before connecting; odometry goals once it is known
         check_route(goals, (0.0, 0.0))
@@ -179,16 +183,17 @@ def run(args: argparse.Namespace) -> int:
         result["command_latency_s"] = round(latency, 4)
     text = json.dumps(result)
     if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(text + "\n")
-        tmp.replace(out)
+        from stepnav.atomic import write_text
+
+        write_text(Path(args.out), text + "\n")
     print(text, flush=True)
     return 0 if trace.outcome == "success" else 1
 
 
 def check(args: argparse.Namespace) -> int:
+    from stepnav.arguments import writable_folder
+
+    writable_folder(args.out, "out")
     _logging(args)
     from hil.check import CheckConfig, run_checks
 
@@ -240,7 +245,9 @@ def stop(args: argparse.Namespace) -> int:
 def keygen(args: argparse.Namespace) -> int:
     from hil import link
 
-    path = Path(args.out)
+    from stepnav.arguments import writable_file
+
+    path = writable_file(args.out, "out")
     if path.exists() and not args.force:
         raise ValueError(f"--out {str(path)!r} exists; pass --force to replace it")
     link.write_key(path)

@@ -13,8 +13,10 @@ from pathlib import Path
 
 
 def _export(args: argparse.Namespace) -> int:
+    from stepnav.arguments import writable_folder
     from stepnav.export import export
 
+    writable_folder(args.out, "out")
     manifest = export(Path(args.checkpoint), args.format, Path(args.out))
     print(f"wrote {', '.join(g['file'] for g in manifest['graphs'].values())} and manifest.json "
           f"to {args.out} ({manifest['method']}, {args.format})")

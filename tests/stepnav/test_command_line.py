@@ -91,6 +91,12 @@ def test_method_lists_are_checked_by_name():
     (["train", "--data", "{tmp}", "--out", "{file}/x.pt"], "must be a folder, but '{file}' is a file"),
     (["ship", "--checkpoint", "{file}", "--out", "{file}/x.pt"], "must be a folder, but '{file}' is a file"),
     (["ship", "--checkpoint", "{file}", "--out", "{tmp}/x.pt"], "is not a checkpoint of this stack"),
+    (["export", "--checkpoint", "{file}", "--out", "{file}/onnx"], "must be a folder, but '{file}' is a file"),
+    (["hil", "run", "--connect", "udpout:127.0.0.1:9", "--camera", "http://127.0.0.1:9/x",
+      "--out", "{tmp}"], "--out '{tmp}' must be a file, but it is a folder"),
+    (["hil", "check", "--connect", "udpout:127.0.0.1:9", "--out", "{file}"],
+     "--out '{file}' must be a folder"),
+    (["hil", "keygen", "--out", "{file}/key"], "must be a folder, but '{file}' is a file"),
 ])
 def test_a_bad_path_is_one_line_naming_the_argument_before_any_work(tmp_path, command, said):
     plain = tmp_path / "plain.txt"
