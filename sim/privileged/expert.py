@@ -30,8 +30,9 @@ Where no side is free, the plan goes as far as the way keeps the agents' berth a
 which follows a walker down a corridor; where even that is too short, the robot holds, and
 steps aside first when an agent is near (see ``_aside``). After ``patience`` plans held in a
 row it keeps only ``close_margin`` from the agents for a while, measured from its footprint
-instead of its disc (see ``_margin`` and ``_gaps``). Near the goal
-every offset fades out, so that the plan ends on the goal.
+instead of its disc (see ``_margin`` and ``_gaps``). A step aside ends at rest, and from rest
+the robot turns in place only with no agent in the disc its corners sweep. Near the goal every
+offset fades out, so that the plan ends on the goal.
 """
 
 from __future__ import annotations
