@@ -31,6 +31,23 @@ def _env_vars() -> dict[str, str]:
     return env
 
 
+def check_address(address: str) -> None:
+    """A "HOST:PORT" head address must have something listening: ``ray.init`` would otherwise
+    retry for minutes before it gives up. ("auto" and "ray://" client addresses are Ray's.)"""
+    import socket
+
+    if address == "auto" or "://" in address:
+        return
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise ValueError(f"--address must be HOST:PORT, auto or ray://HOST:PORT, got {address!r}")
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as exc:
+        raise ValueError(f"--address {address}: no Ray head answers there ({exc.strerror or exc}"
+                         f"); start one with: ray start --head --port {port}") from None
+
+
 def imap_unordered(fn: Callable, todo: list, workers: int,
                    address: str | None = None) -> Iterator:
     """``fn(job)`` for every job, at most ``workers`` running at once, in completion order.
@@ -42,6 +59,7 @@ def imap_unordered(fn: Callable, todo: list, workers: int,
     started = False
     if not ray.is_initialized():
         if address:
+            check_address(address)
             ray.init(address=address)
         else:
             ray.init(num_cpus=workers, include_dashboard=False,

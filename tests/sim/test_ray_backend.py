@@ -60,3 +60,21 @@ def test_collection_on_ray_writes_the_same_trajectory(cluster, tmp_path):
     assert _digest(tmp_path / "ray" / name) == _digest(tmp_path / "local" / name)
     assert ((tmp_path / "ray" / "collect_log.jsonl").read_text()
             == (tmp_path / "local" / "collect_log.jsonl").read_text())
+
+
+def test_a_head_address_where_nothing_listens_is_one_line_naming_it(tmp_path):
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as s:  # a port that was free a moment ago
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    r = subprocess.run([sys.executable, "-m", "stepnav.cli", "eval", "--backend", "ray",
+                        "--address", f"127.0.0.1:{port}", "--methods", "expert", "--tasks",
+                        "basic", "--kinds", "indoor", "--episodes", "1", "--out",
+                        str(tmp_path / "r"), "--no-progress"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert f"--address 127.0.0.1:{port}: no Ray head answers there" in r.stderr
+    assert "ray start --head" in r.stderr
