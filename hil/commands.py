@@ -89,9 +89,9 @@ def check_route(targets, start_xy) -> None:
     905 m waypoint for a 300 m goal), every plan is rejected and the robot sits still."""
     import numpy as np
 
-    from stepnav.training.data import DataConfig
+    from stepnav.plan import GOAL_RANGE_M
 
-    reach = DataConfig().goal_max_m
+    reach = GOAL_RANGE_M
     points = np.vstack([np.asarray(start_xy, float)[None], np.asarray(targets, float)])
     hops = np.linalg.norm(np.diff(points, axis=0), axis=1)
     far = np.flatnonzero(hops > reach + 1e-9)

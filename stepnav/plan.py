@@ -13,6 +13,10 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+# The farthest goal (m from the robot) that training samples: a policy's plans towards a goal
+# beyond it are extrapolations, so a far goal is reached through subgoals within it.
+GOAL_RANGE_M = 8.0
+
 
 @dataclass(frozen=True)
 class PlanSpec:

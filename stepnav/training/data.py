@@ -84,7 +84,7 @@ from pathlib import Path
 import numpy as np
 
 from stepnav.nets.images import resize_frames
-from stepnav.plan import PlanSpec
+from stepnav.plan import GOAL_RANGE_M, PlanSpec
 from stepnav.planning.field_grid import FieldGrid, visible_cells
 from stepnav.planning.geometry import resample_arclength, to_robot_frame
 from stepnav.planning.prior import PriorConfig, PriorExtractor, label_distance, label_field
@@ -110,7 +110,7 @@ class DataConfig:
     image_size: int = 96
     frame_rate: float = 4.0  # Hz, for the speed estimate
     goal_min_m: float = 0.5  # m of expected travel to the sampled goal frame
-    goal_max_m: float = 8.0  # covers the subgoal spacing of evaluation routes (urban: 8 m)
+    goal_max_m: float = GOAL_RANGE_M  # covers the subgoal spacing of evaluation routes (urban: 8 m)
     goal_sigma: float = 0.5  # m, goal heatmap width
     label_radius: float = 0.3  # m, inflation of the path for labels without a sidecar
     seed: int = 0  # the goal-frame draw

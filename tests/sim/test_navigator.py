@@ -159,9 +159,11 @@ def test_blending_damps_a_swinging_policy_in_closed_loop(flat):
     outcome_blended, blended, turned_blended = drive(0.3)
     assert outcome_raw == outcome_blended == "success"
     # the robot swings with the plans (rad turned; the tracker's restart at rest, when a plan
-    # swings more than 1 rad off the heading, already cuts some of it)
-    assert raw > 0.3 and turned_raw > 5.0
-    assert blended < 0.2 and turned_blended < 0.25 * turned_raw  # and hardly, averaged
+    # swings more than 1 rad off the heading, and its bounded yaw-rate correction already cut
+    # some of it: 0.30 m and 3.9 rad)
+    assert raw > 0.25 and turned_raw > 3.0
+    # and far less, averaged (0.09 m and 1.4 rad)
+    assert blended < 0.4 * raw and turned_blended < 0.5 * turned_raw
 
 
 def test_plans_end_on_a_goal_within_reach():

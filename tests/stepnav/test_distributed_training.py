@@ -21,7 +21,7 @@ def runs(tmp_path_factory):
     import ddp_worker
 
     root = tmp_path_factory.mktemp("ddp")
-    write_dataset(root / "data", n_traj=4, frames=24, test_names=1)
+    write_dataset(root / "data", n_traj=4, frames=32, test_names=1)  # 24 samples a trajectory
     one, two = root / "one", root / "two"
     one.mkdir()
     two.mkdir()
