@@ -91,15 +91,14 @@ def check_route(targets, start_xy) -> None:
 
     from stepnav.plan import GOAL_RANGE_M
 
-    reach = GOAL_RANGE_M
     points = np.vstack([np.asarray(start_xy, float)[None], np.asarray(targets, float)])
     hops = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    far = np.flatnonzero(hops > reach + 1e-9)
+    far = np.flatnonzero(hops > GOAL_RANGE_M + 1e-9)
     if len(far):
         k = int(far[0])
         raise ValueError(f"--goal: {'the goal' if len(targets) == 1 else f'subgoal {k + 1}'} "
                          f"lies {hops[k]:.1f} m from {'the start' if k == 0 else 'the one before'}"
-                         f", beyond the {reach:g} m goal range the policy was trained on: give "
+                         f", beyond the {GOAL_RANGE_M:g} m goal range the policy was trained on: give "
                          f"subgoals in between (repeat --goal X,Y)")
 
 

@@ -50,6 +50,10 @@ from stepnav.plan import Plan, PlanSpec, PolicyObservation
 from stepnav.planning.geometry import resample_arclength, to_robot_frame
 
 
+# from rest the tracker turns in place first when a plan is this far off the heading
+_ALIGN_ANGLE = TrackerConfig().align_angle
+
+
 @dataclass(frozen=True)
 class ExpertConfig:
     spacing: float = 0.1  # m between points of the relaxed global path
@@ -199,7 +203,7 @@ class ExpertPolicy:
             # heading, and an agent reaches into the disc its corners sweep: wait instead
             first = base[1] + offset[1] * normal[1] - here
             turn = np.arctan2(first[1], first[0]) - pose[2]
-            if abs(np.arctan2(np.sin(turn), np.cos(turn))) > TrackerConfig().align_angle:
+            if abs(np.arctan2(np.sin(turn), np.cos(turn))) > _ALIGN_ANGLE:
                 offset = None
         if offset is None:
             self.yields += 1
