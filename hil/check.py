@@ -57,8 +57,21 @@ class CheckConfig:
 
 
 def _result(name: str, passed: bool | None, figures: dict, detail: str = "") -> dict:
-    return {"name": name, "passed": bool(passed) if passed is not None else True,
+    """One check's record; ``passed`` None is a check that did not run (``skipped``), which
+    neither passes nor fails and leaves the suite's verdict incomplete."""
+    return {"name": name, "passed": bool(passed) if passed is not None else None,
             "skipped": passed is None, "figures": figures, "detail": detail}
+
+
+def outcome(check: dict) -> str:
+    return "SKIPPED" if check["skipped"] else ("pass" if check["passed"] else "**FAIL**")
+
+
+def verdict(checks: list[dict]) -> str:
+    """FAIL if any check failed; else INCOMPLETE if any was skipped; else PASS."""
+    if any(c["passed"] is False for c in checks):
+        return "FAIL"
+    return "INCOMPLETE" if any(c["skipped"] for c in checks) else "PASS"
 
 
 def _percentile(values, q: float) -> float:
@@ -284,7 +297,9 @@ def run_checks(bridge: BridgeConfig, camera: CameraConfig | None, out: Path, con
                     "check_setpoint_timeout": "setpoint-timeout stop",
                     "check_heartbeat_loss": "heartbeat-loss stop"}[fn.__name__]
             if not motion_ok:
-                checks.append(_result(name, None, {}, "not confirmed" if armed["passed"] else "not armed"))
+                why = "motion not confirmed (answer y, or pass --yes)" if armed["passed"] \
+                    else "not armed"
+                checks.append(_result(name, None, {}, why))
                 continue
             try:
                 checks.append(fn(base, config, trace, t0))
@@ -303,16 +318,16 @@ def run_checks(bridge: BridgeConfig, camera: CameraConfig | None, out: Path, con
 
 
 def _write(report: dict, trace: list, out: Path) -> None:
-    report["passed"] = all(c["passed"] for c in report["checks"])
+    report["verdict"] = verdict(report["checks"])
+    report["passed"] = report["verdict"] == "PASS"
     plot_trace(trace, out / "speed.png")
     atomic.write_text(out / "report.json", json.dumps(report, indent=2, default=str) + "\n")
     lines = [f"# HIL check: {report['connect']}", "",
              f"Started {report['started']}; signing {'on' if report['signing'] else 'off'}; "
-             f"overall: **{'PASS' if report['passed'] else 'FAIL'}**.", "",
+             f"overall: **{report['verdict']}**.", "",
              "| check | result | figures | criterion |", "|---|---|---|---|"]
     for c in report["checks"]:
-        verdict = "skipped" if c["skipped"] else ("pass" if c["passed"] else "**FAIL**")
         figs = ", ".join(f"{k} {v}" for k, v in c["figures"].items())
-        lines.append(f"| {c['name']} | {verdict} | {figs} | {c['detail']} |")
+        lines.append(f"| {c['name']} | {outcome(c)} | {figs} | {c['detail']} |")
     lines += ["", "![commanded and measured speed](speed.png)", ""]
     atomic.write_text(out / "report.md", "\n".join(lines))

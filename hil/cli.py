@@ -84,7 +84,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--out", default=None, help="write the run's summary here as JSON")
     q.add_argument("--arm", action="store_true", help="switch to GUIDED and arm (never done without it)")
 
-    q = hil.add_parser("check", help="pre-field-trial validation suite; writes report.json and report.md")
+    q = hil.add_parser("check", help="pre-field-trial validation suite; writes report.json and "
+                                     "report.md; exits 0 PASS, 1 FAIL, 3 INCOMPLETE (a check skipped)")
     link_args(q)
     q.add_argument("--out", default="runs/hil-check", help="report folder (default: runs/hil-check)")
     q.add_argument("--yes", action="store_true", help="run the motion checks without asking")

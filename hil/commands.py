@@ -15,11 +15,30 @@ from pathlib import Path
 def _logging(args: argparse.Namespace) -> None:
     logging.basicConfig(level=logging.DEBUG if getattr(args, "verbose", False) else logging.INFO,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr)
+    # PyOpenGL (under MuJoCo's EGL) says at import that its optional accelerator is missing
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)
+
+
+def signing_key(path) -> bytes | None:
+    """The key of ``--key``, read and checked before anything connects (None without one)."""
+    if path is None:
+        return None
+    from hil import link
+
+    try:
+        return link.load_key(path)
+    except (FileNotFoundError, ValueError) as exc:
+        raise ValueError(f"--key: {exc}") from None
 
 
 def bridge_config(args: argparse.Namespace, **overrides):
+    """The bridge's settings from the link arguments, each checked: a bad connection string or
+    key file is a one-line error before anything connects."""
+    from hil.addresses import check_connect
     from hil.bridge import BridgeConfig
 
+    check_connect(args.connect)
+    signing_key(args.key)
     return BridgeConfig(connect=args.connect, key_file=args.key, require_signing=args.require_signing,
                         system_id=args.system_id, target_system=args.target_system, **overrides)
 
@@ -32,17 +51,16 @@ def camera_config(args: argparse.Namespace):
 
 def sim_vehicle(args: argparse.Namespace) -> int:
     _logging(args)
-    from hil import link
     from hil.vehicle import VehicleConfig, serve
 
     config = VehicleConfig(system_id=args.system_id, gcs_system_id=args.gcs_system_id,
                            gcs_timeout=args.gcs_timeout, setpoint_timeout=args.setpoint_timeout,
                            odometry_hz=args.odometry_hz)
-    key = link.load_key(args.key) if args.key else None
+    key = signing_key(args.key)
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
-    camera_port = None if args.camera_port < 0 else args.camera_port
+    camera_port = None if args.camera_port == -1 else args.camera_port  # -1: no camera
     summary = serve(args.listen, camera_port, config, key, world=args.world, pose=args.pose,
                     camera_hz=args.camera_hz, should_stop=lambda: bool(stopping), scene=args.scene,
                     seed=args.seed, randomization=args.randomization)
@@ -199,10 +217,20 @@ def check(args: argparse.Namespace) -> int:
     config = CheckConfig(speed=args.speed, distance=args.distance)
     confirm = None if args.yes else _ask
     report = run_checks(bridge_config(args), camera_config(args), Path(args.out), config, confirm=confirm)
-    failed = [c["name"] for c in report["checks"] if not c["passed"]]
-    print(f"{len(report['checks']) - len(failed)}/{len(report['checks'])} checks passed; "
-          f"report: {args.out}/report.md" + (f"; failed: {', '.join(failed)}" if failed else ""))
-    return 0 if not failed else 1
+    checks = report["checks"]
+    # what did not pass is named here, with its reason, not only in the report
+    for c in checks:
+        if not c["passed"]:
+            print(f"{'SKIPPED' if c['skipped'] else 'FAIL'}: {c['name']}: {c['detail']}")
+    passed = sum(bool(c["passed"]) for c in checks)
+    skipped = sum(c["skipped"] for c in checks)
+    print(f"{passed}/{len(checks)} checks passed, {skipped} skipped, overall {report['verdict']}; "
+          f"report: {args.out}/report.md")
+    return CHECK_EXIT[report["verdict"]]
+
+
+# ``stepnav hil check``'s exit status: 2 stays the CLI's for bad arguments
+CHECK_EXIT = {"PASS": 0, "FAIL": 1, "INCOMPLETE": 3}
 
 
 def _ask(question: str) -> bool:
@@ -213,11 +241,14 @@ def _ask(question: str) -> bool:
 
 def stop(args: argparse.Namespace) -> int:
     """Zero velocity and a forced disarm straight to the vehicle, whoever else is driving it."""
+    from hil.addresses import check_connect
+
+    check_connect(args.connect)
+    key = signing_key(args.key)
     _logging(args)
     from hil import link
     from hil.link import mavlink as M
 
-    key = link.load_key(args.key) if args.key else None
     # Its own component and signing link, so it never shares a replay window with a running bridge.
     conn = link.open_connection(args.connect, args.system_id, M.MAV_COMP_ID_MISSIONPLANNER + 1, key, link_id=3)
     t0 = time.monotonic()

@@ -133,10 +133,12 @@ class _Peers:
 
 class Vehicle:
     def __init__(self, sim: SimBase, config: VehicleConfig = VehicleConfig(), *, host: str = "127.0.0.1",
-                 port: int = 0, key: bytes | None = None, camera: MjpegServer | None = None):
+                 port: int = 0, key: bytes | None = None, camera: MjpegServer | None = None,
+                 peers: _Peers | None = None):
+        """Serves on ``host``:``port``, or on ``peers``, a socket bound already."""
         self.sim, self.config, self.key, self.camera = sim, config, key, camera
         self.counters = Counters()
-        self.peers = _Peers(host, port, config)
+        self.peers = peers if peers is not None else _Peers(host, port, config)
         self.out = M.MAVLink(self.peers, srcSystem=config.system_id, srcComponent=config.component_id)
         self.parser = M.MAVLink(None, srcSystem=config.system_id, srcComponent=config.component_id)
         self.parser.robust_parsing = True
@@ -421,18 +423,14 @@ def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: byte
     ``randomization``, with its moving agents, from the scene's start pose unless ``pose`` is
     given; otherwise ``world`` picks robots/jackal/scene.xml or an empty arena, from the origin.
     """
-    scheme, _, rest = listen.partition(":")
-    host, _, port = rest.rpartition(":")
-    if scheme != "udpin" or not host or not port.isdigit():
-        raise ValueError(f"listen must look like udpin:HOST:PORT, got {listen!r}")
-    from sim.camera import CameraConfig
+    from hil.addresses import bind_error, check_listen, check_port
 
-    cam = CameraConfig() if camera_hz is None else CameraConfig(rate_hz=camera_hz)
-    info: dict = {}
+    host, port = check_listen(listen)
+    if camera_port is not None:
+        check_port(camera_port, "--camera-port", allow_zero=True)
     if scene is not None:
         from scenarios import check_kind, check_seed
         from scenarios.randomize import distribution
-        from sim.episode import build
 
         try:
             check_kind(scene)
@@ -440,6 +438,28 @@ def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: byte
             raise ValueError(f"scene: {exc}") from None
         seed = check_seed(seed)
         distribution(randomization)
+    elif world not in ("default", "flat"):
+        raise ValueError(f"world must be 'default' or 'flat', got {world!r}")
+    # Both sockets are bound before the simulator is built: a port in use, or an address that
+    # is not this machine's, is one line at once.
+    try:
+        peers = _Peers(host, port, config)
+    except OSError as exc:
+        raise bind_error(exc, "--listen", host, port) from None
+    server = None
+    if camera_port is not None:
+        try:
+            server = MjpegServer(host, camera_port)
+        except OSError as exc:
+            peers.sock.close()
+            raise bind_error(exc, "--camera-port", host, camera_port) from None
+    from sim.camera import CameraConfig
+
+    cam = CameraConfig() if camera_hz is None else CameraConfig(rate_hz=camera_hz)
+    info: dict = {}
+    if scene is not None:
+        from sim.episode import build
+
         # Goal images are the navigator's to bring; a vehicle only knows where it stands.
         episode = build(scene, seed, randomization, camera=cam, goal_images=False)
         sim = episode.sim
@@ -452,17 +472,12 @@ def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: byte
         from sim import world as worlds
         from sim.base import SimConfig
 
-        if world == "flat":
-            w = worlds.compose(worlds.flat_arena(30), camera=cam)
-        elif world == "default":
-            w = worlds.from_xml(camera=cam)
-        else:
-            raise ValueError(f"world must be 'default' or 'flat', got {world!r}")
+        w = worlds.compose(worlds.flat_arena(30), camera=cam) if world == "flat" \
+            else worlds.from_xml(camera=cam)
         sim = SimBase(w, SimConfig(camera=cam))
         start = (0.0, 0.0, 0.0) if pose is None else tuple(pose)
     sim.reset(start)
-    server = MjpegServer(host, camera_port) if camera_port is not None else None
-    vehicle = Vehicle(sim, config, host=host, port=int(port), key=key, camera=server)
+    vehicle = Vehicle(sim, config, key=key, camera=server, peers=peers)
     announce(json.dumps({"mavlink": f"udpin:{vehicle.peers.address[0]}:{vehicle.peers.address[1]}",
                          "camera": server.url if server else None, "signing": key is not None,
                          **info}))

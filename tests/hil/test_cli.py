@@ -118,3 +118,93 @@ def test_sim_vehicle_refuses_a_bad_scene_request(cli):
     assert r.returncode == 2 and "randomization must be one of" in r.stderr
     r = cli(*base, "--seed", "-1", timeout=60)
     assert r.returncode == 2 and "seed must be a non-negative integer" in r.stderr
+
+
+def test_link_arguments_are_refused_in_one_line_before_anything_connects(cli, tmp_path):
+    """A connection string, a key or a port that cannot work is named at once (not after the
+    10 s connect timeout, and not as a traceback), by every command that takes it."""
+    import time
+
+    loose = tmp_path / "loose.key"
+    link_key = tmp_path / "short.key"
+    link_key.write_text("abcd\n")
+    link_key.chmod(0o600)
+    loose.write_text("00" * 32 + "\n")
+    loose.chmod(0o644)
+    cases = [
+        (["--connect", "udpout:127.0.0.1:99999"], "the port of --connect must be in [1, 65535], got '99999'"),
+        (["--connect", "foo:bar"], "--connect must be udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or "
+                                   "a serial DEVICE[,BAUD] such as /dev/ttyTHS0,921600, got 'foo:bar'"),
+        (["--connect", "/dev/ttyTHS9,921600"], "--connect: serial device '/dev/ttyTHS9' does not exist"),
+        (["--connect", "/dev/null,fast"], "the baud rate after the comma must be a positive integer"),
+        (["--connect", "udpout:127.0.0.1:9", "--key", str(tmp_path / "none.key")],
+         f"--key: key file {str(tmp_path / 'none.key')!r} does not exist"),
+        (["--connect", "udpout:127.0.0.1:9", "--key", str(link_key)], "must hold 32 raw bytes or 64 hex digits"),
+        (["--connect", "udpout:127.0.0.1:9", "--key", str(loose)], "accessible by group or others; chmod 600"),
+    ]
+    for command in (("hil", "stop"), ("hil", "check", "--out", str(tmp_path / "r"))):
+        for args, message in cases:
+            t0 = time.monotonic()
+            r = cli(*command, *args, timeout=60)
+            assert r.returncode == 2 and message in r.stderr, (command, args, r.stderr)
+            assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+            assert time.monotonic() - t0 < 8
+    r = cli("hil", "check", "--connect", "udpout:127.0.0.1:9", "--require-signing", "--out", str(tmp_path / "r"))
+    assert r.returncode == 2 and "refusing to run unsigned" in r.stderr
+    assert not (tmp_path / "r" / "report.json").exists()  # nothing ran, so nothing was reported
+
+
+def test_sim_vehicle_names_a_port_it_cannot_serve_on(cli):
+    import socket
+
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    udp.bind(("127.0.0.1", 0))
+    tcp = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    tcp.bind(("127.0.0.1", 0))
+    tcp.listen(1)
+    busy_udp, busy_tcp = udp.getsockname()[1], tcp.getsockname()[1]
+    base = ("hil", "sim-vehicle", "--world", "flat")
+    cases = [
+        (["--listen", f"udpin:127.0.0.1:{busy_udp}", "--camera-port", "-1"],
+         f"--listen: cannot serve on 127.0.0.1:{busy_udp}: Address already in use"),
+        (["--listen", "udpin:127.0.0.1:0", "--camera-port", str(busy_tcp)],
+         f"--camera-port: cannot serve on 127.0.0.1:{busy_tcp}: Address already in use"),
+        # 192.0.2.1 is TEST-NET-1: never an address of this machine
+        (["--listen", "udpin:192.0.2.1:14550", "--camera-port", "-1"],
+         "--listen: cannot serve on 192.0.2.1:14550: Cannot assign requested address"),
+        (["--listen", "udpin:127.0.0.1:0", "--camera-port", "99999"], "--camera-port must be in [0, 65535], got 99999"),
+        (["--listen", "udp:127.0.0.1:0"], "--listen must be udpin:HOST:PORT (port 0 picks a free one)"),
+        (["--listen", "udpin:127.0.0.1:70000"], "the port of --listen must be in [0, 65535], got '70000'"),
+    ]
+    try:
+        for args, message in cases:
+            r = cli(*base, *args, timeout=60)
+            assert r.returncode == 2 and message in r.stderr, (args, r.stderr)
+            assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    finally:
+        udp.close()
+        tcp.close()
+
+
+@pytest.mark.wallclock
+def test_check_without_confirmation_is_incomplete_not_passed(cli, vehicle, tmp_path):
+    """Motion unconfirmed, three checks do not run: they are SKIPPED, named on the console with
+    the reason, and the verdict is INCOMPLETE (exit 3), never PASS."""
+    veh = vehicle("--world", "flat")
+    out = tmp_path / "report"
+    r = cli("hil", "check", "--connect", veh.connect, "--camera", veh.camera, "--out", str(out),
+            timeout=120, stdin=subprocess.DEVNULL)
+    assert r.returncode == 3, r.stdout + r.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["verdict"] == "INCOMPLETE" and report["passed"] is False
+    skipped = [c["name"] for c in report["checks"] if c["skipped"]]
+    assert skipped == ["bounded motion at low speed", "setpoint-timeout stop", "heartbeat-loss stop"]
+    assert all(c["passed"] is None for c in report["checks"] if c["skipped"])
+    assert all(c["passed"] is True for c in report["checks"] if not c["skipped"])
+    for name in skipped:
+        assert f"SKIPPED: {name}: motion not confirmed (answer y, or pass --yes)" in r.stdout
+    assert "4/7 checks passed, 3 skipped, overall INCOMPLETE" in r.stdout
+    md = (out / "report.md").read_text()
+    assert "**INCOMPLETE**" in md and "| heartbeat-loss stop | SKIPPED |" in md and "PASS" not in md
+    s = veh.finish()
+    assert s["setpoints_obeyed"] == 0 or s["arms"] == 1  # it armed, and never drove

@@ -127,5 +127,5 @@ def test_serve_refuses_a_bad_scene_seed_or_randomization_naming_the_argument():
             serve(*args, scene="indoor", seed=seed)
     with pytest.raises(ValueError, match=r"^randomization must be one of \['adaptation', 'basic', 'crowd', 'dynamics', 'stress'\], got 'nope'$"):
         serve(*args, scene="indoor", randomization="nope")
-    with pytest.raises(ValueError, match="listen must look like udpin:HOST:PORT"):
+    with pytest.raises(ValueError, match=r"^--listen must be udpin:HOST:PORT \(port 0 picks a free one\)"):
         serve("udpout:127.0.0.1:0", None, VehicleConfig(), None, scene="nope")
