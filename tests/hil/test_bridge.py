@@ -250,3 +250,81 @@ def test_advance_keeps_a_fixed_rate_and_does_not_rush_after_a_stall(vehicle):
     assert abs(steady - 1.0) < 0.05
     assert 0.095 < after_stall < 0.13
     assert base.counters["advance_overruns"] == 1
+
+
+class SerialRadio:
+    """A serial link to the vehicle, as a telemetry radio gives one: a pseudo-terminal whose
+    far end is relayed byte for byte to the vehicle's UDP port. The bridge opens the terminal
+    as a serial device (``/dev/pts/N,BAUD``), through pyserial, as it opens /dev/ttyTHS0."""
+
+    def __init__(self, port: int):
+        import os
+        import socket
+        import tty
+
+        self.master, self._slave = os.openpty()
+        tty.setraw(self._slave)  # no echo or line editing before pyserial configures it
+        self.device = os.ttyname(self._slave)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.connect(("127.0.0.1", port))
+        self.sock.setblocking(False)
+        self.bytes_up = self.bytes_down = 0
+        self._running = True
+        self._thread = threading.Thread(target=self._relay, daemon=True)
+        self._thread.start()
+
+    def _relay(self) -> None:
+        import os
+        import select
+
+        while self._running:
+            ready, _, _ = select.select([self.master, self.sock], [], [], 0.05)
+            if self.master in ready:
+                try:
+                    data = os.read(self.master, 4096)
+                except OSError:  # nobody holds the terminal open for a moment
+                    continue
+                self.bytes_up += len(data)
+                self.sock.send(data)
+            if self.sock in ready:
+                try:
+                    data = self.sock.recv(65536)
+                except OSError:
+                    continue
+                self.bytes_down += len(data)
+                os.write(self.master, data)
+
+    def close(self) -> None:
+        import os
+
+        self._running = False
+        self._thread.join(2)
+        self.sock.close()
+        os.close(self.master)
+        os.close(self._slave)
+
+
+@pytest.mark.wallclock
+def test_the_bridge_drives_the_vehicle_over_a_serial_link(vehicle):
+    """``--connect DEVICE,BAUD``: heartbeats, odometry, mode, arming and setpoints all pass over
+    a serial device (a pseudo-terminal relayed to the vehicle process), read by pyserial."""
+    veh = vehicle("--world", "flat")
+    radio = SerialRadio(veh.port)
+    try:
+        with MavlinkBase(BridgeConfig(f"{radio.device},115200", connect_timeout=5.0)) as base:
+            assert base.conn.__class__.__name__ == "mavserial"
+            start = base.reset().pose.copy()
+            base.set_mode(MODE_GUIDED)
+            base.arm()
+            drive(base, 0.4, 1.5)
+            obs = base.observe()
+            assert obs.velocity[0] > 0.3  # from ODOMETRY that came back over the serial link
+            assert np.hypot(*(obs.pose[:2] - start[:2])) > 0.3
+            base.stop()
+            base.advance(0.5)
+            base.disarm()
+    finally:
+        radio.close()
+    s = veh.finish()
+    assert s["arms"] == 1 and s["disarms"] == 1 and s["setpoints_obeyed"] > 20
+    assert radio.bytes_up > 1000 and radio.bytes_down > 10_000
