@@ -68,6 +68,12 @@ class BridgeConfig:
     require_signing: bool = False
     link_id: int = 2
     connect_timeout: float = 10.0
+    # a stall: asked for at least stall_speed m/s (or stall_yaw_rate rad/s) and moving at less
+    # than stall_fraction of it for stall_time s, the base is pressed against something
+    stall_speed: float = 0.25
+    stall_yaw_rate: float = 0.6
+    stall_fraction: float = 0.25
+    stall_time: float = 1.5
     ack_timeout: float = 0.4
     retries: int = 10
 
@@ -79,7 +85,8 @@ class BridgeConfig:
             if not isinstance(v, int) or not 1 <= v <= 255:
                 raise ValueError(f"{name} must be an integer in [1, 255], got {v!r}")
         for name in ("setpoint_hz", "heartbeat_hz", "odometry_hz", "odometry_timeout", "camera_timeout",
-                     "command_timeout", "max_speed", "max_yaw_rate", "connect_timeout", "ack_timeout"):
+                     "command_timeout", "max_speed", "max_yaw_rate", "connect_timeout", "ack_timeout",
+                     "stall_speed", "stall_yaw_rate", "stall_fraction", "stall_time"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
@@ -106,6 +113,9 @@ class MavlinkBase:
         self._lock = threading.RLock()  # guards state shared with the I/O thread
         self._send_lock = threading.Lock()
         self._acks: dict[int, tuple[int, float]] = {}
+        self._params: dict[str, tuple[float, float]] = {}  # name: (value, arrival)
+        self.collision: str | None = None  # what ended the run against an obstacle, latched
+        self._stall_since: float | None = None
         self._ack_cond = threading.Condition(self._lock)
         self._events: collections.deque = collections.deque(maxlen=200)
         self.latencies: collections.deque = collections.deque(maxlen=2000)  # (image, command, sent)
@@ -150,6 +160,8 @@ class MavlinkBase:
         """Wait for fresh odometry (and a frame); a real base cannot be placed, so ``pose`` must be None."""
         if pose is not None:
             raise ValueError("pose must be None: a MAVLink base starts wherever the robot stands")
+        with self._lock:
+            self.collision, self._stall_since = None, None  # a new run
         timeout = self.config.connect_timeout
         self._wait(lambda: self._odometry() is not None, timeout,
                    lambda: f"no ODOMETRY or LOCAL_POSITION_NED + ATTITUDE within {timeout} s")
@@ -165,12 +177,14 @@ class MavlinkBase:
             extras = {"armed": self.vehicle["armed"], "mode": self.vehicle["mode"],
                       "failsafe": self.reasons,
                       "vehicle_time": odom[3] if odom else math.nan}
+        collided = self.collision is not None
         if odom is None:
             nan = np.full(3, math.nan)
-            return Observation(math.nan, nan, nan[:2], image, image_stamp, extras=extras)
+            return Observation(math.nan, nan, nan[:2], image, image_stamp, collided=collided,
+                               extras=extras)
         arrival, pose, twist, _ = odom
         return Observation(stamp=arrival, pose=pose, velocity=np.array([twist[0], twist[2]]),
-                           image=image, image_stamp=image_stamp, extras=extras)
+                           image=image, image_stamp=image_stamp, collided=collided, extras=extras)
 
     def command(self, v: float, omega: float) -> None:
         """Hold (v, omega). NaN, infinity or values beyond the limits become zero and are logged."""
@@ -266,6 +280,28 @@ class MavlinkBase:
                         raise CommandRejected(f"command {command} answered {name}")
                     return result
         raise TimeoutError(f"command {command}: no COMMAND_ACK after {retries or c.retries} tries"
+                           + self._signing_hint())
+
+    def param_read(self, name: str, value: float | None = None) -> float:
+        """The vehicle's parameter ``name`` (PARAM_REQUEST_READ, retried until a PARAM_VALUE
+        answers); with ``value``, set it first (PARAM_SET) and return what the vehicle then
+        holds, which is the old value where it refused the new one. TimeoutError where the
+        vehicle never answers (it has no such parameter)."""
+        c = self.config
+        for _ in range(c.retries):
+            sent = time.monotonic()
+            with self._send_lock:
+                if value is None:
+                    self.conn.mav.param_request_read_send(c.target_system, c.target_component,
+                                                          name.encode(), -1)
+                else:
+                    self.conn.mav.param_set_send(c.target_system, c.target_component, name.encode(),
+                                                 float(value), M.MAV_PARAM_TYPE_REAL32)
+            with self._ack_cond:
+                if self._ack_cond.wait_for(lambda: self._params.get(name, (0, -1))[1] >= sent,
+                                           c.ack_timeout):
+                    return self._params[name][0]
+        raise TimeoutError(f"parameter {name}: no PARAM_VALUE after {c.retries} tries"
                            + self._signing_hint())
 
     def round_trip(self, timeout: float = 1.0) -> float:
@@ -395,6 +431,7 @@ class MavlinkBase:
                 self._receive()
                 now = time.monotonic()
                 target, reasons = self._judge(now)
+                self._watch_stall(now, target)
                 with self._lock:
                     pending, self._command_pending = self._command_pending, False
                     muted_sp = now < self._mute["setpoints"]
@@ -446,6 +483,35 @@ class MavlinkBase:
                     log.warning("commanding zero: %s", ", ".join(reasons))
                 self.reasons = reasons
             return ((0.0, 0.0) if reasons else self._command), reasons
+
+    def _watch_stall(self, now: float, target: tuple[float, float]) -> None:
+        """A base that does not move while asked to, for ``stall_time``: the real base's
+        collision, which no autopilot reports (the simulated one sends COLLISION)."""
+        c = self.config
+        odom = self._odometry()
+        if odom is None or self.collision is not None:
+            return
+        measured = odom[2]
+        # (asked, moving) of the speed and the turn rate that are asked for beyond their limits
+        asked = [(abs(a), abs(m)) for a, m, limit in ((target[0], measured[0], c.stall_speed),
+                                                      (target[1], measured[2], c.stall_yaw_rate))
+                 if abs(a) >= limit]
+        if not asked or any(m >= c.stall_fraction * a for a, m in asked):
+            self._stall_since = None
+            return
+        if self._stall_since is None:
+            self._stall_since = now
+        elif now - self._stall_since >= c.stall_time:
+            self._collided(now, f"stall: asked {target[0]:.2f} m/s, {target[1]:.2f} rad/s; "
+                                f"moving {measured[0]:.2f} m/s, {measured[2]:.2f} rad/s for "
+                                f"{now - self._stall_since:.1f} s")
+
+    def _collided(self, now: float, what: str) -> None:
+        with self._lock:
+            if self.collision is None:
+                self.collision = what
+                self._events.append((now, "collision: " + what))
+                log.error("collision: %s", what)
 
     def _send_setpoint(self, now: float, target, reasons, fresh_command: bool) -> None:
         c = self.config
@@ -518,6 +584,13 @@ class MavlinkBase:
             elif kind == "TIMESYNC":
                 if msg.tc1 != 0 and msg.ts1 in self._timesync:
                     self._timesync[msg.ts1] = (time.monotonic_ns() - msg.ts1) * 1e-9
+            elif kind == "COLLISION":
+                self._collided(now, f"the vehicle reports COLLISION (threat level {msg.threat_level})")
+            elif kind == "PARAM_VALUE":
+                from hil.params import decode_id
+
+                self._params[decode_id(msg.param_id)] = (float(msg.param_value), now)
+                self._ack_cond.notify_all()
             elif kind == "STATUSTEXT":
                 text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
                 self._events.append((now, "vehicle: " + text.rstrip("\x00")))

@@ -30,9 +30,14 @@ log = logging.getLogger("hil.check")
 class CheckConfig:
     """Bounds of the checks and their pass limits.
 
-    Motion stays below ``speed`` (0.3 m/s) and within ``distance`` (1.0 m) per drive; a stop
-    must come within ``stop_limit`` (2.0 s) of the lost setpoints and ``heartbeat_stop_limit``
-    (3.0 s: the 1.5 s GCS timeout plus braking and a heartbeat period) of the lost heartbeats.
+    Motion stays below ``speed`` (0.3 m/s) and within ``distance`` (1.0 m) per drive. A stop
+    must come within ``stop_limit`` (4.0 s: ArduPilot Rover's fixed 3 s GUIDED timeout and a
+    second to brake) of the lost setpoints. Of the lost heartbeats, the vehicle must leave
+    GUIDED within its own FS_GCS_TIMEOUT (read from it) plus ``heartbeat_margin`` (1.5 s: a
+    heartbeat period and its jitter), and be at rest ``stopped_within`` (1.0 s) after that; a
+    vehicle whose GCS failsafe is off (FS_GCS_ENABLE 0, ArduPilot's default) fails the check,
+    since it would drive on. Where the vehicle has no such parameters, ``heartbeat_stop_limit``
+    stands in for the timeout and the margin.
     """
 
     speed: float = 0.3
@@ -40,8 +45,10 @@ class CheckConfig:
     rtt_samples: int = 20
     rtt_limit: float = 0.05  # s, median round trip
     speed_tolerance: float = 0.25  # fraction of the commanded speed, steady state
-    stop_limit: float = 2.0
-    heartbeat_stop_limit: float = 3.0
+    stop_limit: float = 4.0
+    heartbeat_margin: float = 1.5
+    heartbeat_stop_limit: float = 6.5
+    stopped_within: float = 1.0
     stopped_speed: float = 0.05  # m/s
     camera_seconds: float = 2.0
     camera_min_hz: float = 2.0
@@ -180,13 +187,53 @@ def check_setpoint_timeout(base: MavlinkBase, cfg: CheckConfig, trace: list, t0:
                    f"stopped within {cfg.stop_limit} s of the last setpoint")
 
 
+def _gcs_failsafe(base: MavlinkBase, cfg: CheckConfig) -> tuple[float | None, dict, str]:
+    """(the time limit to leave GUIDED, or None where the failsafe is off; figures; detail)."""
+    try:
+        enabled, timeout = base.param_read("FS_GCS_ENABLE"), base.param_read("FS_GCS_TIMEOUT")
+    except TimeoutError:
+        return cfg.heartbeat_stop_limit, {"fs_gcs_enable": None}, (
+            f"no FS_GCS_ENABLE/FS_GCS_TIMEOUT from the vehicle: left GUIDED within "
+            f"{cfg.heartbeat_stop_limit} s of the last heartbeat")
+    figures = {"fs_gcs_enable": enabled, "fs_gcs_timeout_s": timeout}
+    if not enabled:
+        return None, figures, ("FS_GCS_ENABLE is 0: on a lost ground station the vehicle stays in "
+                               "GUIDED and drives on its last setpoint; set FS_GCS_ENABLE=1")
+    limit = timeout + cfg.heartbeat_margin
+    return limit, figures, (f"left GUIDED within FS_GCS_TIMEOUT + {cfg.heartbeat_margin} s = "
+                            f"{limit:g} s of the last heartbeat and at rest "
+                            f"{cfg.stopped_within} s later")
+
+
 def check_heartbeat_loss(base: MavlinkBase, cfg: CheckConfig, trace: list, t0: float) -> dict:
-    t, extra = _stop_time(base, cfg, trace, t0, {"heartbeat": True}, cfg.heartbeat_stop_limit)
-    deadline = time.monotonic() + 1.5  # the mode change shows in the next vehicle heartbeat
-    while time.monotonic() < deadline and base.vehicle["mode"] == MODE_GUIDED:
-        time.sleep(0.02)
-    extra["mode_after"] = MODE_NAMES.get(base.vehicle["mode"], base.vehicle["mode"])
-    ok = t <= cfg.heartbeat_stop_limit and base.vehicle["mode"] != MODE_GUIDED
+    """Heartbeats withheld while the bridge keeps asking for motion (within ``distance``, zero
+    beyond it): the vehicle's own GCS failsafe must take it out of GUIDED and stop it."""
+    limit, figures, detail = _gcs_failsafe(base, cfg)
+    if limit is None:
+        return _result("heartbeat-loss stop", False, figures, detail)
+    start = base.observe().pose[:2].copy()
+    t_cut = time.monotonic()
+    base.mute(heartbeat=True, seconds=limit + cfg.stopped_within + 1.0)
+    left = stopped = math.nan
+    while time.monotonic() - t_cut < limit + cfg.stopped_within + 1.0:
+        obs = base.observe()
+        within = np.hypot(*(obs.pose[:2] - start)) < cfg.distance
+        # motion asked for only within the bound: beyond it the bridge asks for rest, which
+        # must not pass for the vehicle's own stop, so rest counts only once it left GUIDED
+        base.command(cfg.speed if within else 0.0, 0.0)
+        trace.append((time.monotonic() - t0, cfg.speed if within else 0.0, float(obs.velocity[0])))
+        if math.isnan(left) and base.vehicle["mode"] != MODE_GUIDED:
+            left = time.monotonic() - t_cut
+        if not math.isnan(left) and abs(obs.velocity[0]) < cfg.stopped_speed \
+                and obs.stamp > t_cut + left:
+            stopped = obs.stamp - t_cut
+            break
+        time.sleep(0.01)
+    base.mute(heartbeat=True, seconds=0.0)
+    base.stop()
+    extra = {**figures, "left_guided_s": round(left, 3), "stop_s": round(stopped, 3),
+             "mode_after": MODE_NAMES.get(base.vehicle["mode"], base.vehicle["mode"])}
+    ok = left <= limit and stopped <= left + cfg.stopped_within
     sent = base.counters["heartbeats"]  # back to GUIDED only once the vehicle hears us again,
     deadline = time.monotonic() + 2.0  # or its failsafe would trip straight away
     while base.counters["heartbeats"] == sent and time.monotonic() < deadline:
@@ -196,8 +243,7 @@ def check_heartbeat_loss(base: MavlinkBase, cfg: CheckConfig, trace: list, t0: f
         base.set_mode(MODE_GUIDED)
     except (TimeoutError, RuntimeError) as exc:
         log.warning("could not return to GUIDED: %s", exc)
-    return _result("heartbeat-loss stop", ok, {"stop_s": round(t, 3), **extra},
-                   f"stopped and left GUIDED within {cfg.heartbeat_stop_limit} s of the last heartbeat")
+    return _result("heartbeat-loss stop", ok, extra, detail)
 
 
 def check_camera(base: MavlinkBase, cfg: CheckConfig) -> dict:

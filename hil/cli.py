@@ -53,9 +53,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--pose", type=float, nargs=3, default=None, metavar=("X", "Y", "YAW"),
                    help="start pose, ENU metres and radians (default: the scene's start, else the origin)")
     q.add_argument("--system-id", type=int, default=1)
-    q.add_argument("--gcs-system-id", type=int, default=255, help="the only system id obeyed (default: 255)")
-    q.add_argument("--gcs-timeout", type=float, default=1.5, help="GCS heartbeat failsafe, s (default: 1.5)")
-    q.add_argument("--setpoint-timeout", type=float, default=1.0, help="stop without setpoints, s (default: 1.0)")
+    q.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="an ArduPilot Rover parameter at start, repeatable: SYSID_MYGCS (the only "
+                        "system obeyed, 255), FS_GCS_ENABLE (0: GCS failsafe off, as ArduPilot "
+                        "ships), FS_GCS_TIMEOUT (5 s), FS_ACTION (2 Hold, or 0), SPEED_MAX "
+                        "(m/s), ATC_STR_RAT_MAX (deg/s); a ground station sets them too (PARAM_SET)")
+    q.add_argument("--origin", default=None, metavar="LAT,LON,ALT",
+                   help="where the odometry frame's origin lies, for GLOBAL_POSITION_INT and "
+                        "HOME_POSITION (default: ArduPilot SITL's home, -35.363261,149.165230,584)")
+    q.add_argument("--setpoint-timeout", type=float, default=3.0,
+                   help="stop without setpoints, s (default: 3.0, ArduPilot Rover's GUIDED timeout)")
     q.add_argument("--odometry-hz", type=float, default=50.0, help="ODOMETRY rate (default: 50)")
     q.add_argument("--verbose", action="store_true")
 

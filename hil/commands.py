@@ -51,11 +51,26 @@ def camera_config(args: argparse.Namespace):
 
 def sim_vehicle(args: argparse.Namespace) -> int:
     _logging(args)
+    from hil.params import parse_assignment
     from hil.vehicle import VehicleConfig, serve
 
-    config = VehicleConfig(system_id=args.system_id, gcs_system_id=args.gcs_system_id,
-                           gcs_timeout=args.gcs_timeout, setpoint_timeout=args.setpoint_timeout,
-                           odometry_hz=args.odometry_hz)
+    params = tuple(parse_assignment(a) for a in args.param)
+    origin = {}
+    if args.origin is not None:
+        parts = str(args.origin).split(",")
+        try:
+            origin["origin"] = tuple(float(v) for v in parts)
+        except ValueError:
+            parts = []
+        if len(parts) != 3:
+            raise ValueError(f"--origin must be LAT,LON,ALT in degrees and metres, got {args.origin!r}")
+    try:
+        config = VehicleConfig(system_id=args.system_id, setpoint_timeout=args.setpoint_timeout,
+                               odometry_hz=args.odometry_hz,
+                               params=params, **origin)
+    except ValueError as exc:  # a field's message, named as its option: system_id -> --system-id
+        name, _, rest = str(exc).partition(" ")
+        raise ValueError(f"--{name.replace('_', '-')} {rest}") from None
     key = signing_key(args.key)
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -198,6 +213,7 @@ def run(args: argparse.Namespace) -> int:
                     logging.getLogger("hil.run").error("disarm not confirmed: %s", exc)
         result = summarise(trace, route[-1], time.monotonic() - t0)
         result["command_latency_s"] = round(latency, 4)
+        result["collision"] = base.collision  # what the vehicle reported, or the stall seen
     text = json.dumps(result)
     if args.out:
         from stepnav.atomic import write_text

@@ -61,3 +61,16 @@ def quaternion_yaw(q) -> float:
     """Yaw about z of a (w, x, y, z) quaternion, the ZYX convention MAVLink uses."""
     w, x, y, z = (float(c) for c in q)
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+EARTH_RADIUS = 6378137.0  # m, WGS-84 equatorial: within a few hundred metres of the origin the
+# flat-earth offset below is good to millimetres
+
+
+def enu_to_geodetic(origin, x: float, y: float) -> tuple[float, float]:
+    """(latitude, longitude) in degrees of the point ``x`` m east and ``y`` m north of
+    ``origin`` (latitude, longitude in degrees, altitude), on the tangent plane there."""
+    lat0, lon0 = float(origin[0]), float(origin[1])
+    lat = lat0 + math.degrees(y / EARTH_RADIUS)
+    lon = lon0 + math.degrees(x / (EARTH_RADIUS * math.cos(math.radians(lat0))))
+    return lat, lon

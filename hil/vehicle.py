@@ -4,9 +4,11 @@ One process: ``SimBase`` paced at real time (one control period per tick), a UDP
 talks to every peer it hears (as an autopilot's UDP port does), telemetry streams at requested
 rates, and the front camera published as MJPEG over HTTP, never over MAVLink.
 
-Control is accepted only from the configured GCS system id and only when addressed to this
-vehicle; setpoints move the robot only when it is armed and in GUIDED. Every packet goes through
-a robust parser and a handler that counts and logs what it rejects rather than raising.
+Control is accepted only from SYSID_MYGCS and only when addressed to this vehicle; setpoints
+move the robot only when it is armed and in GUIDED, read as ArduPilot Rover reads them
+(``hil.guided``). Its parameters (``hil.params``) are served as ArduPilot serves its own, and
+anyone may read them and the (empty) mission. Every packet goes through a robust parser and a
+handler that counts and logs what it rejects rather than raising.
 """
 
 from __future__ import annotations
@@ -22,9 +24,10 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from hil import frames, link
+from hil import frames, guided, link
 from hil.camera import MjpegServer
 from hil.link import mavlink as M
+from hil.params import BY_NAME, FS_ACTION_HOLD, ParamStore, decode_id
 from sim.base import SimBase
 
 log = logging.getLogger("hil.vehicle")
@@ -36,11 +39,15 @@ MAV_RESULT = M.enums["MAV_RESULT"]
 class VehicleConfig:
     """Identity, failsafes and rates of the simulated vehicle.
 
-    - ``gcs_timeout`` (1.5 s): with no HEARTBEAT from ``gcs_system_id`` for this long while armed
-      in GUIDED, the vehicle switches to HOLD and stays there (ArduPilot's GCS failsafe with
-      FS_ACTION = Hold); only that system id's heartbeats count.
-    - ``setpoint_timeout`` (1.0 s): with no setpoint for this long the vehicle stops but stays in
-      GUIDED, so a lost bridge brings the robot to rest within 2 s.
+    - ``params``: ArduPilot Rover parameters set at start (``hil.params``; the rest keep
+      ArduPilot's defaults). The GCS failsafe is theirs: with FS_GCS_ENABLE set and no
+      HEARTBEAT from SYSID_MYGCS for FS_GCS_TIMEOUT s while armed in GUIDED, the vehicle does
+      FS_ACTION (Hold, and stays there); only that system id's heartbeats count. Off by default,
+      as on a fresh ArduPilot.
+    - ``setpoint_timeout`` (3.0 s): with no speed setpoint for this long the vehicle stops but
+      stays in GUIDED, as ArduPilot Rover does ("target not received last 3secs, stopping",
+      fixed in its code); a position target holds until reached. The bridge's own 0.5 s
+      stale-command stop acts long before.
     - ``odometry_hz`` (50): ODOMETRY stream rate until a SET_MESSAGE_INTERVAL changes it.
     - ``peer_timeout`` (5 s): telemetry goes to every address that sent an accepted message
       within this time.
@@ -49,21 +56,26 @@ class VehicleConfig:
 
     system_id: int = 1
     component_id: int = M.MAV_COMP_ID_AUTOPILOT1
-    gcs_system_id: int = 255
-    gcs_timeout: float = 1.5
-    setpoint_timeout: float = 1.0
+    setpoint_timeout: float = 3.0
     odometry_hz: float = 50.0
     heartbeat_hz: float = 1.0
     peer_timeout: float = 5.0
     max_peers: int = 8
     link_id: int = 1
+    params: tuple[tuple[str, float], ...] = ()
+    # where the odometry frame's origin lies on Earth (latitude, longitude in degrees, altitude
+    # in m), for GLOBAL_POSITION_INT and HOME_POSITION: ArduPilot SITL's default home
+    origin: tuple[float, float, float] = (-35.363261, 149.165230, 584.0)
 
     def __post_init__(self) -> None:
-        for name in ("system_id", "gcs_system_id"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or not 1 <= v <= 255:
-                raise ValueError(f"{name} must be an integer in [1, 255], got {v!r}")
-        for name in ("gcs_timeout", "setpoint_timeout", "odometry_hz", "heartbeat_hz", "peer_timeout"):
+        if not isinstance(self.system_id, int) or not 1 <= self.system_id <= 255:
+            raise ValueError(f"system_id must be an integer in [1, 255], got {self.system_id!r}")
+        ParamStore(dict(self.params))  # each name known and each value in range
+        lat, lon, alt = (float(v) for v in self.origin)
+        if not (-90 < lat < 90 and -180 <= lon <= 180 and math.isfinite(alt)):
+            raise ValueError(f"origin must be LAT,LON,ALT with latitude in (-90, 90) and "
+                             f"longitude in [-180, 180], got {self.origin!r}")
+        for name in ("setpoint_timeout", "odometry_hz", "heartbeat_hz", "peer_timeout"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
@@ -100,6 +112,9 @@ class Counters:
     gcs_failsafes: int = 0
     overruns: int = 0
     frames_published: int = 0
+    params_set: int = 0
+    collisions: int = 0
+    params_refused: int = 0
     events: list = field(default_factory=list)
 
 
@@ -138,6 +153,7 @@ class Vehicle:
         """Serves on ``host``:``port``, or on ``peers``, a socket bound already."""
         self.sim, self.config, self.key, self.camera = sim, config, key, camera
         self.counters = Counters()
+        self.params = ParamStore(dict(config.params))
         self.peers = peers if peers is not None else _Peers(host, port, config)
         self.out = M.MAVLink(self.peers, srcSystem=config.system_id, srcComponent=config.component_id)
         self.parser = M.MAVLink(None, srcSystem=config.system_id, srcComponent=config.component_id)
@@ -150,13 +166,15 @@ class Vehicle:
         self.armed = False
         self.mode = link.MODE_HOLD
         self.last_gcs_heartbeat = -math.inf
-        self.setpoint = (0.0, 0.0)
+        self._gcs_lost = False  # the failsafe has acted on this silence already
+        self._collision_reported = False
+        self.target = guided.Target("twist")  # the last guided target obeyed
         self.last_setpoint = -math.inf
         self._timed_out = True
+        # streamed messages and their periods (None: off until asked for)
         self.intervals = {M.MAVLINK_MSG_ID_ODOMETRY: 1.0 / config.odometry_hz,
                           M.MAVLINK_MSG_ID_HEARTBEAT: 1.0 / config.heartbeat_hz,
-                          M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: None,
-                          M.MAVLINK_MSG_ID_ATTITUDE: None}
+                          **{i: None for i in _ON_REQUEST}}
         self._due = {k: 0.0 for k in self.intervals}
         self._frame_stamp = -math.inf
         self._frame_index = 0
@@ -203,8 +221,9 @@ class Vehicle:
         self.peers.hear(addr, now)
         src = msg.get_srcSystem()
         handler = getattr(self, f"_on_{kind.lower()}", None)
+        gcs = int(self.params["SYSID_MYGCS"])
         if kind == "HEARTBEAT":
-            if src == self.config.gcs_system_id:
+            if src == gcs:
                 self.last_gcs_heartbeat = now
                 c.gcs_heartbeats += 1
             return
@@ -215,14 +234,48 @@ class Vehicle:
         if handler is None:
             c.unhandled += 1
             return
-        if src != self.config.gcs_system_id:
+        if src != gcs and kind not in _ANYONE_MAY_ASK:
             c.wrong_source += 1
-            log.info("ignored %s from system %d (GCS is %d)", kind, src, self.config.gcs_system_id)
+            log.info("ignored %s from system %d (GCS is %d)", kind, src, gcs)
             return
-        if msg.target_system != self.config.system_id:
+        if msg.target_system != self.config.system_id or getattr(
+                msg, "target_component", 0) not in (0, self.config.component_id):
             c.wrong_target += 1
             return
         handler(msg, now)
+
+    # -- parameters and missions (what a ground station asks for on connecting) ------------
+    def _send_param(self, name: str) -> None:
+        self.out.param_value_send(name.encode(), float(self.params[name]), BY_NAME[name].kind,
+                                  len(self.params), self.params.index(name))
+
+    def _on_param_request_list(self, msg, now: float) -> None:
+        for name in self.params.values:
+            self._send_param(name)
+
+    def _on_param_request_read(self, msg, now: float) -> None:
+        name = decode_id(msg.param_id) if msg.param_index < 0 else self.params.at(msg.param_index)
+        if name in self.params.values:
+            self._send_param(name)  # an unknown one goes unanswered, as on ArduPilot
+
+    def _on_param_set(self, msg, now: float) -> None:
+        name = decode_id(msg.param_id)
+        if name not in self.params.values:
+            self.counters.params_refused += 1
+            return  # ArduPilot ignores a name it does not have
+        try:
+            value = self.params.set(name, msg.param_value)
+        except ValueError as exc:
+            self.counters.params_refused += 1
+            self._event(f"refused: {exc}", now)
+        else:
+            self.counters.params_set += 1
+            self._event(f"{name} = {value:g}", now)
+        self._send_param(name)  # the value now in force, refused or not
+
+    def _on_mission_request_list(self, msg, now: float) -> None:
+        self.out.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                    getattr(msg, "mission_type", 0))
 
     def _event(self, text: str, now: float) -> None:
         log.info(text)
@@ -238,6 +291,7 @@ class Vehicle:
             return False
         if mode != self.mode:
             self.mode = mode
+            self.target = guided.Target("twist")  # a new mode starts at rest, as on ArduPilot
             self._event(f"mode {link.MODE_NAMES[mode]}", now)
         return True
 
@@ -270,6 +324,16 @@ class Vehicle:
         elif cmd == M.MAV_CMD_DO_SET_MODE:
             ok = int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and self._set_mode(int(p[1]), now)
             result = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_UNSUPPORTED
+        elif cmd in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                     M.MAV_CMD_GET_HOME_POSITION):
+            msg_id = {M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                      M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION}.get(cmd, int(p[0]))
+            if msg_id not in self.intervals and msg_id not in _ONCE:
+                result = M.MAV_RESULT_UNSUPPORTED
+            else:  # answered after the ACK, as ArduPilot does
+                self._ack(cmd, result)
+                self._send(msg_id, self.sim.observe(), int((now - self.boot) * 1000))
+                return
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id, interval = int(p[0]), p[1]
             if msg_id not in self.intervals:
@@ -287,56 +351,106 @@ class Vehicle:
             result = M.MAV_RESULT_UNSUPPORTED
         self._ack(cmd, result)
 
+    def _on_request_data_stream(self, msg, now: float) -> None:
+        """The older stream request MAVProxy and Mission Planner send on connecting: a rate in
+        Hz (0, or start_stop 0: off) for each message of ArduPilot's stream group."""
+        ids = _STREAMS.get(msg.req_stream_id)
+        if ids is None:
+            self.counters.unhandled += 1
+            return
+        for msg_id in ids:
+            on = msg.start_stop and msg.req_message_rate > 0
+            self.intervals[msg_id] = 1.0 / min(msg.req_message_rate, 50) if on else None
+
     def _default_interval(self, msg_id: int) -> float | None:
         return {M.MAVLINK_MSG_ID_ODOMETRY: 1.0 / self.config.odometry_hz,
                 M.MAVLINK_MSG_ID_HEARTBEAT: 1.0 / self.config.heartbeat_hz}.get(msg_id)
 
     def _on_set_position_target_local_ned(self, msg, now: float) -> None:
+        """A guided target, read as ArduPilot Rover reads it (``hil.guided``)."""
         c = self.counters
-        if (msg.coordinate_frame not in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED)
-                or msg.type_mask != link.VELOCITY_YAW_RATE_MASK):
+        fields = (msg.x, msg.y, msg.vx, msg.vy, msg.yaw, msg.yaw_rate)
+        finite = all(math.isfinite(v) for v in fields)
+        target = guided.target_of(msg.coordinate_frame, msg.type_mask, (msg.x, msg.y),
+                                  (msg.vx, msg.vy), msg.yaw, msg.yaw_rate,
+                                  self.sim.pose()) if finite else None
+        if finite and target is None:
             c.setpoints_unsupported += 1
             return
         if not (self.armed and self.mode == link.MODE_GUIDED):
             c.setpoints_not_guided += 1
             return
-        if not (math.isfinite(msg.vx) and math.isfinite(msg.yaw_rate)):
+        if target is None:
             # A corrupt command is no reason to keep driving on the last good one.
             c.setpoints_invalid += 1
-            self.setpoint, self.last_setpoint = (0.0, 0.0), now
+            self.target, self.last_setpoint = guided.Target("twist"), now
             log.warning("non-finite setpoint: stopping")
             return
-        _, twist = frames.ned_frd_to_enu_flu(twist_frd=(msg.vx, msg.vy, msg.yaw_rate))
-        drive = self.sim.config.drive
-        v = float(np.clip(twist[0], -drive.max_speed, drive.max_speed))
-        omega = float(np.clip(twist[2], -drive.max_yaw_rate, drive.max_yaw_rate))
-        if (v, omega) != (twist[0], twist[2]):
-            c.setpoints_clamped += 1
+        if target.kind == "twist":
+            speed, turn = self._limits()
+            if abs(target.v) > speed or abs(target.omega) > turn:
+                c.setpoints_clamped += 1
         c.setpoints_obeyed += 1
         if self.key is not None and not msg.get_signed():
             c.setpoints_obeyed_unsigned += 1
-        self.setpoint, self.last_setpoint = (v, omega), now
+        self.target, self.last_setpoint = target, now
         self._timed_out = False
+
+    def guided_command(self) -> tuple[float, float]:
+        """This tick's (v, omega) for the target, within SPEED_MAX and ATC_STR_RAT_MAX."""
+        v, omega = guided.command(self.target, self.sim.pose(), self.params["CRUISE_SPEED"],
+                                  self.params["WP_RADIUS"])
+        speed, turn = self._limits()
+        return float(np.clip(v, -speed, speed)), float(np.clip(omega, -turn, turn))
+
+    def _limits(self) -> tuple[float, float]:
+        """The fastest speed (m/s) and turn rate (rad/s) obeyed: SPEED_MAX and ATC_STR_RAT_MAX,
+        0 for the drive's own limits."""
+        drive = self.sim.config.drive
+        speed, turn = self.params["SPEED_MAX"], math.radians(self.params["ATC_STR_RAT_MAX"])
+        return (speed if speed > 0 else drive.max_speed), (turn if turn > 0 else drive.max_yaw_rate)
 
     # -- the control tick ------------------------------------------------------------------
     def tick(self, now: float) -> None:
         c = self.counters
-        cfg = self.config
-        if self.armed and self.mode == link.MODE_GUIDED and now - self.last_gcs_heartbeat > cfg.gcs_timeout:
+        cfg, p = self.config, self.params
+        if p["FS_GCS_ENABLE"] and self.armed and self.mode == link.MODE_GUIDED \
+                and now - self.last_gcs_heartbeat > p["FS_GCS_TIMEOUT"] and not self._gcs_lost:
+            self._gcs_lost = True
             c.gcs_failsafes += 1
-            self._set_mode(link.MODE_HOLD, now)
-            self._event("GCS failsafe: HOLD", now)
-        fresh = now - self.last_setpoint <= cfg.setpoint_timeout
+            if p["FS_ACTION"] == FS_ACTION_HOLD:
+                self._set_mode(link.MODE_HOLD, now)
+                self._event("GCS failsafe: HOLD", now)
+            else:
+                self._event("GCS failsafe: FS_ACTION 0, no action", now)
+        if now - self.last_gcs_heartbeat <= p["FS_GCS_TIMEOUT"]:
+            self._gcs_lost = False
+        # as on ArduPilot, a position target holds until reached; speeds and turn rates time out
+        fresh = now - self.last_setpoint <= cfg.setpoint_timeout or self.target.kind == "position"
         if not fresh and not self._timed_out:
             self._timed_out = True
             c.setpoint_timeouts += 1
             self._event("setpoint timeout: stop", now)
         if self.armed and self.mode == link.MODE_GUIDED and fresh:
-            self.sim.command(*self.setpoint)
+            self.sim.command(*self.guided_command())
         else:
             self.sim.stop()
         self.sim.step()
+        if self.sim.collided and not self._collision_reported:
+            self._report_collision(now)
         self._stream(now)
+
+    def _report_collision(self, now: float) -> None:
+        """A contact with an obstacle, told the ground station once: MAVLink's COLLISION (src
+        0, id 0, action REPORT, threat HIGH, every distance 0: a contact now, not a predicted
+        encounter), and a STATUSTEXT naming what touched what. The simulator latches it until
+        the next reset, as a real crash ends a run."""
+        self._collision_reported = True
+        self.counters.collisions += 1
+        self.out.collision_send(0, 0, M.MAV_COLLISION_ACTION_REPORT,
+                                M.MAV_COLLISION_THREAT_LEVEL_HIGH, 0.0, 0.0, 0.0)
+        first = self.sim.contacts[0] if self.sim.contacts else ("robot", "obstacle")
+        self._event(f"collision: {first[0].split('/')[-1]} {first[1]}", now)
 
     def _stream(self, now: float) -> None:
         obs = self.sim.observe()
@@ -372,6 +486,28 @@ class Vehicle:
             self.out.local_position_ned_send(t_ms, pose[0], pose[1], 0.0, twist[0] * c, twist[0] * s, 0.0)
         elif msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
             self.out.attitude_send(t_ms, 0.0, 0.0, pose[2], 0.0, 0.0, twist[2])
+        elif msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            lat, lon = frames.enu_to_geodetic(self.config.origin, obs.pose[0], obs.pose[1])
+            c, s = math.cos(pose[2]), math.sin(pose[2])
+            self.out.global_position_int_send(
+                t_ms, round(lat * 1e7), round(lon * 1e7), round(self.config.origin[2] * 1e3), 0,
+                round(100 * twist[0] * c), round(100 * twist[0] * s), 0,
+                round(math.degrees(pose[2]) % 360 * 100) % 36000)
+        elif msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
+            lat, lon, alt = self.config.origin  # home is where the odometry frame starts
+            self.out.home_position_send(round(lat * 1e7), round(lon * 1e7), round(alt * 1e3),
+                                        0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+        elif msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
+            self.out.vfr_hud_send(0.0, abs(float(obs.velocity[0])),
+                                  round(math.degrees(pose[2])) % 360, 0, self.config.origin[2], 0.0)
+        elif msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
+            # no sensors or battery are simulated: what it says is that the link is healthy
+            self.out.sys_status_send(0, 0, 0, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
+        elif msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            caps = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+            self.out.autopilot_version_send(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                            self.config.system_id)
 
     def run(self, should_stop) -> None:
         """Real-time loop until ``should_stop()``: receive until the tick is due, then tick."""
@@ -411,6 +547,30 @@ class Vehicle:
                    collided=bool(self.sim.collided), contacts=[list(c) for c in self.sim.contacts[:4]],
                    sim_time=round(self.sim.time, 3))
         return out
+
+
+# Streamed only once asked for (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM), and sent once on
+# MAV_CMD_REQUEST_MESSAGE; ArduPilot's stream groups of them
+_ON_REQUEST = (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE,
+               M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_SYS_STATUS,
+               M.MAVLINK_MSG_ID_VFR_HUD, M.MAVLINK_MSG_ID_HOME_POSITION)
+_ONCE = (M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,)
+_STREAMS = {
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS,),
+    M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                 M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
+    M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
+}
+_STREAMS[M.MAV_DATA_STREAM_ALL] = tuple(i for ids in _STREAMS.values() for i in ids)
+for _unsent in (M.MAV_DATA_STREAM_RAW_SENSORS, M.MAV_DATA_STREAM_RC_CHANNELS,
+                M.MAV_DATA_STREAM_RAW_CONTROLLER, M.MAV_DATA_STREAM_EXTRA3):
+    _STREAMS[_unsent] = ()  # nothing this vehicle simulates belongs to them
+
+# What any ground station may ask for, not only SYSID_MYGCS (ArduPilot answers them all): the
+# parameters and the mission, read only
+_ANYONE_MAY_ASK = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "MISSION_REQUEST_LIST",
+                             "REQUEST_DATA_STREAM"})
 
 
 def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: bytes | None,

@@ -11,20 +11,20 @@ slack each allows, beyond the nominal figure it tests (loopback itself takes wel
 | test_bridge: stale odometry | zero setpoint < 0.6 s after odometry stops | 0.1 s past the 0.5 s ``odometry_timeout``: 5 ticks of the loop, 2 setpoints |
 | test_bridge: invalid, stale command, stale camera | zero < 30 ms after an invalid command; 0.45-0.6 s after the caller falls silent; < 0.6 s after the camera stops | 1.5 loop ticks; -50/+100 ms around the 0.5 s ``command_timeout`` and ``camera_timeout`` |
 | test_bridge: beyond the Jackal limits | zero < 30 ms after the refused command | 1.5 loop ticks |
-| test_bridge: SIGTERM | zero, then disarm, within 0.5 s; stopped < 0.8 s | half a second for two messages; 0.2 s before the vehicle's own 1 s setpoint timeout could be the cause |
+| test_bridge: SIGTERM | zero, then disarm, within 0.5 s; stopped < 0.8 s | half a second for two messages; 2.2 s before the vehicle's own 3 s setpoint timeout could be the cause |
 | test_bridge: hil stop (plain and signed) | stopped within 2 s of the stop command | 2 s for a command and its acknowledgement (0.4 s ack timeout, retries) and the deceleration |
 | test_bridge: signing required, unsigned vehicle | the refusal names "unsigned" within a 2 s connect timeout | two periods of the vehicle's 1 Hz heartbeat |
 | test_bridge: fixed rate after a stall | 50 ticks of 20 ms take 1.0 +- 0.05 s; 5 ticks after a stall 0.095-0.13 s | 5%: 2.5 ticks over 50; -5/+30 ms on 0.1 s |
 | test_camera: frames | >= 12 frames in 1 s and 12-30 Hz from a 20 Hz publisher; newest frame < 0.2 s old | -40%/+50% on the rate; 4 frame periods of age |
 | test_vehicle: conventions | ODOMETRY at 45-55 Hz; 0.6 +- 0.06 m/s after 1.2 s of setpoints | 10% on the rate and the speed |
 | test_vehicle: rate request | 20-30 Hz for the 25 Hz requested | 20% |
-| test_vehicle: NaN setpoint | stopped 0.5 s after it | half the 1 s ``setpoint_timeout``, so the stop is the NaN's doing |
-| test_vehicle: killed bridge | stopped < 2 s; HOLD within 5 s | the 1 s setpoint timeout plus 1 s to stop; the 1.5 s GCS timeout plus 3.5 s |
+| test_vehicle: NaN setpoint | stopped 0.5 s after it | a sixth of the 3 s ``setpoint_timeout``, so the stop is the NaN's doing |
+| test_vehicle: killed bridge | stopped < 2 s; HOLD within 6 s | the 1 s setpoint timeout (set so) plus 1 s to stop; the 2 s FS_GCS_TIMEOUT plus 4 s |
 | test_fuzz: UDP flood | > 0.4 m/s after 1 s at 0.5; > 1300 of 4000 datagrams counted | 20%; the socket buffer may drop two thirds of the flood |
 | test_link: open_connection | three loopback heartbeats received within 0.5 s | 0.5 s for sub-millisecond deliveries |
-| test_cli: hil run | no GCS failsafe; > 50 setpoints obeyed | 0.5 s of heartbeat jitter (1 Hz against the 1.5 s failsafe) |
-| test_cli: hil check | RTT < 50 ms; setpoint-timeout stop 0.8-2.0 s; 0.3 +- 0.05 m/s; camera > 3 Hz | 50 ms on a sub-ms RTT; -0.2/+1.0 s on 1 s; 17%; 25% below the 4 Hz camera |
-| test_loop (all) | the loop at 50 +- 3 Hz and >= 90% of the 4 Hz plans (expert); no GCS failsafe; arrival within max_plans | 6% and 10%; 0.5 s of heartbeat jitter (2.5 s on the lossy link's 4 s timeout); 20-25 s for a 6-10 s drive |
+| test_cli: hil run | no GCS failsafe; > 50 setpoints obeyed | 1 s of heartbeat jitter (1 Hz against the 2 s FS_GCS_TIMEOUT) |
+| test_cli: hil check | RTT < 50 ms; setpoint-timeout stop 2.8-4.0 s; out of GUIDED 2.0-3.5 s after the last heartbeat; 0.3 +- 0.05 m/s; camera > 3 Hz | 50 ms on a sub-ms RTT; -0.2/+1.0 s on 3 s; +1.5 s on the 2 s FS_GCS_TIMEOUT (a 1 Hz heartbeat); 17%; 25% below the 4 Hz camera |
+| test_loop (all) | the loop at 50 +- 3 Hz and >= 90% of the 4 Hz plans (expert); no GCS failsafe; arrival within max_plans | 6% and 10%; 1 s of heartbeat jitter on the 2 s FS_GCS_TIMEOUT (3 s on the lossy link's 4 s); 20-25 s for a 6-10 s drive |
 """
 
 from __future__ import annotations

@@ -116,7 +116,7 @@ def test_sigterm_to_the_bridge_zeroes_then_disarms(vehicle, proxy, monitor, brid
     stopped = next(ts for ts, v in mon.speed_since(t) if v < 0.05)
     print(f"\nSIGTERM -> zero sent after {zero * 1e3:.1f} ms, disarm after {arm_cmd * 1e3:.1f} ms, "
           f"stopped after {stopped:.3f} s")
-    assert stopped < 0.8  # well before the vehicle's own 1 s setpoint timeout could act
+    assert stopped < 0.8  # well before the vehicle's own 3 s setpoint timeout could act
     assert veh.finish()["disarms"] == 1
 
 
@@ -328,3 +328,55 @@ def test_the_bridge_drives_the_vehicle_over_a_serial_link(vehicle):
     s = veh.finish()
     assert s["arms"] == 1 and s["disarms"] == 1 and s["setpoints_obeyed"] > 20
     assert radio.bytes_up > 1000 and radio.bytes_down > 10_000
+
+
+@pytest.mark.wallclock
+def test_a_wall_ends_the_run_as_a_collision_the_vehicle_reports(vehicle):
+    """Driven straight at the wall 2.5 m ahead of indoor seed 9's start, the vehicle reports the
+    contact with COLLISION; the bridge latches it and its observation says collided, which ends
+    a Navigator's run with the outcome 'collision'."""
+    veh = vehicle("--scene", "indoor", "--seed", "9", "--camera-port", "-1")
+    with MavlinkBase(BridgeConfig(veh.connect)) as base:
+        start = base.reset()
+        assert not start.collided and base.collision is None
+        base.set_mode(MODE_GUIDED)
+        base.arm()
+        t_end = time.monotonic() + 15.0
+        while time.monotonic() < t_end and not base.observe().collided:
+            base.command(0.4, 0.0)
+            base.advance(0.02)
+        obs = base.observe()
+        assert obs.collided and "COLLISION" in base.collision
+        assert 1.8 < np.hypot(*(obs.pose[:2] - start.pose[:2])) < 2.8
+        assert any("collision" in e for _, e in base.events())
+        base.stop()
+        base.advance(0.3)
+        base.disarm()
+    s = veh.finish()
+    assert s["collisions"] == 1 and s["collided"]
+    assert any(e.startswith("collision: ") and "wall" in e for _, e in s["events"])
+
+
+@pytest.mark.wallclock
+def test_a_base_that_does_not_move_when_asked_is_a_stall(vehicle):
+    """The real base reports no contact: a base asked for 0.5 m/s that moves at a tenth of it
+    for 1.5 s (here SPEED_MAX holds it to 0.05) is pressed against something, and the bridge
+    latches a collision naming the stall. A base that follows its commands raises none."""
+    veh = vehicle("--world", "flat", "--camera-port", "-1", "--param", "SPEED_MAX=0.05")
+    with MavlinkBase(BridgeConfig(veh.connect)) as base:
+        base.reset()
+        base.set_mode(MODE_GUIDED)
+        base.arm()
+        drive(base, 0.04, 2.5)  # below stall_speed: not a stall, however slow
+        assert base.collision is None
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 4.0 and not base.observe().collided:
+            base.command(0.5, 0.0)
+            base.advance(0.02)
+        waited = time.monotonic() - t0
+        assert base.observe().collided and base.collision.startswith("stall: asked 0.50 m/s")
+        assert 1.5 <= waited < 2.5
+        base.stop()
+        base.advance(0.3)
+        base.disarm()
+    assert veh.finish()["collisions"] == 0  # nothing touched: the bridge judged it

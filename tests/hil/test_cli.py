@@ -64,7 +64,7 @@ def test_run_drives_the_navigator_with_a_checkpoint_over_mavlink(cli, vehicle, t
     path = tmp_path / "untrained.pt"
     checkpoint.save(path, {"method": "stepnav", "config": to_dict(config), "normalisation": to_dict(norm),
                            "model": spec.build_model(config, norm).state_dict()})
-    veh = vehicle("--world", "flat")
+    veh = vehicle("--world", "flat", "--param", "FS_GCS_ENABLE=1", "--param", "FS_GCS_TIMEOUT=2")
     out = tmp_path / "run.json"
     r = cli("hil", "run", "--connect", veh.connect, "--camera", veh.camera, "--checkpoint", str(path),
             "--device", "cpu", "--goal", "3,1", "--max-plans", "12", "--arm", "--out", str(out), timeout=120)
@@ -90,7 +90,7 @@ def test_keygen_writes_a_private_key_once(cli, tmp_path):
 
 @pytest.mark.wallclock
 def test_check_suite_passes_against_the_simulated_vehicle_and_writes_its_report(cli, vehicle, tmp_path, key_file):
-    veh = vehicle("--world", "flat", "--key", str(key_file))
+    veh = vehicle("--world", "flat", "--key", str(key_file), "--param", "FS_GCS_ENABLE=1", "--param", "FS_GCS_TIMEOUT=2")
     out = tmp_path / "report"
     r = cli("hil", "check", "--connect", veh.connect, "--camera", veh.camera, "--key", str(key_file),
             "--require-signing", "--yes", "--out", str(out), timeout=120)
@@ -100,8 +100,11 @@ def test_check_suite_passes_against_the_simulated_vehicle_and_writes_its_report(
     assert report["passed"] and report["signing"] and len(checks) == 7
     assert not any(c["skipped"] for c in checks.values())
     assert checks["heartbeat and link round trip"]["figures"]["rtt_median_ms"] < 50
-    assert 0.8 < checks["setpoint-timeout stop"]["figures"]["stop_s"] < 2.0
-    assert checks["heartbeat-loss stop"]["figures"]["mode_after"] == "HOLD"
+    # ArduPilot Rover's 3 s GUIDED timeout, and the 2 s FS_GCS_TIMEOUT read from the vehicle
+    assert 2.8 < checks["setpoint-timeout stop"]["figures"]["stop_s"] < 4.0
+    hb = checks["heartbeat-loss stop"]["figures"]
+    assert hb["mode_after"] == "HOLD" and hb["fs_gcs_enable"] == 1 and hb["fs_gcs_timeout_s"] == 2
+    assert 2.0 < hb["left_guided_s"] < 3.5 and hb["stop_s"] < hb["left_guided_s"] + 1.0
     assert abs(checks["bounded motion at low speed"]["figures"]["measured_mean_mps"] - 0.3) < 0.05
     assert checks["camera frame rate and age"]["figures"]["rate_hz"] > 3
     md = (out / "report.md").read_text()
@@ -154,7 +157,7 @@ def test_link_arguments_are_refused_in_one_line_before_anything_connects(cli, tm
     assert not (tmp_path / "r" / "report.json").exists()  # nothing ran, so nothing was reported
 
 
-def test_sim_vehicle_names_a_port_it_cannot_serve_on(cli):
+def test_sim_vehicle_names_a_port_or_parameter_it_cannot_take(cli):
     import socket
 
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -175,6 +178,13 @@ def test_sim_vehicle_names_a_port_it_cannot_serve_on(cli):
         (["--listen", "udpin:127.0.0.1:0", "--camera-port", "99999"], "--camera-port must be in [0, 65535], got 99999"),
         (["--listen", "udp:127.0.0.1:0"], "--listen must be udpin:HOST:PORT (port 0 picks a free one)"),
         (["--listen", "udpin:127.0.0.1:70000"], "the port of --listen must be in [0, 65535], got '70000'"),
+        (["--param", "FS_GCS_TIMEOUT=1"], "--param: FS_GCS_TIMEOUT must be in [2, 120], got '1'"),
+        (["--param", "FS_ACTION=1"], "--param: FS_ACTION must be one of 0, 2 here, got '1'"),
+        (["--param", "FS_TIMEOUT=3"], "--param: parameter must be one of ['ATC_STR_RAT_MAX', 'CRUISE_SPEED'"),
+        (["--param", "FS_GCS_ENABLE"], "--param must be NAME=VALUE, got 'FS_GCS_ENABLE'"),
+        (["--origin", "47,8"], "--origin must be LAT,LON,ALT in degrees and metres, got '47,8'"),
+        (["--origin", "95,8,0"], "--origin must be LAT,LON,ALT with latitude in (-90, 90)"),
+        (["--setpoint-timeout", "0"], "--setpoint-timeout must be a positive number, got 0"),
     ]
     try:
         for args, message in cases:

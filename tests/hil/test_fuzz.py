@@ -12,6 +12,7 @@ from hil import link
 from hil.bridge import BridgeConfig, MavlinkBase
 from hil.link import MODE_GUIDED
 from hil.link import mavlink as M
+from hil.params import lookup
 from hil.vehicle import Vehicle, VehicleConfig
 from sim import world as worlds
 from sim.base import SimBase
@@ -49,7 +50,8 @@ def valid_packets(rng: np.random.Generator, n: int, key: bytes | None = None) ->
         elif k == 4:
             mav.heartbeat_send(int(rng.integers(0, 40)), int(rng.integers(0, 20)), 0, 0, 0)
         else:
-            mav.param_set_send(1, 1, b"FS_TIMEOUT", f(), 9)
+            name = rng.choice([b"FS_GCS_TIMEOUT", b"FS_GCS_ENABLE", b"SPEED_MAX", b"NO_SUCH", b""])
+            mav.param_set_send(1, 1, name, f(), 9)
     return wire.packets
 
 
@@ -95,8 +97,12 @@ def test_parser_survives_random_and_mutated_packets():
         assert c.datagrams == len(packets)
         assert c.bad_data + c.unknown > 1000 and c.messages > 1000
         assert len(vehicle.peers.heard) <= VehicleConfig().max_peers
-        v, omega = vehicle.setpoint
+        v, omega = vehicle.guided_command()
         assert math.isfinite(v) and abs(v) <= 2.0 and math.isfinite(omega) and abs(omega) <= 4.0
+        # every parameter a fuzzed PARAM_SET reached holds a value it accepts
+        assert c.params_set > 0 and c.params_refused > 0
+        for name, value in vehicle.params.values.items():
+            assert lookup(name).check(value) == value
         assert np.all(np.isfinite(sim.pose())) and np.all(np.isfinite(sim.body_velocity()))
     finally:
         vehicle.peers.sock.close()

@@ -85,7 +85,7 @@ def check_arrival(trace, wall: float, summary: dict, goal: np.ndarray) -> float:
 def test_the_navigator_drives_the_jackal_to_a_subgoal_of_an_indoor_scene(vehicle):
     layout = scenarios.generate(SCENE, SEED)
     goal = subgoal(layout)
-    veh = vehicle("--scene", SCENE, "--seed", str(SEED))
+    veh = vehicle("--scene", SCENE, "--seed", str(SEED), "--param", "FS_GCS_ENABLE=1", "--param", "FS_GCS_TIMEOUT=2")
     with MavlinkBase(BridgeConfig(veh.connect), CameraConfig(veh.camera)) as base:
         assert isinstance(base, RobotBase)
         start = base.reset().pose
@@ -102,11 +102,12 @@ def test_the_navigator_drives_the_jackal_to_a_subgoal_of_an_indoor_scene(vehicle
 
 
 def test_the_navigator_reaches_the_subgoal_with_20_percent_loss_each_way(vehicle, proxy):
-    # At 20% loss a 1.5 s failsafe on 1 Hz heartbeats trips whenever a single heartbeat is lost,
-    # so this link needs a longer GCS timeout: 4 s tolerates three losses in a row.
+    # At 20% loss a 2 s failsafe on 1 Hz heartbeats trips whenever two heartbeats in a row are
+    # lost, so this link needs a longer GCS timeout: 4 s tolerates three losses in a row.
     layout = scenarios.generate(SCENE, SEED)
     goal = subgoal(layout)
-    veh = vehicle("--scene", SCENE, "--seed", str(SEED), "--gcs-timeout", "4")
+    veh = vehicle("--scene", SCENE, "--seed", str(SEED), "--param", "FS_GCS_ENABLE=1",
+                  "--param", "FS_GCS_TIMEOUT=4")
     relay = proxy(veh.port, loss=0.2, seed=7)
     with MavlinkBase(BridgeConfig(f"udpout:127.0.0.1:{relay.port}"), CameraConfig(veh.camera)) as base:
         trace, wall = rehearse(base, layout, goal, seconds=25)
@@ -131,7 +132,7 @@ def test_the_shipped_stepnav_drives_the_jackal_to_the_subgoal_from_its_camera(ve
     layout = scenarios.generate(SCENE, SEED)
     goal = subgoal(layout)
     policy = methods.load_policy("stepnav", checkpoints=CHECKPOINTS, device="cpu", seed=0)
-    veh = vehicle("--scene", SCENE, "--seed", str(SEED))
+    veh = vehicle("--scene", SCENE, "--seed", str(SEED), "--param", "FS_GCS_ENABLE=1", "--param", "FS_GCS_TIMEOUT=2")
     with MavlinkBase(BridgeConfig(veh.connect), CameraConfig(veh.camera)) as base:
         start = base.reset().pose
         trace, wall = rehearse(base, layout, goal, seconds=20, policy=policy)
