@@ -411,6 +411,15 @@ class MavlinkBase:
             for msg_id in (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE):
                 self.command_long(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval)
 
+    @property
+    def state_source(self) -> str | None:
+        """Where the base's pose and speed come from: ODOMETRY, or, from a vehicle that grants
+        none, LOCAL_POSITION_NED with ATTITUDE; None before either arrived."""
+        with self._lock:
+            if self._odom is not None:
+                return "ODOMETRY"
+            return "LOCAL_POSITION_NED+ATTITUDE" if self._lpn and self._att else None
+
     def _odometry(self):
         with self._lock:
             if self._odom is not None:

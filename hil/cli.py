@@ -63,6 +63,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "HOME_POSITION (default: ArduPilot SITL's home, -35.363261,149.165230,584)")
     q.add_argument("--setpoint-timeout", type=float, default=3.0,
                    help="stop without setpoints, s (default: 3.0, ArduPilot Rover's GUIDED timeout)")
+    q.add_argument("--no-odometry", action="store_true",
+                   help="send no ODOMETRY, as an autopilot without it; the bridge then reads "
+                        "LOCAL_POSITION_NED and ATTITUDE")
     q.add_argument("--odometry-hz", type=float, default=50.0, help="ODOMETRY rate (default: 50)")
     q.add_argument("--verbose", action="store_true")
 

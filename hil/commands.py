@@ -66,7 +66,7 @@ def sim_vehicle(args: argparse.Namespace) -> int:
             raise ValueError(f"--origin must be LAT,LON,ALT in degrees and metres, got {args.origin!r}")
     try:
         config = VehicleConfig(system_id=args.system_id, setpoint_timeout=args.setpoint_timeout,
-                               odometry_hz=args.odometry_hz,
+                               odometry_hz=args.odometry_hz, odometry=not args.no_odometry,
                                params=params, **origin)
     except ValueError as exc:  # a field's message, named as its option: system_id -> --system-id
         name, _, rest = str(exc).partition(" ")

@@ -63,6 +63,7 @@ class VehicleConfig:
     max_peers: int = 8
     link_id: int = 1
     params: tuple[tuple[str, float], ...] = ()
+    odometry: bool = True  # False: no ODOMETRY at all, as an autopilot that does not send it
     # where the odometry frame's origin lies on Earth (latitude, longitude in degrees, altitude
     # in m), for GLOBAL_POSITION_INT and HOME_POSITION: ArduPilot SITL's default home
     origin: tuple[float, float, float] = (-35.363261, 149.165230, 584.0)
@@ -175,6 +176,8 @@ class Vehicle:
         self.intervals = {M.MAVLINK_MSG_ID_ODOMETRY: 1.0 / config.odometry_hz,
                           M.MAVLINK_MSG_ID_HEARTBEAT: 1.0 / config.heartbeat_hz,
                           **{i: None for i in _ON_REQUEST}}
+        if not config.odometry:  # not streamed, and SET_MESSAGE_INTERVAL for it is UNSUPPORTED
+            del self.intervals[M.MAVLINK_MSG_ID_ODOMETRY]
         self._due = {k: 0.0 for k in self.intervals}
         self._frame_stamp = -math.inf
         self._frame_index = 0

@@ -329,3 +329,33 @@ def test_streams_a_ground_station_asks_for_on_connecting(vehicle):
     assert not {"SYS_STATUS", "GLOBAL_POSITION_INT", "VFR_HUD"} & set(quiet)
     assert "ODOMETRY" in quiet and "HEARTBEAT" in quiet  # not part of the groups: they go on
     gcs.close()
+
+
+@pytest.mark.wallclock
+def test_the_bridge_drives_on_position_and_attitude_from_a_vehicle_without_odometry(vehicle, monitor):
+    """A vehicle that grants no ODOMETRY answers its SET_MESSAGE_INTERVAL UNSUPPORTED; the
+    bridge then asks for LOCAL_POSITION_NED and ATTITUDE and drives on them: pose, speed and
+    turn rate agree with what the vehicle does."""
+    veh = vehicle("--world", "flat", "--camera-port", "-1", "--no-odometry", "--pose", "1", "2", "0.5")
+    mon = monitor(veh.port)
+    with MavlinkBase(BridgeConfig(veh.connect)) as base:
+        start = base.reset()
+        assert base.state_source == "LOCAL_POSITION_NED+ATTITUDE"
+        assert start.pose == pytest.approx([1.0, 2.0, 0.5], abs=1e-3)
+        base.set_mode(MODE_GUIDED)
+        base.arm()
+        for _ in range(75):
+            base.command(0.5, 0.3)
+            base.advance(0.02)
+        obs = base.observe()
+        assert obs.velocity == pytest.approx([0.5, 0.3], abs=0.05)
+        assert obs.pose[2] - 0.5 == pytest.approx(0.3 * 1.5, abs=0.15)
+        base.stop()
+        base.advance(1.0)
+        base.disarm()
+        final = base.observe().pose
+    s = veh.finish()
+    # at rest, where the vehicle says it stopped, 0.6 m and more from the start
+    assert np.hypot(*(final[:2] - start.pose[:2])) > 0.6
+    assert final == pytest.approx(s["pose"], abs=0.02)
+    assert not mon.speeds  # the monitor, listening for ODOMETRY, heard none
