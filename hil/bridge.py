@@ -114,6 +114,7 @@ class MavlinkBase:
         self._send_lock = threading.Lock()
         self._acks: dict[int, tuple[int, float]] = {}
         self._params: dict[str, tuple[float, float]] = {}  # name: (value, arrival)
+        self._clock = link.VehicleClock()
         self.collision: str | None = None  # what ended the run against an obstacle, latched
         self._stall_since: float | None = None
         self._ack_cond = threading.Condition(self._lock)
@@ -439,6 +440,7 @@ class MavlinkBase:
             try:
                 self._receive()
                 now = time.monotonic()
+                link.resync_signing(self.conn.mav)  # before anything this pass signs
                 target, reasons = self._judge(now)
                 self._watch_stall(now, target)
                 with self._lock:
@@ -577,9 +579,21 @@ class MavlinkBase:
                     self.counters["odometry_rejected"] += 1
                     return
                 vt = msg.time_usec * 1e-6
-                if self._odom is not None and vt <= self._odom[3]:
+                verdict = self._clock.accept(vt, now)
+                if verdict == "old":
                     self.counters["odometry_out_of_order"] += 1
                     return
+                if verdict == "jump":
+                    self.counters["odometry_time_jumps"] += 1
+                    return
+                if verdict == "reset":
+                    before = self._odom[3] if self._odom is not None else math.nan
+                    self.counters["vehicle_restarts"] += 1
+                    text = (f"vehicle time went from {before:.1f} s to {vt:.1f} s: "
+                            + ("the vehicle restarted" if vt < before else "its clock jumped")
+                            + "; odometry resumes")
+                    self._events.append((now, text))
+                    log.warning(text)
                 yaw = frames.quaternion_yaw(msg.q)
                 pose, twist = frames.ned_frd_to_enu_flu((msg.x, msg.y, yaw), (msg.vx, msg.vy, msg.yawspeed))
                 self._odom = (now, pose, twist, vt)

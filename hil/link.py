@@ -111,6 +111,53 @@ def signing_timestamp() -> int:
     return int((time.time() - 1420070400) * 100_000)
 
 
+def resync_signing(mav: mavlink.MAVLink) -> None:
+    """Bring the outgoing signing timestamp up to the clock. pymavlink advances it by one unit
+    (10 us) a packet, far slower than time: a link an hour old signs as if it were seconds old,
+    and a peer that restarts (and so takes the stream as new) refuses a new stream more than a
+    minute behind its clock. MAVProxy re-syncs the same way."""
+    s = mav.signing
+    if s.sign_outgoing:
+        s.timestamp = max(s.timestamp, signing_timestamp())
+
+
+class VehicleClock:
+    """The vehicle's time base, read from the stamps of its messages, against the arrival clock.
+
+    A stamp is accepted while its offset (stamp minus arrival) stays within ``tolerance`` of the
+    stream's, and it is later than the last one. A stamp whose offset jumps is held back: one
+    forged ODOMETRY with time_usec 2^62 would otherwise make every genuine one look out of
+    order for ever. Only ``confirm`` stamps in a row that agree on the new offset re-anchor the
+    stream: the vehicle's clock restarted (a reboot: it went back) or jumped, and the caller
+    says so. Vehicle time is in seconds, arrival in monotonic seconds."""
+
+    def __init__(self, tolerance: float = 0.5, confirm: int = 5):
+        self.tolerance, self.confirm = tolerance, confirm
+        self.offset: float | None = None
+        self.last = -float("inf")
+        self._candidate: tuple[float, float, int] | None = None  # (offset, last stamp, count)
+
+    def accept(self, stamp: float, arrival: float) -> str:
+        """"ok" (use it), "old" (not after the last), "jump" (held back), or "reset" (the
+        stream re-anchored on it: use it)."""
+        offset = stamp - arrival
+        if self.offset is None or abs(offset - self.offset) <= self.tolerance:
+            if self.offset is not None and stamp <= self.last:
+                return "old"
+            self.offset, self.last, self._candidate = offset, stamp, None
+            return "ok"
+        c = self._candidate
+        if c is not None and abs(offset - c[0]) <= self.tolerance and stamp > c[1]:
+            c = (offset, stamp, c[2] + 1)
+        else:
+            c = (offset, stamp, 1)
+        self._candidate = c
+        if c[2] < self.confirm:
+            return "jump"
+        self.offset, self.last, self._candidate = offset, stamp, None
+        return "reset"
+
+
 def setup_signing(mav: mavlink.MAVLink, key: bytes, link_id: int, on_unsigned=None) -> None:
     """Sign everything sent and reject every unsigned or wrongly signed packet received.
 
@@ -158,5 +205,5 @@ def velocity_setpoint_send(mav: mavlink.MAVLink, time_boot_ms: int, target_syste
         0.0, 0.0, 0.0, forward, right, 0.0, 0.0, 0.0, 0.0, 0.0, yaw_rate)
 
 
-__all__ = ["mavutil", "mavlink", "load_key", "write_key", "setup_signing", "harden", "open_connection",
-           "velocity_setpoint_send"]
+__all__ = ["VehicleClock", "harden", "load_key", "mavlink", "mavutil", "open_connection", "resync_signing",
+           "setup_signing", "velocity_setpoint_send", "write_key"]

@@ -439,6 +439,7 @@ class Vehicle:
         else:
             self.sim.stop()
         self.sim.step()
+        link.resync_signing(self.out)  # before this tick's telemetry is signed
         if self.sim.collided and not self._collision_reported:
             self._report_collision(now)
         self._stream(now)

@@ -23,7 +23,7 @@ slack each allows, beyond the nominal figure it tests (loopback itself takes wel
 | test_fuzz: UDP flood | > 0.4 m/s after 1 s at 0.5; > 1300 of 4000 datagrams counted | 20%; the socket buffer may drop two thirds of the flood |
 | test_link: open_connection | three loopback heartbeats received within 0.5 s | 0.5 s for sub-millisecond deliveries |
 | test_cli: hil run | no GCS failsafe; > 50 setpoints obeyed | 1 s of heartbeat jitter (1 Hz against the 2 s FS_GCS_TIMEOUT) |
-| test_cli: hil check | RTT < 50 ms; setpoint-timeout stop 2.8-4.0 s; out of GUIDED 2.0-3.5 s after the last heartbeat; 0.3 +- 0.05 m/s; camera > 3 Hz | 50 ms on a sub-ms RTT; -0.2/+1.0 s on 3 s; +1.5 s on the 2 s FS_GCS_TIMEOUT (a 1 Hz heartbeat); 17%; 25% below the 4 Hz camera |
+| test_cli: hil check | RTT < 50 ms; setpoint-timeout stop 2.8-4.0 s; out of GUIDED 1.0-3.5 s after the mute; 0.3 +- 0.05 m/s; camera > 3 Hz | 50 ms on a sub-ms RTT; -0.2/+1.0 s on 3 s; -1/+1.5 s on the 2 s FS_GCS_TIMEOUT (the last heartbeat came up to 1 s before the mute; the next vehicle heartbeat shows the mode); 17%; 25% below the 4 Hz camera |
 | test_loop (all) | the loop at 50 +- 3 Hz and >= 90% of the 4 Hz plans (expert); no GCS failsafe; arrival within max_plans | 6% and 10%; 1 s of heartbeat jitter on the 2 s FS_GCS_TIMEOUT (3 s on the lossy link's 4 s); 20-25 s for a 6-10 s drive |
 """
 

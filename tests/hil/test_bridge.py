@@ -380,3 +380,99 @@ def test_a_base_that_does_not_move_when_asked_is_a_stall(vehicle):
         base.advance(0.3)
         base.disarm()
     assert veh.finish()["collisions"] == 0  # nothing touched: the bridge judged it
+
+
+def _free_udp_port() -> int:
+    import socket
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def _wait_fresh(base, seconds: float, since: float):
+    """The first observation with odometry that arrived after ``since``, or None."""
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        obs = base.observe()
+        if obs.stamp > since:
+            return obs
+        time.sleep(0.02)
+    return None
+
+
+@pytest.mark.wallclock
+@pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
+def test_the_bridge_resumes_when_the_vehicle_restarts(vehicle, key_file, signed):
+    """The vehicle process killed (-9) and started again on its port, as an autopilot reboots:
+    its time starts again from zero, and, signed, its stream is new to the bridge. The bridge
+    says so in its log, and odometry resumes within 2 s of the new vehicle's start, driving
+    included."""
+    port = _free_udp_port()
+    key = ("--key", str(key_file)) if signed else ()
+    config = BridgeConfig(f"udpout:127.0.0.1:{port}", key_file=str(key_file) if signed else None,
+                          require_signing=signed)
+    first = vehicle("--world", "flat", "--camera-port", "-1", "--listen", f"udpin:127.0.0.1:{port}", *key)
+    with MavlinkBase(config) as base:
+        base.reset()
+        time.sleep(5.0)  # the old vehicle's clock is seconds ahead of the new one's
+        uptime = base.observe().extras["vehicle_time"]
+        assert uptime > 5.0
+        # the outgoing signing timestamp follows the clock, not one unit a packet
+        if signed:
+            assert abs(base.conn.mav.signing.timestamp - link.signing_timestamp()) < 100_000
+        first.kill()
+        t_kill = time.monotonic()
+        second = vehicle("--world", "flat", "--camera-port", "-1", "--listen", f"udpin:127.0.0.1:{port}",
+                         "--pose", "0", "0", "1.0", *key)
+        # within 2 s: before the new vehicle's time passes the old one's, which is what
+        # ordering by time alone would wait for
+        obs = _wait_fresh(base, 2.0, time.monotonic())
+        assert obs is not None, base.counters
+        assert obs.extras["vehicle_time"] < uptime and obs.pose[2] == pytest.approx(1.0, abs=0.01)
+        assert base.counters["vehicle_restarts"] == 1
+        assert any("the vehicle restarted; odometry resumes" in e for _, e in base.events())
+        print(f"\nrestart: fresh odometry {obs.stamp - t_kill:.2f} s after the kill")
+        base.set_mode(MODE_GUIDED)
+        base.arm()
+        drive(base, 0.4, 1.5)
+        assert base.observe().velocity[0] > 0.3
+        base.stop()
+        base.advance(0.3)
+        base.disarm()
+    s = second.finish()
+    assert s["arms"] == 1 and s["setpoints_obeyed"] > 20
+    if signed:
+        assert s["setpoints_obeyed_unsigned"] == 0 and s["rejected_bad_signature"] == 0
+
+
+@pytest.mark.wallclock
+def test_one_forged_odometry_from_the_future_does_not_blind_the_bridge(vehicle):
+    """On an unsigned link anyone can send the bridge an ODOMETRY: one stamped 2^62 us is
+    held back, and the genuine stream goes on being used."""
+    import socket
+
+    veh = vehicle("--world", "flat", "--camera-port", "-1")
+    with MavlinkBase(BridgeConfig(veh.connect)) as base:
+        base.reset()
+        bridge_port = base.conn.port.getsockname()[1]
+        wire = []
+
+        class Wire:
+            def write(self, buf):
+                wire.append(bytes(buf))
+
+        forger = M.MAVLink(Wire(), srcSystem=1, srcComponent=1)
+        nan21 = [math.nan] * 21
+        forger.odometry_send(2**62, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, 50.0, 50.0, 0.0,
+                             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nan21, nan21, 0, 0, 100)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.sendto(wire[0], ("127.0.0.1", bridge_port))
+        sock.close()
+        time.sleep(0.2)
+        since = time.monotonic()
+        obs = _wait_fresh(base, 1.0, since)
+        assert obs is not None and np.hypot(*obs.pose[:2]) < 0.01  # not the forged (50, 50)
+        assert base.counters["odometry_time_jumps"] == 1 and base.counters["vehicle_restarts"] == 0

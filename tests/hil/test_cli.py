@@ -104,7 +104,8 @@ def test_check_suite_passes_against_the_simulated_vehicle_and_writes_its_report(
     assert 2.8 < checks["setpoint-timeout stop"]["figures"]["stop_s"] < 4.0
     hb = checks["heartbeat-loss stop"]["figures"]
     assert hb["mode_after"] == "HOLD" and hb["fs_gcs_enable"] == 1 and hb["fs_gcs_timeout_s"] == 2
-    assert 2.0 < hb["left_guided_s"] < 3.5 and hb["stop_s"] < hb["left_guided_s"] + 1.0
+    # the vehicle's silence began at the last heartbeat, up to a 1 Hz period before the mute
+    assert 1.0 < hb["left_guided_s"] < 3.5 and hb["stop_s"] < hb["left_guided_s"] + 1.0
     assert abs(checks["bounded motion at low speed"]["figures"]["measured_mean_mps"] - 0.3) < 0.05
     assert checks["camera frame rate and age"]["figures"]["rate_hz"] > 3
     md = (out / "report.md").read_text()

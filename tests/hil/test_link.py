@@ -120,3 +120,29 @@ def test_open_connection_signs_and_rejects_or_admits_unsigned_over_udp():
     finally:
         for conn in opened:
             conn.close()
+
+
+def test_the_vehicle_clock_holds_back_a_forged_stamp_and_re_anchors_on_a_restart():
+    clock = link.VehicleClock(tolerance=0.5, confirm=5)
+    arrival = 100.0
+    for k in range(10):  # a vehicle 20 s up, at 50 Hz
+        assert clock.accept(20.0 + 0.02 * k, arrival + 0.02 * k) == "ok"
+    assert clock.accept(20.1, arrival + 0.21) == "old"  # a duplicate, or reordered
+    # one forged ODOMETRY with time_usec 2^62 does not lock the genuine stream out
+    assert clock.accept(2.0**62 * 1e-6, arrival + 0.22) == "jump"
+    assert clock.accept(20.22, arrival + 0.22) == "ok"
+    # the vehicle restarts: its time starts again near zero; five stamps in a row re-anchor
+    verdicts = [clock.accept(0.5 + 0.02 * k, arrival + 3.0 + 0.02 * k) for k in range(6)]
+    assert verdicts == ["jump"] * 4 + ["reset", "ok"]
+    assert clock.accept(20.3, arrival + 3.2) == "jump"  # the old stream's time is the odd one now
+
+
+def test_resync_brings_the_signing_timestamp_up_to_the_clock_and_never_back():
+    mav, _ = endpoint(key=os.urandom(32))
+    mav.signing.timestamp -= 100_000 * 3600  # an hour behind, as an hour of +1 a packet leaves it
+    link.resync_signing(mav)
+    assert abs(mav.signing.timestamp - link.signing_timestamp()) < 100_000
+    ahead = link.signing_timestamp() + 500_000
+    mav.signing.timestamp = ahead
+    link.resync_signing(mav)
+    assert mav.signing.timestamp == ahead  # a timestamp never goes back: that is a replay
