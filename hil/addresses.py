@@ -77,3 +77,30 @@ def bind_error(exc: OSError, what: str, host: str, port: int) -> ValueError:
     that is not this machine's."""
     reason = exc.strerror or str(exc)
     return ValueError(f"{what}: cannot serve on {host}:{port}: {reason}")
+
+
+def is_loopback(text: str) -> bool:
+    """Whether the link of connection string ``text`` stays on this machine: a network endpoint
+    on a loopback address. A serial device is a radio or a cable to another machine: not."""
+    scheme, _, rest = str(text).strip().partition(":")
+    if scheme not in NETWORK_SCHEMES:
+        return False
+    host = rest.rpartition(":")[0]
+    try:
+        infos = socket.getaddrinfo(host, None)
+    except (socket.gaierror, UnicodeError):
+        return False
+    return all(ipaddress.ip_address(info[4][0]).is_loopback for info in infos)
+
+
+def check_signing(text: str, what: str, key, unsigned: bool, warn) -> None:
+    """Signing is the default off this machine: without a key, a link that leaves it is refused
+    unless ``unsigned`` opts out, and then ``warn`` says what that means."""
+    if key is not None or is_loopback(text):
+        return
+    if not unsigned:
+        raise ValueError(f"{what} {text!r} leaves this machine: give --key (stepnav hil keygen makes "
+                         f"one) so that only a holder of the key can drive the robot, or pass "
+                         f"--unsigned to run without signing")
+    warn(f"{what} {text!r} leaves this machine unsigned (--unsigned): anyone who can reach it "
+         f"can command the robot as system {255 if what == '--connect' else 'SYSID_MYGCS'}")

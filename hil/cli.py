@@ -28,6 +28,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        help="pymavlink connection string, e.g. udpout:127.0.0.1:14550 or /dev/ttyTHS0,921600")
         q.add_argument("--key", default=None, help="MAVLink 2 signing key file (32 bytes or 64 hex digits, mode 600)")
         q.add_argument("--require-signing", action="store_true", help="refuse to run without signing")
+        q.add_argument("--unsigned", action="store_true",
+                       help="run without a key on a link that leaves this machine (refused by default)")
         q.add_argument("--system-id", type=int, default=255, help="our system id (default: 255, a GCS)")
         q.add_argument("--target-system", type=int, default=1, help="the vehicle's system id (default: 1)")
         q.add_argument("--verbose", action="store_true")
@@ -44,6 +46,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="MJPEG-over-HTTP camera port on the same host; 0 picks a free one, -1 none (default: 8554)")
     q.add_argument("--camera-hz", type=float, default=None, help="camera rate (default: the simulator's, 4 Hz)")
     q.add_argument("--key", default=None, help="signing key file: with it, unsigned packets are rejected")
+    q.add_argument("--unsigned", action="store_true",
+                   help="listen without a key on an address other than loopback (refused by default)")
     q.add_argument("--world", choices=("default", "flat"), default="default",
                    help="robots/jackal/scene.xml or an empty 30 m arena, when no --scene (default: default)")
     q.add_argument("--scene", choices=("indoor", "urban"), default=None,

@@ -19,6 +19,10 @@ def _logging(args: argparse.Namespace) -> None:
     logging.getLogger("OpenGL").setLevel(logging.WARNING)
 
 
+def _warn(text: str) -> None:
+    logging.getLogger("hil").warning(text)
+
+
 def signing_key(path) -> bytes | None:
     """The key of ``--key``, read and checked before anything connects (None without one)."""
     if path is None:
@@ -34,11 +38,11 @@ def signing_key(path) -> bytes | None:
 def bridge_config(args: argparse.Namespace, **overrides):
     """The bridge's settings from the link arguments, each checked: a bad connection string or
     key file is a one-line error before anything connects."""
-    from hil.addresses import check_connect
+    from hil.addresses import check_connect, check_signing
     from hil.bridge import BridgeConfig
 
     check_connect(args.connect)
-    signing_key(args.key)
+    check_signing(args.connect, "--connect", signing_key(args.key), args.unsigned, _warn)
     return BridgeConfig(connect=args.connect, key_file=args.key, require_signing=args.require_signing,
                         system_id=args.system_id, target_system=args.target_system, **overrides)
 
@@ -72,6 +76,10 @@ def sim_vehicle(args: argparse.Namespace) -> int:
         name, _, rest = str(exc).partition(" ")
         raise ValueError(f"--{name.replace('_', '-')} {rest}") from None
     key = signing_key(args.key)
+    from hil.addresses import check_listen, check_signing
+
+    check_listen(args.listen)
+    check_signing(args.listen, "--listen", key, args.unsigned, _warn)
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
@@ -176,6 +184,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--max-plans must be a positive integer, got {args.max_plans}")
     if args.command_latency is not None and not 0 <= args.command_latency < 1:
         raise ValueError(f"--command-latency must be in [0, 1) s, got {args.command_latency}")
+    bridge = bridge_config(args)  # the link and its key, checked before anything is loaded
     _logging(args)
     policy = load_run_policy(args)  # before connecting: a missing checkpoint never arms the robot
     from hil.bridge import CommandRejected, MavlinkBase, install_signal_stop
@@ -184,7 +193,7 @@ def run(args: argparse.Namespace) -> int:
 
     from controllers.tracker import TrackerConfig
 
-    with MavlinkBase(bridge_config(args), camera_config(args)) as base:
+    with MavlinkBase(bridge, camera_config(args)) as base:
         install_signal_stop(base)
         start = base.reset()
         # The tracker compensates the command latency: given, or the link's, measured now.
@@ -257,10 +266,12 @@ def _ask(question: str) -> bool:
 
 def stop(args: argparse.Namespace) -> int:
     """Zero velocity and a forced disarm straight to the vehicle, whoever else is driving it."""
-    from hil.addresses import check_connect
+    from hil.addresses import check_connect, check_signing
 
     check_connect(args.connect)
     key = signing_key(args.key)
+    # a stop is never refused: unsigned, off this machine, it is only warned of
+    check_signing(args.connect, "--connect", key, True, _warn)
     _logging(args)
     from hil import link
     from hil.link import mavlink as M

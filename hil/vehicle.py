@@ -120,7 +120,12 @@ class Counters:
 
 
 class _Peers:
-    """A UDP server socket that replies to every recently heard address (at most ``max_peers``)."""
+    """A UDP server socket that replies to every recently heard address (at most ``max_peers``).
+
+    An address that sent a message from SYSID_MYGCS (on a signing vehicle, any message that
+    passed the signature) is trusted: others never evict it. Sixteen spoofed source ports with
+    valid heartbeats took the ground station's telemetry from 47 Hz to 1.2 Hz by pushing it out
+    of an eight-place table."""
 
     def __init__(self, host: str, port: int, config: VehicleConfig):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -129,10 +134,16 @@ class _Peers:
         self.address = self.sock.getsockname()[:2]
         self._config = config
         self.heard: dict = {}
+        self.trusted: set = set()
 
-    def hear(self, addr, now: float) -> None:
+    def hear(self, addr, now: float, trusted: bool = False) -> None:
+        if trusted:
+            self.trusted.add(addr)
         if addr not in self.heard and len(self.heard) >= self._config.max_peers:
-            del self.heard[min(self.heard, key=self.heard.get)]
+            others = [a for a in self.heard if a not in self.trusted]
+            if not others and addr not in self.trusted:
+                return  # a full table of trusted peers takes no stranger
+            del self.heard[min(others or self.heard, key=self.heard.get)]
         self.heard[addr] = now
 
     def write(self, buf: bytes) -> None:
@@ -140,6 +151,7 @@ class _Peers:
         for addr, t in list(self.heard.items()):
             if now - t > self._config.peer_timeout:
                 del self.heard[addr]
+                self.trusted.discard(addr)
                 continue
             try:
                 self.sock.sendto(buf, addr)
@@ -221,10 +233,10 @@ class Vehicle:
             c.unknown += 1
             return
         c.messages += 1
-        self.peers.hear(addr, now)
         src = msg.get_srcSystem()
         handler = getattr(self, f"_on_{kind.lower()}", None)
         gcs = int(self.params["SYSID_MYGCS"])
+        self.peers.hear(addr, now, trusted=src == gcs or (self.key is not None and msg.get_signed()))
         if kind == "HEARTBEAT":
             if src == gcs:
                 self.last_gcs_heartbeat = now

@@ -219,3 +219,29 @@ def test_check_without_confirmation_is_incomplete_not_passed(cli, vehicle, tmp_p
     assert "**INCOMPLETE**" in md and "| heartbeat-loss stop | SKIPPED |" in md and "PASS" not in md
     s = veh.finish()
     assert s["setpoints_obeyed"] == 0 or s["arms"] == 1  # it armed, and never drove
+
+
+def test_signing_is_the_default_on_a_link_that_leaves_the_machine(cli, tmp_path):
+    """Unsigned, anyone who reaches the link drives the robot: off loopback a key is required,
+    --unsigned opts out with a warning, and an e-stop is never refused (only warned of)."""
+    far = "udpout:192.0.2.1:14550"  # TEST-NET-1: off this machine, and nobody answers
+    r = cli("hil", "check", "--connect", far, "--out", str(tmp_path / "r"))
+    assert r.returncode == 2 and f"--connect '{far}' leaves this machine: give --key" in r.stderr
+    assert "or pass --unsigned" in r.stderr
+    r = cli("hil", "run", "--connect", far, "--camera", "http://127.0.0.1:9/x")
+    assert r.returncode == 2 and "leaves this machine: give --key" in r.stderr
+    r = cli("hil", "sim-vehicle", "--listen", "udpin:0.0.0.0:0", "--camera-port", "-1", timeout=60)
+    assert r.returncode == 2 and "--listen 'udpin:0.0.0.0:0' leaves this machine" in r.stderr
+    r = cli("hil", "stop", "--connect", far, "--retries", "1", timeout=60)
+    assert r.returncode == 1 and "leaves this machine unsigned" in r.stderr
+    assert "no disarm acknowledgement after 1 tries" in r.stdout
+    proc = subprocess.Popen([sys.executable, "-m", "stepnav.cli", "hil", "sim-vehicle", "--world", "flat",
+                             "--listen", "udpin:0.0.0.0:0", "--camera-port", "-1", "--unsigned"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        info = json.loads(proc.stdout.readline())
+        assert info["signing"] is False and info["mavlink"].startswith("udpin:0.0.0.0:")
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=20)
+    assert "leaves this machine unsigned (--unsigned): anyone who can reach it" in err

@@ -148,3 +148,33 @@ def test_the_vehicle_process_survives_a_udp_flood_and_still_drives(vehicle):
     # what the socket buffer drops depends on how often the loaded machine runs the vehicle:
     # a third of the flood is still over a thousand packets, hundreds malformed or unknown
     assert s["datagrams"] > 1300 and s["bad_data"] + s["unknown"] > 300
+
+
+@pytest.mark.wallclock
+def test_spoofed_peers_do_not_push_the_ground_station_out_of_the_vehicle_s_peer_table(vehicle, monitor):
+    """Sixteen source ports heartbeating as system 254 fill the eight-place peer table over and
+    over; the ground station (SYSID_MYGCS 255) keeps its place, and its ODOMETRY stream its rate."""
+    veh = vehicle("--world", "flat", "--camera-port", "-1")
+    gcs = monitor(veh.port, system_id=255)
+    assert gcs.wait_for(lambda m: len(m.speeds) > 50, 5.0)
+    wire = []
+
+    class Wire:
+        def write(self, buf):
+            wire.append(bytes(buf))
+
+    M.MAVLink(Wire(), srcSystem=254, srcComponent=1).heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID,
+                                                                     0, 0, 0)
+    spoofers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(16)]
+    t0 = time.monotonic()
+    n0 = len(gcs.speeds)
+    while time.monotonic() - t0 < 3.0:
+        for s in spoofers:
+            s.sendto(wire[0], ("127.0.0.1", veh.port))
+        time.sleep(0.02)
+    rate = (len(gcs.speeds) - n0) / (time.monotonic() - t0)
+    for s in spoofers:
+        s.close()
+    print(f"\nground station's ODOMETRY under 16 spoofed peers: {rate:.1f} Hz")
+    assert rate > 40  # of 50 Hz: before, 1.2 Hz
+    assert veh.finish()["messages"] > 16 * 100
