@@ -22,7 +22,7 @@ import numpy as np
 
 from controllers.skid_steer import JACKAL
 from hil import frames, link
-from hil.camera import CameraConfig, FrameSource
+from hil.camera import CameraConfig, DepthSource, FrameSource
 from hil.link import mavlink as M
 from stepnav.robot_base import Observation
 
@@ -137,6 +137,7 @@ class MavlinkBase:
         self._deadline = -math.inf
         self.reasons: tuple[str, ...] = ("starting",)
         self._camera = None
+        self._depth: DepthSource | None = None
         self._running = True
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
@@ -152,6 +153,9 @@ class MavlinkBase:
             self._request_rates()
             if camera is not None:
                 self._camera = FrameSource(camera)
+                if camera.depth is not None:
+                    self._depth = DepthSource(camera.depth, camera.width, camera.height,
+                                              camera.latency, camera.open_timeout)
         except BaseException:
             self.close()
             raise
@@ -168,6 +172,8 @@ class MavlinkBase:
                    lambda: f"no ODOMETRY or LOCAL_POSITION_NED + ATTITUDE within {timeout} s")
         if self._camera is not None:
             self._camera.wait_first(timeout)
+        if self._depth is not None:
+            self._depth.wait_first(timeout)
         return self.observe()
 
     def observe(self) -> Observation:
@@ -178,6 +184,8 @@ class MavlinkBase:
             extras = {"armed": self.vehicle["armed"], "mode": self.vehicle["mode"],
                       "failsafe": self.reasons,
                       "vehicle_time": odom[3] if odom else math.nan}
+        if self._depth is not None:  # the navigator hands it to the methods that read depth
+            extras["depth"], extras["depth_stamp"] = self._depth.latest()
         collided = self.collision is not None
         if odom is None:
             nan = np.full(3, math.nan)
@@ -363,6 +371,9 @@ class MavlinkBase:
         if self._camera is not None:
             self._camera.close()
             self._camera = None
+        if self._depth is not None:
+            self._depth.close()
+            self._depth = None
         try:
             self.conn.close()
         except OSError:
@@ -481,6 +492,10 @@ class MavlinkBase:
                 stamp = self._camera.latest()[1]
                 if not stamp <= now or now - stamp > c.camera_timeout:  # nan counts as stale
                     reasons.append("camera stale")
+            if self._depth is not None:
+                stamp = self._depth.latest()[1]
+                if not stamp <= now or now - stamp > c.camera_timeout:
+                    reasons.append("depth stale")
             if now - self._command_time > c.command_timeout:
                 reasons.append("command stale")
             if self._invalid:

@@ -17,10 +17,13 @@ BOUNDARY = b"stepnavframe"
 
 
 class MjpegServer:
-    """Serves the newest frame to every client as multipart/x-mixed-replace JPEG parts.
+    """Serves the newest frame to every client as multipart/x-mixed-replace parts.
 
-    That is what IP cameras deliver, and OpenCV's FFmpeg backend opens it by URL. Each part
-    carries an ``X-Timestamp`` header (the capture time) for clients that read raw parts.
+    ``/stream.mjpg`` (any path but ``/depth``) is the colour camera as JPEG parts: what IP
+    cameras deliver, and OpenCV's FFmpeg backend opens it by URL. ``/depth`` is the depth image
+    aligned to it (the same camera, size and instant) as 16-bit PNG parts in millimetres, what
+    RGB-D drivers publish; ``DepthSource`` reads it. Each part carries an ``X-Timestamp``
+    header, the capture time.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, quality: int = 90):
@@ -33,8 +36,7 @@ class MjpegServer:
         self._sock.listen(8)
         self.host, self.port = self._sock.getsockname()[:2]
         self._cond = threading.Condition()
-        self._part: bytes | None = None
-        self._seq = 0
+        self._parts: dict[str, tuple[bytes | None, int]] = {"color": (None, 0), "depth": (None, 0)}
         self._closed = False
         threading.Thread(target=self._accept, name="mjpeg-accept", daemon=True).start()
 
@@ -42,18 +44,33 @@ class MjpegServer:
     def url(self) -> str:
         return f"http://{self.host}:{self.port}/stream.mjpg"
 
+    @property
+    def depth_url(self) -> str:
+        return f"http://{self.host}:{self.port}/depth"
+
     def publish(self, rgb: np.ndarray, stamp: float) -> None:
         ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
                                 [cv2.IMWRITE_JPEG_QUALITY, self.quality])
         if not ok:
             log.warning("JPEG encoding failed; frame dropped")
             return
-        data = jpeg.tobytes()
-        head = (b"--" + BOUNDARY + b"\r\nContent-Type: image/jpeg\r\n"
+        self._put("color", b"image/jpeg", jpeg.tobytes(), stamp)
+
+    def publish_depth(self, depth: np.ndarray, stamp: float) -> None:
+        """``depth`` in metres (H x W); sent in whole millimetres, 1 mm to 65.535 m."""
+        mm = np.clip(np.nan_to_num(np.asarray(depth, float) * 1000.0, nan=0.0, posinf=DEPTH_MAX_MM),
+                     0, DEPTH_MAX_MM)
+        ok, png = cv2.imencode(".png", np.round(mm).astype(np.uint16))
+        if not ok:
+            log.warning("PNG encoding failed; depth frame dropped")
+            return
+        self._put("depth", b"image/png", png.tobytes(), stamp)
+
+    def _put(self, channel: str, kind: bytes, data: bytes, stamp: float) -> None:
+        head = (b"--" + BOUNDARY + b"\r\nContent-Type: " + kind + b"\r\n"
                 + f"Content-Length: {len(data)}\r\nX-Timestamp: {stamp:.6f}\r\n\r\n".encode())
         with self._cond:
-            self._part = head + data + b"\r\n"
-            self._seq += 1
+            self._parts[channel] = (head + data + b"\r\n", self._parts[channel][1] + 1)
             self._cond.notify_all()
 
     def _accept(self) -> None:
@@ -73,18 +90,22 @@ class MjpegServer:
                 if not chunk:
                     return
                 request += chunk
+            path = request.split(b" ", 2)[1] if request.count(b" ") >= 2 else b"/"
+            channel = "depth" if path.split(b"?")[0].rstrip(b"/") == b"/depth" else "color"
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             conn.sendall(b"HTTP/1.0 200 OK\r\nCache-Control: no-cache\r\nConnection: close\r\n"
                          b"Content-Type: multipart/x-mixed-replace; boundary=" + BOUNDARY + b"\r\n\r\n")
             seen = 0
             while not self._closed:
                 with self._cond:
-                    self._cond.wait_for(lambda: self._seq != seen or self._closed, timeout=1.0)
+                    self._cond.wait_for(lambda: self._parts[channel][1] != seen or self._closed,
+                                        timeout=1.0)
                     if self._closed:
                         return
-                    if self._seq == seen:
+                    part, seq = self._parts[channel]
+                    if seq == seen or part is None:
                         continue
-                    seen, part = self._seq, self._part
+                    seen = seq
                 conn.sendall(part)
         except OSError:
             pass  # the client went away
@@ -98,6 +119,94 @@ class MjpegServer:
         self._sock.close()
 
 
+DEPTH_MAX_MM = 65535  # 16-bit millimetres: 65.5 m, beyond any range the policy reads
+
+
+class DepthSource:
+    """Reads a depth stream (``MjpegServer``'s ``/depth``: multipart 16-bit PNG parts in mm) on
+    its own thread; ``latest()`` gives the newest as float32 metres at ``width`` x ``height``
+    (nearest-neighbour, so no depth is invented between a near and a far pixel), stamped with
+    its arrival minus ``latency``, as ``FrameSource`` stamps colour frames."""
+
+    def __init__(self, url: str, width: int = 96, height: int = 96, latency: float = 0.0,
+                 open_timeout: float = 10.0):
+        import urllib.parse
+
+        parts = urllib.parse.urlsplit(url)
+        if parts.scheme != "http" or not parts.hostname:
+            raise ValueError(f"depth must be an http:// URL of a depth stream, got {url!r}")
+        self.url, self.size, self.latency = url, (width, height), latency
+        self.open_timeout = open_timeout
+        try:
+            self._sock = socket.create_connection((parts.hostname, parts.port or 80), timeout=open_timeout)
+        except OSError as exc:
+            raise ValueError(f"depth stream {url!r} could not be opened: {exc.strerror or exc}") from None
+        path = (parts.path or "/") + (f"?{parts.query}" if parts.query else "")
+        self._sock.sendall(f"GET {path} HTTP/1.0\r\nHost: {parts.hostname}\r\n\r\n".encode())
+        self._lock = threading.Lock()
+        self._depth: np.ndarray | None = None
+        self._stamp = float("nan")
+        self.count = 0
+        self._running = True
+        self._thread = threading.Thread(target=self._read, name="depth", daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        stream = self._sock.makefile("rb")
+        try:
+            while self._running:
+                line = stream.readline()
+                if not line:
+                    return  # the server went away: the last frame's age tells the rest
+                if not line.startswith(b"--" + BOUNDARY):
+                    continue
+                length = None
+                while True:
+                    header = stream.readline().strip()
+                    if not header:
+                        break
+                    name, _, value = header.partition(b":")
+                    if name.strip().lower() == b"content-length":
+                        length = int(value)
+                if length is None:
+                    continue
+                data = stream.read(length)
+                now = time.monotonic()
+                mm = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+                if mm is None or mm.dtype != np.uint16 or mm.ndim != 2:
+                    continue  # not a 16-bit depth image: dropped, never mistaken for one
+                w, h = self.size
+                if w and h and mm.shape != (h, w):
+                    mm = cv2.resize(mm, (w, h), interpolation=cv2.INTER_NEAREST)
+                with self._lock:
+                    self._depth, self._stamp = mm.astype(np.float32) / 1000.0, now - self.latency
+                    self.count += 1
+        except (OSError, ValueError):
+            return
+        finally:
+            stream.close()
+
+    def latest(self) -> tuple[np.ndarray | None, float]:
+        with self._lock:
+            return self._depth, self._stamp
+
+    def wait_first(self, timeout: float | None = None) -> None:
+        deadline = time.monotonic() + (self.open_timeout if timeout is None else timeout)
+        while self.latest()[0] is None:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no depth frame from {self.url!r} within {self.open_timeout} s")
+            time.sleep(0.01)
+
+    def close(self) -> None:
+        self._running = False
+        try:
+            self._sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+        self._sock.close()
+        self._thread.join(timeout=2.0)
+
+
 @dataclass(frozen=True)
 class CameraConfig:
     """How the bridge reads its camera.
@@ -105,7 +214,9 @@ class CameraConfig:
     ``source`` is anything ``cv2.VideoCapture`` opens: a device index ("0"), a file, an HTTP/RTSP
     URL or a GStreamer pipeline. ``width``/``height`` are the policy's input size (frames are
     resized to it; 0 keeps the camera's size). ``latency`` is the camera's own capture-to-delivery
-    delay, known from its data sheet or measured, subtracted from arrival times.
+    delay, known from its data sheet or measured, subtracted from arrival times. ``depth`` is
+    the URL of the depth stream aligned to it (``MjpegServer.depth_url``, or an RGB-D driver's
+    equivalent), for the methods that read depth; None without one.
     """
 
     source: str
@@ -113,6 +224,7 @@ class CameraConfig:
     height: int = 96
     latency: float = 0.0  # s
     open_timeout: float = 10.0  # s
+    depth: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.source, str) or not self.source:

@@ -36,6 +36,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         if camera:
             q.add_argument("--camera", default=None,
                            help="OpenCV VideoCapture source: device index, file, HTTP/RTSP URL or GStreamer pipeline")
+            q.add_argument("--depth", default=None, metavar="URL",
+                           help="depth stream aligned to --camera (16-bit PNG parts in mm, as "
+                                "sim-vehicle --depth serves at /depth), for methods that read depth")
             q.add_argument("--width", type=int, default=96, help="policy input width (default: 96)")
             q.add_argument("--height", type=int, default=96, help="policy input height (default: 96)")
 
@@ -48,6 +51,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--key", default=None, help="signing key file: with it, unsigned packets are rejected")
     q.add_argument("--unsigned", action="store_true",
                    help="listen without a key on an address other than loopback (refused by default)")
+    q.add_argument("--depth", action="store_true",
+                   help="render the camera's depth too and serve it at /depth beside the frames")
     q.add_argument("--world", choices=("default", "flat"), default="default",
                    help="robots/jackal/scene.xml or an empty 30 m arena, when no --scene (default: default)")
     q.add_argument("--scene", choices=("indoor", "urban"), default=None,

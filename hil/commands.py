@@ -50,7 +50,10 @@ def bridge_config(args: argparse.Namespace, **overrides):
 def camera_config(args: argparse.Namespace):
     from hil.camera import CameraConfig
 
-    return CameraConfig(args.camera, width=args.width, height=args.height) if args.camera else None
+    if args.depth and not args.camera:
+        raise ValueError("--depth needs --camera: depth is read aligned to the colour frames")
+    return CameraConfig(args.camera, width=args.width, height=args.height,
+                        depth=args.depth) if args.camera else None
 
 
 def sim_vehicle(args: argparse.Namespace) -> int:
@@ -86,7 +89,7 @@ def sim_vehicle(args: argparse.Namespace) -> int:
     camera_port = None if args.camera_port == -1 else args.camera_port  # -1: no camera
     summary = serve(args.listen, camera_port, config, key, world=args.world, pose=args.pose,
                     camera_hz=args.camera_hz, should_stop=lambda: bool(stopping), scene=args.scene,
-                    seed=args.seed, randomization=args.randomization)
+                    seed=args.seed, randomization=args.randomization, depth=args.depth)
     print(json.dumps({"summary": summary}), flush=True)
     return 0
 
@@ -97,10 +100,13 @@ def load_run_policy(args: argparse.Namespace):
     spec = methods.get(args.method)  # an unknown name fails before any file is looked for
     source = spec.runtime.get("field_source", "learned")
     depth = source == "depth" or any(spec.runtime.get(k) for k in ("relax_depth", "stop_depth"))
-    if source != "learned" or depth:
-        raise ValueError(f"--method {args.method} plans on the simulator's "
-                         f"{'depth camera' if depth else 'map'}, which a MAVLink "
-                         f"base with an RGB camera does not give; evaluate it with stepnav eval")
+    if source not in ("learned", "depth"):
+        raise ValueError(f"--method {args.method} plans on the simulator's map, which a "
+                         f"MAVLink base does not give; evaluate it with stepnav eval")
+    if depth and not getattr(args, "depth", None):
+        raise ValueError(f"--method {args.method} reads a depth camera: give --depth URL, the "
+                         f"depth stream aligned to --camera (stepnav hil sim-vehicle --depth "
+                         f"serves one)")
     runtime = {"device": args.device}
     if args.steps is not None:
         runtime["steps"] = args.steps

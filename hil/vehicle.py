@@ -478,7 +478,10 @@ class Vehicle:
             self._send(msg_id, obs, t_ms)
         if self.camera is not None and obs.image is not None and obs.image_stamp > self._frame_stamp:
             self._frame_stamp = obs.image_stamp
-            self.camera.publish(obs.image, time.time())
+            captured = time.time()
+            self.camera.publish(obs.image, captured)
+            if isinstance(obs.extras.get("depth"), np.ndarray):  # rendered with the same frame
+                self.camera.publish_depth(obs.extras["depth"], captured)
             self._frame_index += 1
             self.counters.frames_published += 1
 
@@ -592,12 +595,13 @@ _ANYONE_MAY_ASK = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "MISSIO
 def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: bytes | None,
           world: str = "default", pose=None, camera_hz: float | None = None,
           should_stop=lambda: False, announce=print, scene: str | None = None, seed: int = 0,
-          randomization: str = "basic") -> dict:
+          randomization: str = "basic", depth: bool = False) -> dict:
     """Build the simulator and serve it until ``should_stop()``; returns the counters.
 
     ``scene`` ("indoor" or "urban") serves the procedural scene of ``seed`` under
     ``randomization``, with its moving agents, from the scene's start pose unless ``pose`` is
     given; otherwise ``world`` picks robots/jackal/scene.xml or an empty arena, from the origin.
+    ``depth`` renders the camera's depth too and serves it beside the colour frames.
     """
     from hil.addresses import bind_error, check_listen, check_port
 
@@ -631,7 +635,8 @@ def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: byte
             raise bind_error(exc, "--camera-port", host, camera_port) from None
     from sim.camera import CameraConfig
 
-    cam = CameraConfig() if camera_hz is None else CameraConfig(rate_hz=camera_hz)
+    cam = CameraConfig(depth=depth) if camera_hz is None else CameraConfig(rate_hz=camera_hz,
+                                                                          depth=depth)
     info: dict = {}
     if scene is not None:
         from sim.episode import build
@@ -655,7 +660,9 @@ def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: byte
     sim.reset(start)
     vehicle = Vehicle(sim, config, key=key, camera=server, peers=peers)
     announce(json.dumps({"mavlink": f"udpin:{vehicle.peers.address[0]}:{vehicle.peers.address[1]}",
-                         "camera": server.url if server else None, "signing": key is not None,
+                         "camera": server.url if server else None,
+                         "depth": server.depth_url if server and depth else None,
+                         "signing": key is not None,
                          **info}))
     sys.stdout.flush()
     try:

@@ -76,6 +76,7 @@ class VehicleProcess:
         info = json.loads(line)
         self.port = int(info["mavlink"].rsplit(":", 1)[1])
         self.camera = info["camera"]
+        self.depth = info.get("depth")
         self.summary = None
 
     @property

@@ -58,3 +58,72 @@ def test_bad_sources_and_configs_are_refused():
         CameraConfig("0", latency=-1.0)
     with pytest.raises(ValueError, match="quality"):
         MjpegServer(quality=0)
+
+
+@pytest.mark.wallclock
+def test_depth_rides_beside_the_frames_aligned_metric_and_fresh(vehicle):
+    """sim-vehicle --depth serves the camera's depth at /depth (16-bit PNG in mm, the same
+    render as the colour frame); the bridge reads it into the observation's extras, where the
+    navigator hands it to the depth methods. It matches a local render of the same world and
+    pose, settled on its wheels as long: to the half millimetre of rounding, 2 mm at most."""
+    from hil.bridge import BridgeConfig, MavlinkBase
+    from hil.camera import CameraConfig as LinkCamera
+    from sim import world as worlds
+    from sim.base import SimBase, SimConfig
+    from sim.camera import CameraConfig
+
+    veh = vehicle("--world", "flat", "--depth", "--pose", "0", "0", "0.3")
+    assert veh.depth.endswith("/depth")
+    with MavlinkBase(BridgeConfig(veh.connect), LinkCamera(veh.camera, depth=veh.depth)) as base:
+        obs = base.reset()
+        depth = obs.extras["depth"]
+        assert depth.shape == (96, 96) and depth.dtype == np.float32
+        assert abs(obs.extras["depth_stamp"] - obs.image_stamp) < 0.3
+        cam = CameraConfig(depth=True)
+        sim = SimBase(worlds.compose(worlds.flat_arena(30), camera=cam), SimConfig(camera=cam))
+        try:
+            sim.reset((0.0, 0.0, 0.3))
+            for _ in range(150):  # 3 s at rest: settled on its wheels, as the vehicle's robot is
+                sim.stop()
+                sim.step()
+            truth = sim.observe().extras["depth"]
+        finally:
+            sim.close()
+        near = truth < 60.0
+        assert near.mean() > 0.5
+        err = np.abs(depth[near] - truth[near])
+        print(f"\ndepth over the side channel against a local render: median {np.median(err) * 1e3:.2f} mm, "
+              f"max {err.max() * 1e3:.1f} mm")
+        assert np.median(err) < 0.0011 and err.max() < 0.002
+        assert "depth stale" not in base.observe().extras["failsafe"]
+
+
+@pytest.mark.wallclock
+def test_depth_parts_round_to_millimetres_and_the_reader_keeps_the_newest():
+    from hil.camera import DepthSource
+
+    server = MjpegServer()
+    try:
+        reader = DepthSource(server.depth_url, width=4, height=2)
+        depth = np.array([[0.5004, 1.2346, np.inf, np.nan], [70.0, 0.0, 3.0, 3.0]], np.float32)
+        t_end = time.monotonic() + 2.0
+        while reader.latest()[0] is None and time.monotonic() < t_end:
+            server.publish_depth(depth, time.time())
+            server.publish(np.zeros((2, 4, 3), np.uint8), time.time())  # colour: another channel
+            time.sleep(0.05)
+        got, stamp = reader.latest()
+        assert got is not None and abs(time.monotonic() - stamp) < 1.0
+        expected = np.array([[0.500, 1.235, 65.535, 0.0], [65.535, 0.0, 3.0, 3.0]], np.float32)
+        assert np.allclose(got, expected, atol=1e-6)
+        # at another size, nearest neighbour: no depth invented between near and far
+        big = np.zeros((8, 8), np.float32)
+        big[:, 4:] = 5.0
+        server.publish_depth(big, time.time())
+        time.sleep(0.3)
+        got, _ = reader.latest()
+        assert set(np.unique(got).tolist()) <= {0.0, 5.0}
+        reader.close()
+    finally:
+        server.close()
+    with pytest.raises(ValueError, match="depth must be an http:// URL of a depth stream"):
+        DepthSource("rtsp://127.0.0.1/x")

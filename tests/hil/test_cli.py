@@ -25,10 +25,15 @@ def test_run_refuses_a_missing_checkpoint_method_goal_or_camera_before_connectin
     assert r.returncode == 2 and "--checkpoint" in r.stderr and "does not exist" in r.stderr
     r = cli(*link, "--method", "nope")
     assert r.returncode == 2 and "method must be one of" in r.stderr
-    for sim_only in ("stepnav-mapfield", "stepnav-mapfield-static", "stepnav-depthfield",
-                     "stepnav-depthrelax", "stepnav-depthsafe"):
+    for sim_only in ("stepnav-mapfield", "stepnav-mapfield-static"):
         r = cli(*link, "--method", sim_only)
-        assert r.returncode == 2 and f"--method {sim_only} plans on the simulator" in r.stderr
+        assert r.returncode == 2 and f"--method {sim_only} plans on the simulator's map" in r.stderr
+    for needs_depth in ("stepnav-depthfield", "stepnav-depthrelax", "stepnav-depthsafe"):
+        r = cli(*link, "--method", needs_depth)
+        assert r.returncode == 2 and f"--method {needs_depth} reads a depth camera: give --depth URL" in r.stderr
+    r = cli("hil", "check", "--connect", "udpout:127.0.0.1:9", "--depth", "http://127.0.0.1:9/depth",
+            "--out", str(tmp_path / "r"))
+    assert r.returncode == 2 and "--depth needs --camera" in r.stderr
     r = cli(*link, "--goal", "3")
     assert r.returncode == 2 and "--goal must be X,Y" in r.stderr
     # beyond the trained goal range every plan is rejected and the robot sits: refused, with
@@ -50,9 +55,12 @@ def test_run_refuses_a_missing_checkpoint_method_goal_or_camera_before_connectin
 
 
 @pytest.mark.wallclock
-def test_run_drives_the_navigator_with_a_checkpoint_over_mavlink(cli, vehicle, tmp_path):
+@pytest.mark.parametrize("method", ["stepnav", "stepnav-depthsafe"])
+def test_run_drives_the_navigator_with_a_checkpoint_over_mavlink(cli, vehicle, tmp_path, method):
     """The wiring from the command line through ``--checkpoint``, the policy and the Navigator
-    to setpoints the vehicle obeys, with an untrained StepNav checkpoint written here: the test
+    to setpoints the vehicle obeys, with an untrained StepNav checkpoint written here (and, for
+    ``stepnav-depthsafe``, the vehicle's depth over ``--depth``, without which its plans raise
+    and the run fails): the test
     is about the path a file takes, not about driving well (tests/hil/test_loop.py drives the
     shipped checkpoint to a subgoal)."""
     from stepnav import checkpoint, methods
@@ -64,9 +72,12 @@ def test_run_drives_the_navigator_with_a_checkpoint_over_mavlink(cli, vehicle, t
     path = tmp_path / "untrained.pt"
     checkpoint.save(path, {"method": "stepnav", "config": to_dict(config), "normalisation": to_dict(norm),
                            "model": spec.build_model(config, norm).state_dict()})
-    veh = vehicle("--world", "flat", "--param", "FS_GCS_ENABLE=1", "--param", "FS_GCS_TIMEOUT=2")
+    depth = method.endswith("depthsafe")
+    veh = vehicle("--world", "flat", "--param", "FS_GCS_ENABLE=1", "--param", "FS_GCS_TIMEOUT=2",
+                  *(["--depth"] if depth else []))
     out = tmp_path / "run.json"
     r = cli("hil", "run", "--connect", veh.connect, "--camera", veh.camera, "--checkpoint", str(path),
+            "--method", method, *(["--depth", veh.depth] if depth else []),
             "--device", "cpu", "--goal", "3,1", "--max-plans", "12", "--arm", "--out", str(out), timeout=120)
     result = json.loads(out.read_text())
     assert r.returncode == (0 if result["outcome"] == "success" else 1), r.stderr[-2000:]
