@@ -26,8 +26,11 @@ run: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/stepnav demo --out runs/demo
 
+# Two processes share the cores for everything but the tests that assert against the wall
+# clock (the `wallclock` marker: real-time MAVLink loops), which then run alone.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not wallclock"
+	$(BIN)/python -m pytest -q -m wallclock
 
 bench: $(STAMP)
 	$(BIN)/python -m bench.simulator

@@ -48,6 +48,53 @@ def check_address(address: str) -> None:
                          f"); start one with: ray start --head --port {port}") from None
 
 
+def _join(ray, address: str) -> None:
+    """``ray.init`` on a cluster's address; a refused token is one line naming what to set.
+
+    Ray 2.59 turns token authentication on for clusters started on this machine, and a client
+    must then run in the same mode with the same token: without it, ``ray.init`` retries for
+    about 20 s and ends in a ConnectionError whose cause says "InvalidAuthToken"."""
+    import sys
+    import tempfile
+
+    # Ray's core writes a warning a second to the process's stderr while it retries: held back
+    # while it connects, and passed on unless the failure is the one said below in one line
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as held:
+        os.dup2(held.fileno(), 2)
+        try:
+            ray.init(address=address)
+            failure = None
+        except (ConnectionError, RuntimeError) as exc:
+            failure = exc
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+        held.seek(0)
+        said = held.read()
+    if failure is None or not _refused_token(failure):
+        sys.stderr.buffer.write(said)
+        sys.stderr.flush()
+    if failure is None:
+        return
+    if not _refused_token(failure):
+        raise failure
+    raise ValueError(f"--address {address}: the Ray cluster refused this client's token; set "
+                     f"RAY_AUTH_MODE=token and the cluster's token (RAY_AUTH_TOKEN, or the file "
+                     f"~/.ray/auth_token; on the head: ray get-auth-token)") from None
+
+
+def _refused_token(exc: BaseException) -> bool:
+    """Whether ``exc`` (or what caused it) is the GCS refusing the client's token."""
+    while exc is not None:
+        if "InvalidAuthToken" in str(exc) or "uthentication token" in str(exc):
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 def imap_unordered(fn: Callable, todo: list, workers: int,
                    address: str | None = None) -> Iterator:
     """``fn(job)`` for every job, at most ``workers`` running at once, in completion order.
@@ -60,7 +107,7 @@ def imap_unordered(fn: Callable, todo: list, workers: int,
     if not ray.is_initialized():
         if address:
             check_address(address)
-            ray.init(address=address)
+            _join(ray, address)
         else:
             ray.init(num_cpus=workers, include_dashboard=False,
                      object_store_memory=_LOCAL_OBJECT_STORE)

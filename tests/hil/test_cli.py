@@ -185,7 +185,7 @@ def test_sim_vehicle_names_a_port_or_parameter_it_cannot_take(cli):
         (["--listen", "udpin:127.0.0.1:0", "--camera-port", str(busy_tcp)],
          f"--camera-port: cannot serve on 127.0.0.1:{busy_tcp}: Address already in use"),
         # 192.0.2.1 is TEST-NET-1: never an address of this machine
-        (["--listen", "udpin:192.0.2.1:14550", "--camera-port", "-1"],
+        (["--listen", "udpin:192.0.2.1:14550", "--camera-port", "-1", "--unsigned"],
          "--listen: cannot serve on 192.0.2.1:14550: Cannot assign requested address"),
         (["--listen", "udpin:127.0.0.1:0", "--camera-port", "99999"], "--camera-port must be in [0, 65535], got 99999"),
         (["--listen", "udp:127.0.0.1:0"], "--listen must be udpin:HOST:PORT (port 0 picks a free one)"),

@@ -12,7 +12,7 @@ from sim.pipelines.collect import collect  # noqa: E402
 from sim.pipelines.evaluate import EvalSpec, read_episodes, run  # noqa: E402
 
 SPEC = EvalSpec(methods=("expert",), tasks=("basic",), kinds=("indoor",), episodes=2, groups=2,
-                max_plans=40)
+                max_plans=16)  # 4 s of driving an episode: enough to differ, if anything does
 SEED = dict(kinds=["indoor"], split="train", episodes=1, start=8)  # a short expert episode
 
 
@@ -78,3 +78,54 @@ def test_a_head_address_where_nothing_listens_is_one_line_naming_it(tmp_path):
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert f"--address 127.0.0.1:{port}: no Ray head answers there" in r.stderr
     assert "ray start --head" in r.stderr
+
+
+def test_a_cluster_started_with_ray_start_runs_the_episodes(tmp_path):
+    """The README's cluster path: a head started with ``ray start --head`` in its own process,
+    joined with ``--address HOST:PORT``, runs the episodes and gives the records the process
+    pool gives."""
+    import os
+    import secrets
+    import shutil
+    import socket
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    ray_cli = Path(sys.executable).with_name("ray")
+    assert ray_cli.is_file() or shutil.which("ray"), "the cluster extra installs the ray command"
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    import tempfile
+
+    # Ray's sockets live under its temp folder, whose path may not pass 107 bytes
+    temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")
+    # token authentication, the same token on the head and the client, as the README sets it up
+    env = {**os.environ, "RAY_TMPDIR": temp, "RAY_AUTH_MODE": "token",
+           "RAY_AUTH_TOKEN": secrets.token_hex(32)}
+    start = subprocess.run([str(ray_cli), "start", "--head", "--port", str(port), "--num-cpus", "2",
+                            "--include-dashboard", "false", "--temp-dir", temp,
+                            "--disable-usage-stats"],
+                           capture_output=True, text=True, timeout=120, env=env)
+    assert start.returncode == 0, start.stdout + start.stderr
+    address = f"127.0.0.1:{port}"
+    evaluate = [sys.executable, "-m", "stepnav.cli", "eval", "--backend", "ray", "--address", address,
+                "--methods", "expert", "--tasks", "basic", "--kinds", "indoor", "--episodes", "1",
+                "--workers", "1", "--out", str(tmp_path / "r"), "--no-progress"]
+    try:
+        # a client without the token: refused in one line that says what to set
+        bare = {k: v for k, v in env.items() if k not in ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN")}
+        r = subprocess.run(evaluate, capture_output=True, text=True, timeout=300, env=bare)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr[-3000:]
+        assert f"--address {address}: the Ray cluster refused this client's token" in r.stderr
+        r = subprocess.run(evaluate, capture_output=True, text=True, timeout=300, env=env)
+        assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    finally:
+        subprocess.run([str(ray_cli), "stop", "--force"], capture_output=True, timeout=120, env=env)
+        shutil.rmtree(temp, ignore_errors=True)
+    local = run(EvalSpec(methods=("expert",), tasks=("basic",), kinds=("indoor",), episodes=1),
+                tmp_path / "local", workers=1, progress=False)
+    a, b = read_episodes(tmp_path / "local"), read_episodes(tmp_path / "r")
+    assert {k: _strip(v) for k, v in a.items()} == {k: _strip(v) for k, v in b.items()}
+    assert local["cells"]
