@@ -39,10 +39,10 @@ def bridge_config(args: argparse.Namespace, **overrides):
     """The bridge's settings from the link arguments, each checked: a bad connection string or
     key file is a one-line error before anything connects."""
     from hil.addresses import check_connect, check_signing
-    from hil.bridge import BridgeConfig
 
     check_connect(args.connect)
     check_signing(args.connect, "--connect", signing_key(args.key), args.unsigned, _warn)
+    from hil.bridge import BridgeConfig
     return BridgeConfig(connect=args.connect, key_file=args.key, require_signing=args.require_signing,
                         system_id=args.system_id, target_system=args.target_system, **overrides)
 

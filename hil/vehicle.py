@@ -288,6 +288,17 @@ class Vehicle:
             self._event(f"{name} = {value:g}", now)
         self._send_param(name)  # the value now in force, refused or not
 
+    def _on_file_transfer_protocol(self, msg, now: float) -> None:
+        """MAVLink FTP, which MAVProxy tries first for the parameters: refused at once (NAK),
+        so that it falls back to PARAM_REQUEST_LIST instead of waiting out its timeouts."""
+        payload = bytes(msg.payload)
+        seq, session, opcode = payload[0] | payload[1] << 8, payload[2], payload[3]
+        error = _FTP_FILE_NOT_FOUND if opcode == _FTP_OPEN_FILE_RO else _FTP_UNKNOWN_COMMAND
+        reply = bytes([(seq + 1) & 0xFF, (seq + 1) >> 8 & 0xFF, session, _FTP_NAK, 1, opcode, 0, 0,
+                       0, 0, 0, 0, error])
+        self.out.file_transfer_protocol_send(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                             list(reply.ljust(251, b"\0")))
+
     def _on_mission_request_list(self, msg, now: float) -> None:
         self.out.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), 0,
                                     getattr(msg, "mission_type", 0))
@@ -589,7 +600,10 @@ for _unsent in (M.MAV_DATA_STREAM_RAW_SENSORS, M.MAV_DATA_STREAM_RC_CHANNELS,
 # What any ground station may ask for, not only SYSID_MYGCS (ArduPilot answers them all): the
 # parameters and the mission, read only
 _ANYONE_MAY_ASK = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "MISSION_REQUEST_LIST",
-                             "REQUEST_DATA_STREAM"})
+                             "REQUEST_DATA_STREAM", "FILE_TRANSFER_PROTOCOL"})
+# MAVLink FTP (its payload: seq u16, session, opcode, size, req_opcode, burst_complete, padding,
+# offset u32, data): the opcodes and errors a NAK needs
+_FTP_OPEN_FILE_RO, _FTP_NAK, _FTP_UNKNOWN_COMMAND, _FTP_FILE_NOT_FOUND = 4, 129, 7, 10
 
 
 def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: bytes | None,

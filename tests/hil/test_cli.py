@@ -202,7 +202,9 @@ def test_sim_vehicle_names_a_port_or_parameter_it_cannot_take(cli):
         for args, message in cases:
             r = cli(*base, *args, timeout=60)
             assert r.returncode == 2 and message in r.stderr, (args, r.stderr)
-            assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+            # one error line; --unsigned off loopback also warns, on its own line
+            lines = [ln for ln in r.stderr.strip().splitlines() if " hil WARNING --listen " not in ln]
+            assert "Traceback" not in r.stderr and len(lines) == 1, r.stderr
     finally:
         udp.close()
         tcp.close()

@@ -183,6 +183,11 @@ def test_parameters_and_mission_list_as_a_ground_station_fetches_them(vehicle):
     gcs.mav.mission_request_list_send(1, 1)
     count = gcs.recv_match(type="MISSION_COUNT", blocking=True, timeout=2)
     assert count is not None and count.count == 0 and count.target_system == 255
+    # MAVProxy asks for the parameters over MAVLink FTP first: refused at once, it falls back
+    request = [7, 0, 3, 4, 0, 0, 0, 0, 0, 0, 0, 0] + [0] * 239  # seq 7, session 3, OpenFileRO
+    gcs.mav.file_transfer_protocol_send(0, 1, 1, request)
+    nak = gcs.recv_match(type="FILE_TRANSFER_PROTOCOL", blocking=True, timeout=2)
+    assert nak is not None and list(nak.payload[:6]) == [8, 0, 3, 129, 1, 4] and nak.payload[12] == 10
     gcs.close()
     other.close()
     s = veh.finish()
