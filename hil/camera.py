@@ -3,6 +3,7 @@ capture with arrival time stamps (the bridge's side, for any source VideoCapture
 
 from __future__ import annotations
 
+import json
 import logging
 import socket
 import threading
@@ -14,16 +15,19 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 BOUNDARY = b"stepnavframe"
+# the server's streams, each at its own path (any other path is the colour camera)
+CHANNELS = ("color", "depth", "agents")
 
 
 class MjpegServer:
     """Serves the newest frame to every client as multipart/x-mixed-replace parts.
 
-    ``/stream.mjpg`` (any path but ``/depth``) is the colour camera as JPEG parts: what IP
-    cameras deliver, and OpenCV's FFmpeg backend opens it by URL. ``/depth`` is the depth image
-    aligned to it (the same camera, size and instant) as 16-bit PNG parts in millimetres, what
-    RGB-D drivers publish; ``DepthSource`` reads it. Each part carries an ``X-Timestamp``
-    header, the capture time.
+    ``/stream.mjpg`` (any path but ``/depth`` and ``/agents``) is the colour camera as JPEG
+    parts: what IP cameras deliver, and OpenCV's FFmpeg backend opens it by URL. ``/depth`` is
+    the depth image aligned to it (the same camera, size and instant) as 16-bit PNG parts in
+    millimetres, what RGB-D drivers publish; ``DepthSource`` reads it. ``/agents`` is the
+    simulator's privileged one, its moving agents as JSON parts, for the expert of ``hil
+    eval``. Each part carries an ``X-Timestamp`` header, the capture time (``time.time()``).
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, quality: int = 90):
@@ -36,7 +40,7 @@ class MjpegServer:
         self._sock.listen(8)
         self.host, self.port = self._sock.getsockname()[:2]
         self._cond = threading.Condition()
-        self._parts: dict[str, tuple[bytes | None, int]] = {"color": (None, 0), "depth": (None, 0)}
+        self._parts: dict[str, tuple[bytes | None, int]] = {c: (None, 0) for c in CHANNELS}
         self._closed = False
         threading.Thread(target=self._accept, name="mjpeg-accept", daemon=True).start()
 
@@ -47,6 +51,10 @@ class MjpegServer:
     @property
     def depth_url(self) -> str:
         return f"http://{self.host}:{self.port}/depth"
+
+    @property
+    def agents_url(self) -> str:
+        return f"http://{self.host}:{self.port}/agents"
 
     def publish(self, rgb: np.ndarray, stamp: float) -> None:
         ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
@@ -65,6 +73,12 @@ class MjpegServer:
             log.warning("PNG encoding failed; depth frame dropped")
             return
         self._put("depth", b"image/png", png.tobytes(), stamp)
+
+    def publish_agents(self, moving_circles: np.ndarray, stamp: float) -> None:
+        """The simulator's moving agents, for a privileged planner in rehearsal (never a real
+        robot's): (M, 5) x, y, radius, vx, vy in the odometry frame, as one JSON part."""
+        data = json.dumps(np.round(np.asarray(moving_circles, float), 5).tolist()).encode()
+        self._put("agents", b"application/json", data, stamp)
 
     def _put(self, channel: str, kind: bytes, data: bytes, stamp: float) -> None:
         head = (b"--" + BOUNDARY + b"\r\nContent-Type: " + kind + b"\r\n"
@@ -91,7 +105,8 @@ class MjpegServer:
                     return
                 request += chunk
             path = request.split(b" ", 2)[1] if request.count(b" ") >= 2 else b"/"
-            channel = "depth" if path.split(b"?")[0].rstrip(b"/") == b"/depth" else "color"
+            name = path.split(b"?")[0].strip(b"/").decode("latin-1")
+            channel = name if name in CHANNELS else "color"
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             conn.sendall(b"HTTP/1.0 200 OK\r\nCache-Control: no-cache\r\nConnection: close\r\n"
                          b"Content-Type: multipart/x-mixed-replace; boundary=" + BOUNDARY + b"\r\n\r\n")
@@ -122,34 +137,37 @@ class MjpegServer:
 DEPTH_MAX_MM = 65535  # 16-bit millimetres: 65.5 m, beyond any range the policy reads
 
 
-class DepthSource:
-    """Reads a depth stream (``MjpegServer``'s ``/depth``: multipart 16-bit PNG parts in mm) on
-    its own thread; ``latest()`` gives the newest as float32 metres at ``width`` x ``height``
-    (nearest-neighbour, so no depth is invented between a near and a far pixel), stamped with
-    its arrival minus ``latency``, as ``FrameSource`` stamps colour frames."""
+class PartStream:
+    """Reads a multipart stream (``MjpegServer``'s ``/depth`` or ``/agents``) on its own thread;
+    ``latest()`` gives the newest part that ``decode`` accepts, stamped with its arrival minus
+    ``latency``, as ``FrameSource`` stamps colour frames. ``what`` names the stream in errors."""
 
-    def __init__(self, url: str, width: int = 96, height: int = 96, latency: float = 0.0,
-                 open_timeout: float = 10.0):
+    what = "stream"
+
+    def __init__(self, url: str, latency: float = 0.0, open_timeout: float = 10.0):
         import urllib.parse
 
         parts = urllib.parse.urlsplit(url)
         if parts.scheme != "http" or not parts.hostname:
-            raise ValueError(f"depth must be an http:// URL of a depth stream, got {url!r}")
-        self.url, self.size, self.latency = url, (width, height), latency
-        self.open_timeout = open_timeout
+            raise ValueError(f"{self.what} must be an http:// URL of a {self.what} stream, got {url!r}")
+        self.url, self.latency, self.open_timeout = url, latency, open_timeout
         try:
             self._sock = socket.create_connection((parts.hostname, parts.port or 80), timeout=open_timeout)
         except OSError as exc:
-            raise ValueError(f"depth stream {url!r} could not be opened: {exc.strerror or exc}") from None
+            raise ValueError(f"{self.what} stream {url!r} could not be opened: {exc.strerror or exc}") from None
         path = (parts.path or "/") + (f"?{parts.query}" if parts.query else "")
         self._sock.sendall(f"GET {path} HTTP/1.0\r\nHost: {parts.hostname}\r\n\r\n".encode())
         self._lock = threading.Lock()
-        self._depth: np.ndarray | None = None
+        self._value = None
         self._stamp = float("nan")
         self.count = 0
         self._running = True
-        self._thread = threading.Thread(target=self._read, name="depth", daemon=True)
+        self._thread = threading.Thread(target=self._read, name=self.what, daemon=True)
         self._thread.start()
+
+    def decode(self, data: bytes, headers: dict[bytes, bytes]):
+        """The value of one part, or None to drop it."""
+        raise NotImplementedError
 
     def _read(self) -> None:
         stream = self._sock.makefile("rb")
@@ -157,44 +175,40 @@ class DepthSource:
             while self._running:
                 line = stream.readline()
                 if not line:
-                    return  # the server went away: the last frame's age tells the rest
+                    return  # the server went away: the last part's age tells the rest
                 if not line.startswith(b"--" + BOUNDARY):
                     continue
-                length = None
+                headers = {}
                 while True:
                     header = stream.readline().strip()
                     if not header:
                         break
                     name, _, value = header.partition(b":")
-                    if name.strip().lower() == b"content-length":
-                        length = int(value)
-                if length is None:
+                    headers[name.strip().lower()] = value.strip()
+                if b"content-length" not in headers:
                     continue
-                data = stream.read(length)
+                data = stream.read(int(headers[b"content-length"]))
                 now = time.monotonic()
-                mm = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-                if mm is None or mm.dtype != np.uint16 or mm.ndim != 2:
-                    continue  # not a 16-bit depth image: dropped, never mistaken for one
-                w, h = self.size
-                if w and h and mm.shape != (h, w):
-                    mm = cv2.resize(mm, (w, h), interpolation=cv2.INTER_NEAREST)
+                value = self.decode(data, headers)
+                if value is None:
+                    continue
                 with self._lock:
-                    self._depth, self._stamp = mm.astype(np.float32) / 1000.0, now - self.latency
+                    self._value, self._stamp = value, now - self.latency
                     self.count += 1
         except (OSError, ValueError):
             return
         finally:
             stream.close()
 
-    def latest(self) -> tuple[np.ndarray | None, float]:
+    def latest(self) -> tuple:
         with self._lock:
-            return self._depth, self._stamp
+            return self._value, self._stamp
 
     def wait_first(self, timeout: float | None = None) -> None:
         deadline = time.monotonic() + (self.open_timeout if timeout is None else timeout)
         while self.latest()[0] is None:
             if time.monotonic() > deadline:
-                raise TimeoutError(f"no depth frame from {self.url!r} within {self.open_timeout} s")
+                raise TimeoutError(f"no {self.what} frame from {self.url!r} within {self.open_timeout} s")
             time.sleep(0.01)
 
     def close(self) -> None:
@@ -205,6 +219,27 @@ class DepthSource:
             pass
         self._sock.close()
         self._thread.join(timeout=2.0)
+
+
+class DepthSource(PartStream):
+    """The depth stream: ``latest()`` gives the newest as float32 metres at ``width`` x
+    ``height`` (nearest-neighbour, so no depth is invented between a near and a far pixel)."""
+
+    what = "depth"
+
+    def __init__(self, url: str, width: int = 96, height: int = 96, latency: float = 0.0,
+                 open_timeout: float = 10.0):
+        self.size = (width, height)
+        super().__init__(url, latency, open_timeout)
+
+    def decode(self, data: bytes, headers: dict[bytes, bytes]) -> np.ndarray | None:
+        mm = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        if mm is None or mm.dtype != np.uint16 or mm.ndim != 2:
+            return None  # not a 16-bit depth image: dropped, never mistaken for one
+        w, h = self.size
+        if w and h and mm.shape != (h, w):
+            mm = cv2.resize(mm, (w, h), interpolation=cv2.INTER_NEAREST)
+        return mm.astype(np.float32) / 1000.0
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         from hil import commands
 
         try:
-            return getattr(commands, args.hil_command.replace("-", "_"))(args)
+            name = {"eval": "evaluate"}.get(args.hil_command, args.hil_command.replace("-", "_"))
+            return getattr(commands, name)(args)
         except (TimeoutError, ConnectionError, RuntimeError) as exc:  # the vehicle, not the arguments
             print(f"stepnav hil {args.hil_command}: {exc}", file=sys.stderr)
             return 1
@@ -102,6 +103,27 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "actuation delay adds to it)")
     q.add_argument("--out", default=None, help="write the run's summary here as JSON")
     q.add_argument("--arm", action="store_true", help="switch to GUIDED and arm (never done without it)")
+
+    q = hil.add_parser("eval", help="stepnav eval's episodes over MAVLink, each against its own "
+                                    "simulated vehicle, with the same records and report")
+    q.add_argument("--methods", default="expert,stepnav", help="(default: expert,stepnav)")
+    q.add_argument("--tasks", default="basic", help="(default: basic)")
+    q.add_argument("--kinds", default="indoor,urban", help="(default: indoor,urban)")
+    q.add_argument("--episodes", type=int, default=10, help="seeds per cell (default: 10)")
+    q.add_argument("--split", default="test", help="test or val (default: test)")
+    q.add_argument("--groups", type=int, default=3, help="disjoint seed groups (default: 3)")
+    q.add_argument("--steps", type=int, default=5, help="refinement steps (default: 5)")
+    q.add_argument("--plan-weight", type=float, default=None, help=PLAN_WEIGHT_HELP)
+    q.add_argument("--max-plans", type=int, default=500,
+                   help="planning steps per episode (default: 500, the paper's)")
+    q.add_argument("--checkpoints", default="checkpoints", help="(default: checkpoints)")
+    q.add_argument("--device", default="cpu", help="auto, cpu or cuda (default: cpu)")
+    q.add_argument("--threads", type=int, default=1, help="torch threads of a learned policy (default: 1)")
+    q.add_argument("--against", default=None, metavar="FOLDER",
+                   help="a stepnav eval folder: comparison.md puts its outcomes beside these")
+    q.add_argument("--out", default="results/hil", help="(default: results/hil)")
+    q.add_argument("--no-progress", action="store_true", help="no progress bar")
+    q.add_argument("--verbose", action="store_true")
 
     q = hil.add_parser("check", help="pre-field-trial validation suite; writes report.json and "
                                      "report.md; exits 0 PASS, 1 FAIL, 3 INCOMPLETE (a check skipped)")

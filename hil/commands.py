@@ -94,15 +94,23 @@ def sim_vehicle(args: argparse.Namespace) -> int:
     return 0
 
 
+def reads_depth(method: str, option: str = "--method") -> bool:
+    """Whether ``method`` reads a depth camera; one that plans on the simulator's map, which a
+    MAVLink base does not give, is refused, named as ``option``."""
+    from stepnav import methods
+
+    spec = methods.get(method)  # an unknown name fails before any file is looked for
+    source = spec.runtime.get("field_source", "learned")
+    if source not in ("learned", "depth"):
+        raise ValueError(f"{option} {method} plans on the simulator's map, which a "
+                         f"MAVLink base does not give; evaluate it with stepnav eval")
+    return source == "depth" or any(spec.runtime.get(k) for k in ("relax_depth", "stop_depth"))
+
+
 def load_run_policy(args: argparse.Namespace):
     from stepnav import methods
 
-    spec = methods.get(args.method)  # an unknown name fails before any file is looked for
-    source = spec.runtime.get("field_source", "learned")
-    depth = source == "depth" or any(spec.runtime.get(k) for k in ("relax_depth", "stop_depth"))
-    if source not in ("learned", "depth"):
-        raise ValueError(f"--method {args.method} plans on the simulator's map, which a "
-                         f"MAVLink base does not give; evaluate it with stepnav eval")
+    depth = reads_depth(args.method)
     if depth and not getattr(args, "depth", None):
         raise ValueError(f"--method {args.method} reads a depth camera: give --depth URL, the "
                          f"depth stream aligned to --camera (stepnav hil sim-vehicle --depth "
@@ -236,6 +244,39 @@ def run(args: argparse.Namespace) -> int:
         write_text(Path(args.out), text + "\n")
     print(text, flush=True)
     return 0 if trace.outcome == "success" else 1
+
+
+def evaluate(args: argparse.Namespace) -> int:
+    """``stepnav eval``'s episodes over MAVLink, each against its own simulated vehicle."""
+    from stepnav.arguments import comma_list, positive_count, writable_folder
+
+    methods = comma_list(args.methods, "methods")
+    for m in methods:
+        if m != "expert":
+            reads_depth(m, "--methods")  # the vehicle serves depth to a method that reads it
+    positive_count(args.episodes, "episodes")
+    positive_count(args.max_plans, "max-plans")
+    against = None
+    if args.against is not None:
+        against = Path(args.against)
+        if not (against / "episodes.jsonl").is_file():
+            raise FileNotFoundError(f"--against {str(against)!r} holds no episodes.jsonl: give a "
+                                    f"stepnav eval output folder")
+    out = writable_folder(args.out, "out")
+    _logging(args)
+    from hil.evaluate import COMPARISON, run
+    from hil.evaluate import spec as eval_spec
+
+    spec = eval_spec(methods=methods, tasks=comma_list(args.tasks, "tasks"),
+                     kinds=comma_list(args.kinds, "kinds"), episodes=args.episodes,
+                     groups=args.groups, steps=(args.steps,), checkpoints=args.checkpoints,
+                     device=args.device, max_plans=args.max_plans, plan_weight=args.plan_weight,
+                     split=args.split, threads=args.threads)
+    run(spec, out, against=against, progress=not args.no_progress)
+    print((out / "table.md").read_text())
+    if against is not None:
+        print((out / COMPARISON).read_text())
+    return 0
 
 
 def check(args: argparse.Namespace) -> int:

@@ -162,9 +162,12 @@ class _Peers:
 class Vehicle:
     def __init__(self, sim: SimBase, config: VehicleConfig = VehicleConfig(), *, host: str = "127.0.0.1",
                  port: int = 0, key: bytes | None = None, camera: MjpegServer | None = None,
-                 peers: _Peers | None = None):
-        """Serves on ``host``:``port``, or on ``peers``, a socket bound already."""
+                 peers: _Peers | None = None, agents=None):
+        """Serves on ``host``:``port``, or on ``peers``, a socket bound already. ``agents`` (a
+        scene's sim.scene.AgentDriver) puts its moving agents on the camera server's
+        ``/agents`` every tick, for a privileged planner in rehearsal."""
         self.sim, self.config, self.key, self.camera = sim, config, key, camera
+        self.agents = agents
         self.counters = Counters()
         self.params = ParamStore(dict(config.params))
         self.peers = peers if peers is not None else _Peers(host, port, config)
@@ -495,6 +498,8 @@ class Vehicle:
                 self.camera.publish_depth(obs.extras["depth"], captured)
             self._frame_index += 1
             self.counters.frames_published += 1
+        if self.camera is not None and self.agents is not None:
+            self.camera.publish_agents(self.agents.moving_circles(), time.time())
 
     def _send(self, msg_id: int, obs, t_ms: int) -> None:
         pose, twist = frames.enu_flu_to_ned_frd(obs.pose, (obs.velocity[0], 0.0, obs.velocity[1]))
@@ -613,8 +618,8 @@ def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: byte
     """Build the simulator and serve it until ``should_stop()``; returns the counters.
 
     ``scene`` ("indoor" or "urban") serves the procedural scene of ``seed`` under
-    ``randomization``, with its moving agents, from the scene's start pose unless ``pose`` is
-    given; otherwise ``world`` picks robots/jackal/scene.xml or an empty arena, from the origin.
+    ``randomization``, with its moving agents, command latency and image sensor, from the
+    scene's start pose unless ``pose`` is given; otherwise ``world`` picks robots/jackal/scene.xml or an empty arena, from the origin.
     ``depth`` renders the camera's depth too and serves it beside the colour frames.
     """
     from hil.addresses import bind_error, check_listen, check_port
@@ -655,9 +660,11 @@ def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: byte
     if scene is not None:
         from sim.episode import build
 
-        # Goal images are the navigator's to bring; a vehicle only knows where it stands.
+        # Goal images are the navigator's to bring; a vehicle only knows where it stands. It
+        # drives the episode's base, as the navigator does in process: the scene's command
+        # latency and image sensor are the vehicle's own, as a real base's are.
         episode = build(scene, seed, randomization, camera=cam, goal_images=False)
-        sim = episode.sim
+        sim = episode.base
         layout = episode.layout
         info = {"scene": scene, "seed": seed, "randomization": randomization,
                 "start": [round(v, 4) for v in layout.start.as_tuple()],
@@ -672,10 +679,12 @@ def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: byte
         sim = SimBase(w, SimConfig(camera=cam))
         start = (0.0, 0.0, 0.0) if pose is None else tuple(pose)
     sim.reset(start)
-    vehicle = Vehicle(sim, config, key=key, camera=server, peers=peers)
+    vehicle = Vehicle(sim, config, key=key, camera=server, peers=peers,
+                      agents=episode.agents if scene is not None else None)
     announce(json.dumps({"mavlink": f"udpin:{vehicle.peers.address[0]}:{vehicle.peers.address[1]}",
                          "camera": server.url if server else None,
                          "depth": server.depth_url if server and depth else None,
+                         "agents": server.agents_url if server and scene is not None else None,
                          "signing": key is not None,
                          **info}))
     sys.stdout.flush()

@@ -145,6 +145,13 @@ def _body_radius(parts) -> float:
     return max((reach(p) for p in parts), default=0.0)
 
 
+def circles_ahead(moving: np.ndarray, dt: float) -> np.ndarray:
+    """(M, 3) x, y, radius of ``moving`` circles (``AgentDriver.moving_circles``) ``dt``
+    seconds on, each at its velocity."""
+    m = np.asarray(moving, float).reshape(-1, 5)
+    return np.column_stack([m[:, :2] + dt * m[:, 3:5], m[:, 2]])
+
+
 class AgentDriver:
     """Moves the layout's mocap agents to their poses at sim time ``t``.
 
@@ -241,17 +248,20 @@ class AgentDriver:
     def circles(self, dt: float = 0.0) -> np.ndarray:
         """(M, 3) x, y, radius covering every agent body ``dt`` seconds from now, each moving
         on as it moves now."""
-        states = self.states()
+        return circles_ahead(self.moving_circles(), dt)
+
+    def moving_circles(self) -> np.ndarray:
+        """(M, 5) x, y, radius, vx, vy of the circles covering every agent body now, each with
+        its agent's velocity: ``circles_ahead`` moves them on."""
         out = []
-        for k, (x, y, vx, vy) in enumerate(states):
+        for k, (x, y, vx, vy) in enumerate(self.states()):
             heading = self.pose[k, 2]
-            centre = np.array([x + dt * vx, y + dt * vy])
             if self._cars[k]:
                 d = np.array([np.cos(heading), np.sin(heading)])
-                out += [(*(centre + off * d), r) for off, r in CAR_CIRCLES]
+                out += [(x + off * d[0], y + off * d[1], r, vx, vy) for off, r in CAR_CIRCLES]
             else:
-                out.append((*centre, PEDESTRIAN_RADIUS))
-        return np.array(out, float).reshape(-1, 3)
+                out.append((x, y, PEDESTRIAN_RADIUS, vx, vy))
+        return np.array(out, float).reshape(-1, 5)
 
     def states(self) -> np.ndarray:
         """(count, 4): x, y and the velocity (vx, vy) of each agent now (zero while waiting)."""

@@ -46,11 +46,11 @@ def method_names(text: str) -> tuple[str, ...]:
     return names
 
 
-def writable_folder(path, what: str):
+def writable_folder(path, what: str, shown=None):
     """``path`` as a Path, once it is a folder that exists or can be made and can be written,
-    else ValueError naming ``--what``. Checked before any work, so that a long run does not
-    fail at its first write."""
-    import os
+    else ValueError naming ``--what`` (its value ``shown``, by default ``path``, when it cannot
+    be written). Checked before any work, so that a long run does not fail at its first write."""
+    import tempfile
     from pathlib import Path
 
     p = Path(path)
@@ -59,8 +59,13 @@ def writable_folder(path, what: str):
         probe = probe.parent
     if not probe.is_dir():
         raise ValueError(f"--{what} {str(path)!r} must be a folder, but {str(probe)!r} is a file")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise ValueError(f"--{what} {str(path)!r} is not writable ({str(probe)!r} refuses writes)")
+    path = path if shown is None else shown
+    try:  # a file made and gone at once: permission bits do not bind root, nor say read-only
+        with tempfile.NamedTemporaryFile(dir=probe, prefix=".write-probe-"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"--{what} {str(path)!r} is not writable ({str(probe)!r} refuses writes: "
+                         f"{exc.strerror or exc})") from None
     return p
 
 
@@ -72,12 +77,12 @@ def writable_file(path, what: str):
     p = Path(path)
     if p.is_dir():
         raise ValueError(f"--{what} {str(path)!r} must be a file, but it is a folder")
-    writable_folder(p.parent, what)
+    writable_folder(p.parent, what, shown=path)
     if p.exists():
-        import os
-
-        if not os.access(p, os.W_OK):
-            raise ValueError(f"--{what} {str(path)!r} is not writable")
+        try:
+            open(p, "ab").close()  # opened to append, nothing written
+        except OSError as exc:
+            raise ValueError(f"--{what} {str(path)!r} is not writable ({exc.strerror or exc})") from None
     return p
 
 

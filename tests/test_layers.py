@@ -116,8 +116,11 @@ def violation(module: str, imported: str) -> str | None:
             return "sim.privileged sits below sim.pipelines"
         return None
     if top == "hil":
+        if module == "hil.evaluate":  # the evaluation over the link: the simulator's side of it
+            return None if not _within(imported, "stepnav.training") else \
+                "hil/ runs on the robot: no training, no top-level CLI"
         if any(_within(imported, r) for r in SIM_CORE_EXCLUDED):
-            return "hil/ uses the simulator core only"
+            return "hil/ uses the simulator core only (hil.evaluate excepted)"
         if target in ("sim", "scenarios") and module not in ("hil.vehicle", "hil.commands"):
             return "only hil.vehicle (and hil.commands, which starts it) reaches the simulator"
         if _within(imported, "stepnav.training") or imported == "stepnav.cli":
@@ -209,7 +212,7 @@ def test_the_rules_catch_a_planted_bad_import(tmp_path):
         "sim/base.py": ("from sim.pipelines import evaluate", "simulator core imports nothing"),
         "sim/pipelines/report.py": ("import hil.bridge", "must not import hil"),
         "hil/bridge.py": ("from sim.privileged import expert", "simulator core only"),
-        "bench/policy.py": ("from sim.pipelines.evaluate import _learned_policy", "public APIs only"),
+        "bench/policy.py": ("from sim.pipelines.evaluate import _warn_of_foreign_rows", "public APIs only"),
     }
     for rel, (line, _) in plants.items():
         path = tmp_path / rel
@@ -229,6 +232,9 @@ def test_the_rules_catch_a_planted_bad_import(tmp_path):
     ("stepnav.cli", "sim.pipelines.evaluate", False),
     ("hil.vehicle", "sim.episode", True),
     ("hil.bridge", "sim.episode", False),
+    ("hil.evaluate", "sim.pipelines.evaluate", True),
+    ("hil.commands", "sim.pipelines.evaluate", False),
+    ("hil.evaluate", "stepnav.training.train", False),
     ("sim.pipelines.collect", "stepnav.training.data", True),
     ("sim.episode", "stepnav.navigator", True),
     ("stepnav.nets.model", "stepnav.planning.prior", True),

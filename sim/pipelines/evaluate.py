@@ -124,7 +124,7 @@ def exact_plans(method: str) -> bool:
 _POLICIES: dict = {}
 
 
-def _learned_policy(job: Job):
+def learned_policy(job: Job):
     from stepnav.methods import load_policy
 
     key = (job.method, job.steps, job.checkpoints, job.device)
@@ -151,7 +151,7 @@ def run_job(job: Job) -> dict:
     from sim.randomize import tracker_config
     from stepnav.navigator import Navigator, NavigatorConfig
 
-    policy = None if job.method == "expert" else _learned_policy(job)
+    policy = None if job.method == "expert" else learned_policy(job)
     # a method on a depth field gets the depth image too, rendered with the same camera
     camera = CameraConfig(depth=bool(getattr(policy, "needs_depth", False)))
     episode = build(job.kind, job.seed, TASKS[job.task], camera=camera)

@@ -188,9 +188,11 @@ class TrajectoryDataset:
 
     def __init__(self, data_dir: Path | str, split: str = "train", cfg: DataConfig = DataConfig(),
                  name=None, metric_waypoint_spacing: float | dict | None = None,
-                 max_samples: int = 0):
+                 max_samples: int = 0, warn_labels: bool = True):
         """``name``: the dataset, or several ("a,b" or a list) mixed; None: ``dataset.json``'s
-        or the only one in ``data_splits/``. ``metric_waypoint_spacing``: m, or {name: m}."""
+        or the only one in ``data_splits/``. ``metric_waypoint_spacing``: m, or {name: m}.
+        ``warn_labels``: warn of trajectories without a sidecar here (else the caller says
+        it once for its splits, ``path_label_warning``)."""
         self.data_dir = Path(data_dir)
         if not self.data_dir.is_dir():
             raise FileNotFoundError(f"data directory {str(self.data_dir)!r} does not exist")
@@ -220,12 +222,10 @@ class TrajectoryDataset:
         # one dataset keeps its float (its fingerprint is as before); several, their table
         self.metric_waypoint_spacing = (next(iter(self.spacings.values())) if not several
                                         else dict(self.spacings))
+        self.split = split
         self.path_labels = sum(tr["sidecar"] is None for tr in self.trajs)
-        if self.path_labels:
-            warnings.warn(f"{self.path_labels} of {len(self.trajs)} trajectories of "
-                          f"{self.name} {split} have no {SIDECAR}: their field labels are the "
-                          f"path inflated by {cfg.label_radius} m, not the success field",
-                          stacklevel=2)
+        if warn_labels and self.path_labels:
+            warnings.warn(path_label_warning(self), stacklevel=2)
         self.fingerprint = digest.hexdigest()[:16]
         self._index = self._build_index(max_samples)
         self._extractor = PriorExtractor(cfg.grid, cfg.plan, cfg.prior)
@@ -460,3 +460,14 @@ class TrajectoryDataset:
         if self.skipped:
             s += " (" + "; ".join(f"{n}: {r}" for n, r in self.skipped) + ")"
         return s
+
+
+def path_label_warning(*datasets: TrajectoryDataset) -> str | None:
+    """One sentence for the trajectories of ``datasets`` (splits of one run) that have no
+    sidecar, whose field labels fall back to the inflated path; None when every one has it."""
+    short = [d for d in datasets if d.path_labels]
+    if not short:
+        return None
+    counts = " and ".join(f"{d.path_labels} of {len(d.trajs)} {d.split}" for d in short)
+    return (f"{counts} trajectories of {short[0].name} have no {SIDECAR}: their field labels are "
+            f"the path inflated by {short[0].cfg.label_radius} m, not the success field")

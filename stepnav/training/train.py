@@ -26,7 +26,7 @@ from stepnav import checkpoint, methods
 from stepnav.config import from_dict, to_dict
 from stepnav.nets.normalisation import Normalisation
 from stepnav.training import distributed
-from stepnav.training.data import DataConfig, TrajectoryDataset
+from stepnav.training.data import DataConfig, TrajectoryDataset, path_label_warning
 from stepnav.training.warm_start import warm_start
 
 
@@ -148,11 +148,14 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
         warnings.simplefilter("always")
         train_ds = TrajectoryDataset(data_dir, "train", dcfg, name=dataset,
                                      max_samples=cfg.max_samples,
-                                     metric_waypoint_spacing=metric_waypoint_spacing)
+                                     metric_waypoint_spacing=metric_waypoint_spacing,
+                                     warn_labels=False)
         val_ds = TrajectoryDataset(data_dir, "test", dcfg, name=dataset,
-                                   metric_waypoint_spacing=metric_waypoint_spacing)
-    for w in caught:
-        log(f"warning: {w.message}")
+                                   metric_waypoint_spacing=metric_waypoint_spacing,
+                                   warn_labels=False)
+    labels = path_label_warning(train_ds, val_ds)  # once for both splits
+    for text in [str(w.message) for w in caught] + ([labels] if labels else []):
+        log(f"warning: {text}")
     log(f"train {train_ds.report()}")
     log(f"val   {val_ds.report()}")
     if len(train_ds) == 0:

@@ -29,9 +29,7 @@ slack each allows, beyond the nominal figure it tests (loopback itself takes wel
 
 from __future__ import annotations
 
-import json
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -45,6 +43,7 @@ import pytest
 from hil import link
 from hil.link import mavlink as M
 from hil.link import mavutil
+from hil.process import SimVehicleProcess
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -60,44 +59,12 @@ def cli():
     return _cli
 
 
-class VehicleProcess:
-    """``stepnav hil sim-vehicle`` on free ports; ``finish()`` stops it and returns its counters."""
+class VehicleProcess(SimVehicleProcess):
+    """``stepnav hil sim-vehicle`` on free ports, its log in the test's folder."""
 
     def __init__(self, *args: str, tmp: Path):
-        self.stderr_path = tmp / f"vehicle-{time.monotonic_ns()}.log"
-        self._err = open(self.stderr_path, "w")
-        self.proc = subprocess.Popen([sys.executable, "-m", "stepnav.cli", "hil", "sim-vehicle",
-                                      "--listen", "udpin:127.0.0.1:0", "--camera-port", "0", *args],
-                                     stdout=subprocess.PIPE, stderr=self._err, text=True, cwd=ROOT)
-        line = self.proc.stdout.readline()
-        if not line:
-            self.proc.wait(5)
-            raise RuntimeError("vehicle did not start:\n" + self.stderr_path.read_text())
-        info = json.loads(line)
-        self.port = int(info["mavlink"].rsplit(":", 1)[1])
-        self.camera = info["camera"]
-        self.depth = info.get("depth")
-        self.summary = None
-
-    @property
-    def connect(self) -> str:
-        return f"udpout:127.0.0.1:{self.port}"
-
-    def finish(self) -> dict:
-        if self.summary is None:
-            self.proc.send_signal(signal.SIGTERM)
-            out, _ = self.proc.communicate(timeout=10)
-            self._err.close()
-            lines = [ln for ln in out.splitlines() if ln.startswith('{"summary"')]
-            assert lines, "no summary from the vehicle:\n" + self.stderr_path.read_text()[-3000:]
-            self.summary = json.loads(lines[-1])["summary"]
-        return self.summary
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(5)
-        self._err.close()
+        super().__init__(*args, log=tmp / f"vehicle-{time.monotonic_ns()}.log")
+        self.stderr_path = self.log_path
 
 
 @pytest.fixture

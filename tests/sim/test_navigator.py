@@ -120,6 +120,38 @@ def test_invalid_plans_are_rejected_and_the_last_good_one_kept(flat):
     assert trace.rejected and all("not finite" in reason for _, reason in trace.rejected)
 
 
+class FailingAfter(StraightLine):
+    """Straight-line plans, then nothing but NaN from plan ``good + 1`` on: a policy that
+    breaks while the robot is moving."""
+
+    def __init__(self, good: int):
+        super().__init__()
+        self.good = good
+
+    def plan(self, obs):
+        plan = super().plan(obs)
+        if self.calls > self.good:
+            plan.waypoints[:] = np.nan
+        return plan
+
+
+def test_a_policy_that_breaks_while_moving_keeps_its_last_plan_for_a_second_then_brakes(flat):
+    flat.reset((0.0, 0.0, 0.0))
+    cfg = NavigatorConfig(max_plans=40)
+    trace = Navigator(flat, FailingAfter(good=8), cfg).run([Waypoint(np.array([12.0, 0.0]))])
+    assert trace.outcome == "timeout" and len(trace.plans) == 8
+    assert len(trace.rejected) == 32 and all("not finite" in why for _, why in trace.rejected)
+    t = np.array(trace.stamps)
+    speed = np.r_[0.0, np.linalg.norm(np.diff(trace.positions, axis=0), axis=1) / np.diff(t)]
+    last, held = trace.plans[-1][0], cfg.tracker.plan_timeout
+    assert speed[(t > last) & (t < last + held - 0.05)].min() > 0.3  # still driving its plan
+    stop = (t > last + held + 1.5)
+    assert stop.any() and speed[stop].max() < 0.02  # braked, and stays still
+    # it never drove beyond where the last good plan ended (2 m ahead of where it was made)
+    made_at = trace.plans[-1][1][:2]
+    assert np.linalg.norm(trace.positions[-1] - made_at) < 2.0
+
+
 def test_blend_averages_station_by_station_in_the_world_frame():
     pose = np.array([1.0, 2.0, 0.7])
     line = np.c_[np.linspace(0.25, 2.0, 8), np.zeros(8)]  # robot frame

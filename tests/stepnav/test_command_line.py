@@ -87,6 +87,10 @@ def test_method_lists_are_checked_by_name():
     (["collect", "--episodes", "0", "--out", "{tmp}/data"], "--episodes must be a whole number >= 1, got 0"),
     (["eval", "--episodes", "-1", "--out", "{tmp}/r"], "--episodes must be a whole number >= 1, got -1"),
     (["eval", "--out", "{file}/r"], "must be a folder, but '{file}' is a file"),
+    (["collect", "--episodes", "-1", "--out", "{tmp}/data"], "--episodes must be a whole number >= 1, got -1"),
+    # sysfs refuses new files to root too, whose permission bits never say no
+    (["eval", "--out", "/sys/stepnav-results"], "--out '/sys/stepnav-results' is not writable ('/sys' refuses writes"),
+    (["train", "--data", "{tmp}", "--out", "/sys/stepnav.pt"], "--out '/sys/stepnav.pt' is not writable"),
     (["train", "--data", "{tmp}", "--out", "{tmp}"], "--out '{tmp}' must be a file, but it is a folder"),
     (["train", "--data", "{tmp}", "--out", "{file}/x.pt"], "must be a folder, but '{file}' is a file"),
     (["ship", "--checkpoint", "{file}", "--out", "{file}/x.pt"], "must be a folder, but '{file}' is a file"),

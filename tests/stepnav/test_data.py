@@ -15,7 +15,7 @@ CFG = DataConfig(image_size=32)
 
 def test_samples_have_the_documented_shapes_and_frames(tmp_path):
     write_dataset(tmp_path, n_traj=3, frames=20, test_names=1)
-    with pytest.warns(UserWarning, match="2 of 2 trajectories .* no sidecar.npz"):
+    with pytest.warns(UserWarning, match="2 of 2 train trajectories .* no sidecar.npz"):
         ds = TrajectoryDataset(tmp_path, "train", CFG)
     assert len(ds.trajs) == 2 and not ds.skipped and ds.path_labels == 2
     assert "inflated by 0.3 m (no sidecar) for 2 of 2" in ds.label_source()
@@ -148,7 +148,7 @@ def test_the_public_layout_reads_one_dataset_or_several_each_at_its_spacing(tmp_
         TrajectoryDataset(tmp_path, "train", CFG, name="recon,mine")
     with pytest.raises(ValueError, match="one per dataset"):
         TrajectoryDataset(tmp_path, "train", CFG, name="recon,mine", metric_waypoint_spacing=0.3)
-    with pytest.warns(UserWarning, match="4 of 4 trajectories of recon\\+mine"):
+    with pytest.warns(UserWarning, match="4 of 4 train trajectories of recon\\+mine"):
         mixed = TrajectoryDataset(tmp_path, "train", CFG, name=["recon", "mine"],
                                   metric_waypoint_spacing={"mine": 0.5})
     assert mixed.metric_waypoint_spacing == {"recon": 0.25, "mine": 0.5}
@@ -183,3 +183,9 @@ def test_the_train_command_takes_the_dataset_and_a_spacing_each(tmp_path):
 
     ck = checkpoint.load(tmp_path / "m.pt")
     assert ck["dataset"] == "recon+mine" and "no sidecar" in ck["field_labels"]
+    # the fallback is said once for both splits, and on the model card of what trained on it
+    said = (ok.stdout + ok.stderr).count("have no sidecar.npz: their field labels are the path inflated")
+    assert said == 1 and "train and" in ok.stdout + ok.stderr, ok.stdout + ok.stderr
+    checkpoint.ship(tmp_path / "m.pt", tmp_path / "shipped.pt")
+    card = (tmp_path / "shipped.md").read_text()
+    assert "| field labels | the path inflated by" in card and "(no sidecar)" in card

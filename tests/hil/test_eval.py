@@ -1,0 +1,108 @@
+"""``stepnav hil eval``: an episode of ``stepnav eval`` driven over MAVLink against its own
+simulated vehicle process, its record beside the in-process one of the same key.
+
+The drive is real time, so the test is ``wallclock``: 24 plans (6 s) of the expert on the first
+basic-indoor test seed, short of its goal, long enough that the path driven is compared (the
+record's metrics come from the bridge's odometry, the in-process ones from the simulator).
+"""
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from hil.camera import MjpegServer
+from hil.evaluate import StreamedAgents, comparison, on_control_grid
+from sim.scene import circles_ahead
+from sim.pipelines.evaluate import EvalSpec, jobs_of, run_job
+
+PLANS = 24
+
+
+@pytest.mark.wallclock
+def test_an_episode_over_mavlink_drives_the_in_process_one(cli, tmp_path):
+    in_process = tmp_path / "in-process"
+    spec = EvalSpec(methods=("expert",), tasks=("basic",), kinds=("indoor",), episodes=1, groups=1,
+                    max_plans=PLANS)
+    (job,) = jobs_of(spec)
+    in_process.mkdir()
+    ref = run_job(job)
+    (in_process / "episodes.jsonl").write_text(json.dumps(ref) + "\n")
+    out = tmp_path / "hil"
+    r = cli("hil", "eval", "--methods", "expert", "--kinds", "indoor", "--episodes", "1", "--groups", "1",
+            "--max-plans", str(PLANS), "--against", str(in_process), "--out", str(out), "--no-progress",
+            timeout=240)
+    assert r.returncode == 0, r.stderr[-3000:]
+    (rec,) = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    assert rec["key"] == ref["key"] and rec["seed"] == ref["seed"] == job.seed
+    assert ref["outcome"] == rec["outcome"] == "timeout" and rec["plans"] == PLANS
+    link = rec["link"]
+    assert link["via"] == "mavlink" and link["vehicle_collisions"] == 0 and link["gcs_failsafes"] == 0
+    assert link["frames"] > 0 and 40 < link["loop_hz"] < 55
+    # the same start, the same route, the same planner: the same way along it, to 15%, in the
+    # same number of plans (the wall clock's plans land a little later or earlier than sim's)
+    assert ref["path_length"] > 2.0
+    assert abs(rec["path_length"] - ref["path_length"]) < 0.15 * ref["path_length"]
+    assert abs(rec["sim_seconds"] - ref["sim_seconds"]) < 1.0
+    table = (out / "comparison.md").read_text()
+    assert "| expert | basic | indoor | 1 | 1 of 1 | 0 | 0 | 0 | 0 | none |" in table, table
+    assert (out / "table.md").is_file() and "comparison.md" not in r.stderr
+
+
+def test_comparison_names_every_seed_whose_outcome_differs():
+    def row(seed, outcome, method="stepnav"):
+        return {"key": f"{method}|5|basic|urban|{seed}", "method": method, "steps": 5,
+                "task": "basic", "kind": "urban", "seed": seed, "outcome": outcome}
+
+    hil = [row(1, "success"), row(2, "collision"), row(3, "timeout"), row(4, "success")]
+    proc = {r["key"]: r for r in [row(1, "success"), row(2, "success"), row(3, "timeout")]}
+    line = [ln for ln in comparison(hil, proc, "results/main").splitlines() if ln.startswith("| stepnav")]
+    # seed 4 ran over MAVLink only: the counts are of the three both ran
+    assert line == ["| stepnav | basic | urban | 3 | 2 of 3 | 2 | 1 | 0 | 1 | 2: success -> collision |"]
+    assert "not in results/main" in comparison([row(9, "success", "vint")], proc, "results/main")
+
+
+def test_jittered_ticks_are_resampled_onto_the_control_grid():
+    rng = np.random.default_rng(0)
+    t = np.cumsum(0.02 + rng.uniform(-0.004, 0.004, 500))
+    p = np.column_stack([0.5 * t, np.sin(t)])  # a smooth drive, sampled at jittered ticks
+    grid = on_control_grid(t, p, 0.02)
+    want = np.arange(t[0], t[-1] + 1e-9, 0.02)
+    assert len(grid) == len(want)
+    assert np.allclose(grid, np.column_stack([0.5 * want, np.sin(want)]), atol=1e-4)
+
+
+def test_eval_refuses_a_map_method_or_a_missing_comparison_before_any_vehicle_starts(cli, tmp_path):
+    cases = [(["--methods", "expert,stepnav-mapfield"], "--methods stepnav-mapfield plans on the simulator's map"),
+             (["--methods", "nosuch"], "nosuch"),
+             (["--against", str(tmp_path / "none")], "holds no episodes.jsonl"),
+             (["--episodes", "0"], "--episodes must be a whole number >= 1, got 0"),
+             (["--tasks", "weather"], "tasks must be among"),
+             (["--out", str(tmp_path / "file.txt" / "x")], "--out")]
+    (tmp_path / "file.txt").write_text("x")
+    for args, message in cases:
+        r = cli("hil", "eval", "--out", str(tmp_path / "o"), *args, timeout=60)  # a later --out wins
+        assert r.returncode == 2 and message in r.stderr, (args, r.stderr)
+        assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "o" / "episodes.jsonl").exists()
+
+
+def test_the_agents_stream_gives_the_expert_the_circles_moved_on_by_their_age():
+    server = MjpegServer()
+    moving = np.array([[1.0, 2.0, 0.3, 0.0, 0.0], [-3.0, 0.5, 0.25, 1.2, -0.4]])
+    captured = time.time() - 0.5  # half a second old when read
+    server.publish_agents(moving, captured)
+    agents = StreamedAgents(server.agents_url)
+    try:
+        got = agents(1.0)
+        now = time.time()
+    finally:
+        agents.close()
+        server.close()
+    assert agents.source.count == 1 and got.shape == (2, 3)
+    assert np.allclose(got[0], [1.0, 2.0, 0.3])  # a waiting walker stays put
+    # moved on by dt and by its age when read, which lies between 0.5 s and its age now
+    ahead = (got[1, 0] - moving[1, 0]) / moving[1, 3]
+    assert 1.5 - 1e-4 <= ahead <= 1.0 + (now - captured) + 1e-4
+    assert np.allclose(got[1], circles_ahead(moving, ahead)[1], atol=1e-4)
