@@ -1,23 +1,31 @@
 """Plan latency of every registered method, StepNav's stages, memory, parameters, FLOP floor.
 
     python -m bench.policy [--methods a,b] [--steps 1,2,5,10] [--repeats 60] [--warmup 10]
-        [--threads 2] [--checkpoints checkpoints] [--device cpu] [--json]
+        [--threads 2] [--reference stepnav:5] [--checkpoints checkpoints] [--device cpu] [--json]
 
 One plan is batch 1 on a realistic observation: the camera frames (96 x 96) along the shortest
 path of a test-seed indoor scene, 4 context frames plus the goal image and the goal position.
 Plans replan as the navigator does: each one's context is the previous one's shifted by a
 frame, so one frame is new per plan (the frame cache's steady state); ``--no-cache`` turns the
-cache off. Each (method, N) is timed over ``--repeats`` plans after ``--warmup`` plans: median
-and p95. A method runs from its shipped checkpoint (``checkpoints/<base>-sim.pt``) where it
+cache off. A method runs from its shipped checkpoint (``checkpoints/<base>-sim.pt``) where it
 loads, otherwise untrained with the same architecture; the table says which. Every
 observation carries a flat synthetic depth image (3 m), for the variants that read depth.
 
+Interleaved: every (method, N) is its own policy instance with its own frame cache, and each
+repeat times one plan of every one of them, in an order shuffled anew per repeat, after
+``--warmup`` rounds of the same. Load that comes and goes thus lands on all of them alike. Each
+gets its median and p95 over ``--repeats`` plans, and its ratio to ``--reference`` computed per
+repeat (the median and quartiles of the ratios): a ratio survives a busy machine where two
+medians taken minutes apart do not.
+
 Also: the median of each stage at N=5; StepNav and NoMaD without the frame cache; NoMaD's
-sampler on a noise net of StepNav's velocity-net size (a reference, not a registered method);
-parameters per network; RSS growth per method and the tracemalloc peak of one plan; and the
-floor: the FLOPs of one plan (``torch.utils.flop_counter``; the prior's graph search is numpy
-and has no FLOP count) divided by the fp32 matmul rate measured in the same run at the same
-thread count, with measured / floor. ``--json`` prints one JSON object last.
+sampler on a noise net of StepNav's velocity-net size (a reference, not a registered method),
+timed in the same interleaved rounds; parameters per network; RSS growth per method and the
+tracemalloc peak of one plan; and the floor: the FLOPs of one plan
+(``torch.utils.flop_counter``; the prior's graph search is numpy and has no FLOP count) divided
+by the fp32 matmul rate measured in the same run at the same thread count, with measured /
+floor. The load average and the matmul rate are taken at the start and the end. ``--json``
+prints one JSON object last.
 """
 
 from __future__ import annotations
@@ -92,19 +100,46 @@ def load(name: str, checkpoints: str, device: str, **runtime):
     return methods.untrained_policy(name, device=device, **runtime), "untrained"
 
 
-def time_plans(policy, seq, steps: int, warmup: int, repeats: int):
-    times, stages = [], []
-    for i in range(warmup + repeats):
-        ob = observation(seq, i)
+class Subject:
+    """One (method, N) timed in the interleaved rounds: its own policy, frame cache and place
+    in the observation sequence."""
+
+    def __init__(self, label: str, method: str, steps: int, policy, weights: str):
+        self.label, self.method, self.steps, self.policy, self.weights = label, method, steps, policy, weights
+        self.times: list[float] = []
+        self.stages: list[dict] = []
+        self._next = 0
+
+    def plan(self, seq) -> tuple[float, dict]:
+        ob = observation(seq, self._next)
+        self._next += 1
         t0 = time.perf_counter()
-        plan = policy.plan(ob, steps=steps)
-        dt = (time.perf_counter() - t0) * 1e3
-        if i >= warmup:
-            times.append(dt)
-            stages.append(plan.timings)
-    stage = {k[:-3]: float(np.median([s[k] for s in stages])) for k in stages[0]
-             if k.endswith("_ms") and k != "total_ms"}
-    return float(np.median(times)), float(np.percentile(times, 95)), stage
+        plan = self.policy.plan(ob, steps=self.steps)
+        return (time.perf_counter() - t0) * 1e3, plan.timings
+
+    def summary(self) -> tuple[float, float, dict]:
+        stage = {k[:-3]: float(np.median([s[k] for s in self.stages])) for k in self.stages[0]
+                 if k.endswith("_ms") and k != "total_ms"}
+        return float(np.median(self.times)), float(np.percentile(self.times, 95)), stage
+
+
+def interleave(subjects: list[Subject], seq, warmup: int, repeats: int, seed: int = 0) -> None:
+    """``warmup`` then ``repeats`` rounds, each one plan of every subject in a fresh shuffled
+    order; the repeats' times and stage timings are kept on each subject."""
+    rng = np.random.default_rng(seed)
+    for r in range(warmup + repeats):
+        for k in rng.permutation(len(subjects)):
+            ms, stages = subjects[k].plan(seq)
+            if r >= warmup:
+                subjects[k].times.append(ms)
+                subjects[k].stages.append(stages)
+
+
+def ratios(subject: Subject, reference: Subject) -> dict:
+    """The subject's time over the reference's, round by round: median and quartiles."""
+    per_round = np.asarray(subject.times) / np.asarray(reference.times)
+    q1, med, q3 = np.percentile(per_round, [25, 50, 75])
+    return {"median": float(med), "q1": float(q1), "q3": float(q3)}
 
 
 def rss_mb() -> float:
@@ -206,6 +241,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=60)
     ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--threads", type=int, default=2, help="torch threads (default: 2)")
+    ap.add_argument("--reference", default="stepnav:5",
+                    help="METHOD:N the ratios are taken to (default: stepnav:5, else the first timed)")
     ap.add_argument("--checkpoints", default="checkpoints")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--synthetic", action="store_true", help="noise frames instead of a scene")
@@ -229,22 +266,50 @@ def main(argv=None) -> int:
     except Exception as exc:  # no EGL or no simulator here: still time the networks
         print(f"(scene frames unavailable: {exc}; using synthetic frames)", file=sys.stderr)
         seq = synthetic_sequence(count)
-    load_start = os.getloadavg()
-    rate = matmul_gflops()
+    load_start, rate_start = os.getloadavg(), matmul_gflops()
     cache = not args.no_cache
-    rows, info = [], {}
+    subjects, info = [], {}
     for name in names:
         gc.collect()
         rss0 = rss_mb()
-        policy, weights = load(name, args.checkpoints, args.device, frame_cache=cache)
-        entry = {"weights": weights, "params": parameters(policy.model), "ms": {}, "p95": {}}
-        for n in steps_list:
-            med, p95, stage = time_plans(policy, seq, n, args.warmup, args.repeats)
-            rows.append({"method": name, "steps": n, "median_ms": round(med, 3),
-                         "p95_ms": round(p95, 3)})
-            entry["ms"][n], entry["p95"][n] = med, p95
-            if n == 5 or (n == steps_list[-1] and 5 not in steps_list):
-                entry["stages"], entry["stage_steps"] = stage, n
+        for n in steps_list:  # an instance per N, each with its own frame cache
+            policy, weights = load(name, args.checkpoints, args.device, frame_cache=cache)
+            subjects.append(Subject(name, name, n, policy, weights))
+            if n == steps_list[0]:
+                info[name] = {"weights": weights, "params": parameters(policy.model), "ms": {},
+                              "p95": {}, "rss_growth_mb": rss_mb() - rss0}
+    references = {"stepnav, no frame cache": ("stepnav", lambda: load(
+                      "stepnav", args.checkpoints, args.device, frame_cache=False)[0]),
+                  "nomad, no frame cache": ("nomad", lambda: load(
+                      "nomad", args.checkpoints, args.device, frame_cache=False)[0]),
+                  "nomad sampler, StepNav-size noise net": ("nomad", lambda: nomad_small_reference(
+                      args.device))}
+    extra = {}
+    for label, (base, make) in references.items():
+        if base not in names or (not cache and "no frame cache" in label):
+            continue
+        for n in [n for n in steps_list if n in (5, 10)]:
+            policy = make()
+            subjects.append(Subject(label, base, n, policy, ""))
+            extra.setdefault(label, {"params": parameters(policy.model)["total"], "ms": {}})
+    reference = pick_reference(subjects, args.reference)
+    interleave(subjects, seq, args.warmup, args.repeats)
+    rows = []
+    for sub in subjects:
+        med, p95, stage = sub.summary()
+        ratio = ratios(sub, reference)
+        if sub.label in extra:
+            extra[sub.label]["ms"][sub.steps] = (med, p95)
+            extra[sub.label].setdefault("ratio", {})[sub.steps] = ratio
+            continue
+        rows.append({"method": sub.method, "steps": sub.steps, "median_ms": round(med, 3),
+                     "p95_ms": round(p95, 3), "ratio_to_reference": ratio})
+        entry = info[sub.method]
+        entry["ms"][sub.steps], entry["p95"][sub.steps] = med, p95
+        if sub.steps == 5 or (sub.steps == steps_list[-1] and 5 not in steps_list):
+            entry["stages"], entry["stage_steps"] = stage, sub.steps
+    for name, entry in info.items():
+        policy = next(s.policy for s in subjects if s.label == name)
         entry["flops"] = {n: plan_flops(policy, seq, args.warmup + 1, n) for n in steps_list}
         if name in ("stepnav", "nomad"):
             fast = torch.backends.mha.get_fastpath_enabled()
@@ -255,54 +320,55 @@ def main(argv=None) -> int:
         policy.plan(observation(seq, 1), steps=steps_list[-1])
         entry["tracemalloc_peak_mb"] = tracemalloc.get_traced_memory()[1] / 2 ** 20
         tracemalloc.stop()
-        entry["rss_growth_mb"] = rss_mb() - rss0
-        info[name] = entry
-        del policy
-    extra = {}
-    for label, make in (("stepnav, no frame cache",
-                         lambda: load("stepnav", args.checkpoints, args.device,
-                                      frame_cache=False)[0]),
-                        ("nomad, no frame cache",
-                         lambda: load("nomad", args.checkpoints, args.device,
-                                      frame_cache=False)[0]),
-                        ("nomad sampler, StepNav-size noise net",
-                         lambda: nomad_small_reference(args.device))):
-        if not cache and "no frame cache" in label:
-            continue
-        policy = make()
-        extra[label] = {"params": parameters(policy.model)["total"],
-                        "ms": {n: time_plans(policy, seq, n, args.warmup, args.repeats)[:2]
-                               for n in steps_list if n in (5, 10)}}
-    load_end = os.getloadavg()
+    load_end, rate_end = os.getloadavg(), matmul_gflops()
     report = {"rows": rows, "machine": describe(), "threads": args.threads,
               "device": args.device, "observation": seq[3], "frame_cache": cache,
-              "matmul_gflops": rate, "load_average": [load_start, load_end],
-              "methods": info, "reference": extra}
+              "matmul_gflops": rate_start, "matmul_gflops_end": rate_end,
+              "load_average": [load_start, load_end], "interleaved_rounds": args.repeats,
+              "reference": f"{reference.label} N={reference.steps}",
+              "methods": info, "references": extra}
     print_tables(report, steps_list)
     if args.json:
         print(json.dumps(report))
     return 0
 
 
+def pick_reference(subjects: list[Subject], text: str) -> Subject:
+    """The subject named by ``--reference`` (METHOD:N), or the first one timed."""
+    method, _, steps = str(text).partition(":")
+    for sub in subjects:
+        if sub.label == method and str(sub.steps) == steps:
+            return sub
+    return subjects[0]
+
+
 def print_tables(r: dict, steps_list) -> None:
     info, rate = r["methods"], r["matmul_gflops"]
+    start, end = r["load_average"]
     print(f"Machine: {r['machine']}; torch threads {r['threads']}; device {r['device']}; "
           f"observation: {r['observation']}; frame cache {'on' if r['frame_cache'] else 'off'}; "
-          f"load average (1, 5, 15 min) {r['load_average'][0][0]:.2f}, "
-          f"{r['load_average'][0][1]:.2f}, {r['load_average'][0][2]:.2f} at the start and "
-          f"{r['load_average'][1][0]:.2f} at the end; fp32 matmul {rate:.1f} GFLOP/s\n")
+          f"{r['interleaved_rounds']} interleaved rounds; load average (1, 5, 15 min) "
+          f"{start[0]:.2f}, {start[1]:.2f}, {start[2]:.2f} at the start and {end[0]:.2f}, "
+          f"{end[1]:.2f}, {end[2]:.2f} at the end; fp32 matmul {rate:.1f} GFLOP/s at the start "
+          f"and {r['matmul_gflops_end']:.1f} at the end\n")
+    print(f"Ratio: a plan's time over {r['reference']}'s in the same round, median [quartiles] "
+          f"over the rounds.\n")
     print("| method | weights | parameters | " + " | ".join(
-        f"N={n} median (p95) ms" for n in steps_list) + " | floor @ N=5 ms | measured/floor |")
-    print("|" + "---|" * (5 + len(steps_list)))
+        f"N={n} median (p95) ms | N={n} ratio" for n in steps_list)
+        + " | floor @ N=5 ms | measured/floor |")
+    print("|" + "---|" * (5 + 2 * len(steps_list)))
+    ratio = {(row["method"], row["steps"]): row["ratio_to_reference"] for row in r["rows"]}
     for name, e in info.items():
-        cells = " | ".join(f"{e['ms'][n]:.2f} ({e['p95'][n]:.2f})" for n in steps_list)
+        cells = " | ".join(f"{e['ms'][n]:.2f} ({e['p95'][n]:.2f}) | {_ratio(ratio[name, n])}"
+                           for n in steps_list)
         n5 = 5 if 5 in e["flops"] else steps_list[-1]
         floor = e["flops"][n5]["total"] / (rate * 1e9) * 1e3
         print(f"| {name} | {e['weights']} | {e['params']['total']:,} | {cells} | {floor:.3f} | "
               f"{e['ms'][n5] / floor if floor else float('nan'):.0f}x |")
-    for label, e in r["reference"].items():
+    for label, e in r["references"].items():
         print(f"\n{label} ({e['params']:,} parameters): " + ", ".join(
-            f"N={n} {m:.2f} ms (p95 {p:.2f})" for n, (m, p) in e["ms"].items()))
+            f"N={n} {m:.2f} ms (p95 {p:.2f}), ratio {_ratio(e['ratio'][n])}"
+            for n, (m, p) in e["ms"].items()))
     for name in ("stepnav", "nomad"):
         if name not in info:
             continue
@@ -318,6 +384,10 @@ def print_tables(r: dict, steps_list) -> None:
     print("|---|---|---|")
     for name, e in info.items():
         print(f"| {name} | {e['rss_growth_mb']:.1f} | {e['tracemalloc_peak_mb']:.2f} |")
+
+
+def _ratio(q: dict) -> str:
+    return f"{q['median']:.2f} [{q['q1']:.2f}, {q['q3']:.2f}]"
 
 
 if __name__ == "__main__":

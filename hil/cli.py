@@ -77,6 +77,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="send no ODOMETRY, as an autopilot without it; the bridge then reads "
                         "LOCAL_POSITION_NED and ATTITUDE")
     q.add_argument("--odometry-hz", type=float, default=50.0, help="ODOMETRY rate (default: 50)")
+    q.add_argument("--start-on-arm", action="store_true",
+                   help="hold the simulation still (no physics, walkers waiting, the camera's "
+                        "first view) until first armed in GUIDED: an episode starts at its time 0")
     q.add_argument("--verbose", action="store_true")
 
     q = hil.add_parser("run", help="drive any MAVLink base with the navigator")
@@ -120,7 +123,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--device", default="cpu", help="auto, cpu or cuda (default: cpu)")
     q.add_argument("--threads", type=int, default=1, help="torch threads of a learned policy (default: 1)")
     q.add_argument("--against", default=None, metavar="FOLDER",
-                   help="a stepnav eval folder: comparison.md puts its outcomes beside these")
+                   help="a stepnav eval folder: comparison-<its name>.md puts its outcomes beside these")
     q.add_argument("--out", default="results/hil", help="(default: results/hil)")
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
     q.add_argument("--verbose", action="store_true")

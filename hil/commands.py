@@ -74,7 +74,7 @@ def sim_vehicle(args: argparse.Namespace) -> int:
     try:
         config = VehicleConfig(system_id=args.system_id, setpoint_timeout=args.setpoint_timeout,
                                odometry_hz=args.odometry_hz, odometry=not args.no_odometry,
-                               params=params, **origin)
+                               params=params, start_on_arm=args.start_on_arm, **origin)
     except ValueError as exc:  # a field's message, named as its option: system_id -> --system-id
         name, _, rest = str(exc).partition(" ")
         raise ValueError(f"--{name.replace('_', '-')} {rest}") from None
@@ -264,7 +264,7 @@ def evaluate(args: argparse.Namespace) -> int:
                                     f"stepnav eval output folder")
     out = writable_folder(args.out, "out")
     _logging(args)
-    from hil.evaluate import COMPARISON, run
+    from hil.evaluate import comparison_path, run
     from hil.evaluate import spec as eval_spec
 
     spec = eval_spec(methods=methods, tasks=comma_list(args.tasks, "tasks"),
@@ -275,7 +275,7 @@ def evaluate(args: argparse.Namespace) -> int:
     run(spec, out, against=against, progress=not args.no_progress)
     print((out / "table.md").read_text())
     if against is not None:
-        print((out / COMPARISON).read_text())
+        print(comparison_path(out, against).read_text())
     return 0
 
 

@@ -13,27 +13,28 @@ from the bridge's odometry, and knows the moving agents from the vehicle's ``/ag
 The records are the in-process ones (``sim.pipelines.evaluate.run_job``): the metrics from the
 odometry the bridge drove on, resampled to the control rate; the collision is the vehicle's
 COLLISION, its contacts the vehicle's own. The link's figures are added under ``link``.
-``comparison.md`` puts each outcome beside the in-process one of the same key.
+``comparison-<folder>.md`` puts each outcome beside the in-process one of the same episode.
 """
 
 from __future__ import annotations
 
 import json
-import logging
 import tempfile
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from hil.camera import PartStream
-from sim.pipelines.evaluate import (EPISODES, TASKS, EvalSpec, Job, exact_plans, jobs_of,
+from sim.pipelines.evaluate import (EPISODES, TASKS, EvalSpec, Job, episode_row, jobs_of,
                                     learned_policy, read_episodes)
 
-log = logging.getLogger("hil.eval")
 
-COMPARISON = "comparison.md"
+
+def comparison_path(out: Path, against: Path) -> Path:
+    """Where the comparison with the ``stepnav eval`` folder ``against`` goes: one file per
+    folder compared with, ``comparison-<its name>.md``."""
+    return Path(out) / f"comparison-{Path(against).resolve().name}.md"
 # What the vehicle of an episode is set to: the GCS failsafe on, as the Rover checklist has it
 VEHICLE_PARAMS = ("FS_GCS_ENABLE=1",)
 
@@ -45,7 +46,9 @@ def spec(**fields) -> EvalSpec:
 
 
 def vehicle_args(job: Job, depth: bool) -> list[str]:
-    args = ["--scene", job.kind, "--seed", str(job.seed), "--randomization", TASKS[job.task]]
+    # the episode's clock starts when the navigator arms, as it starts at 0 in process
+    args = ["--scene", job.kind, "--seed", str(job.seed), "--randomization", TASKS[job.task],
+            "--start-on-arm"]
     for p in VEHICLE_PARAMS:
         args += ["--param", p]
     return args + (["--depth"] if depth else [])
@@ -98,8 +101,6 @@ def run_hil_job(job: Job, logs: Path | None = None) -> dict:
     from hil.process import SimVehicleProcess
     from sim.camera import CameraConfig as SimCameraConfig
     from sim.episode import build
-    from sim.pipelines.metrics import EpisodeRecord, evaluate
-    from sim.pipelines.provenance import machine
     from sim.privileged.expert import ExpertPolicy
     from stepnav.navigator import Navigator, NavigatorConfig
 
@@ -144,36 +145,24 @@ def run_hil_job(job: Job, logs: Path | None = None) -> dict:
             counters = dict(base.counters)
         summary = veh.finish()
     period = config.tracker.control_period
-    positions = on_control_grid(trace.stamps, trace.positions, period)
-    record = EpisodeRecord(positions, 1.0 / period, np.array(layout.goal.as_tuple()[:2]),
-                           layout.shortest_path_length, collided=trace.outcome == "collision",
-                           reached=trace.outcome == "success")
-    metrics = evaluate(record)
-    return {"key": job.key, **{k: v for k, v in asdict(job).items()
-                               if k in ("method", "steps", "task", "kind", "seed", "group",
-                                        "plan_weight")},
-            "threads": None if exact_plans(job.method) else job.threads,
-            "outcome": trace.outcome, **metrics, "path_length": record.path_length,
-            "shortest_path_length": layout.shortest_path_length,
-            "sim_seconds": float(trace.stamps[-1] - trace.stamps[0]), "plans": len(trace.compute_ms),
-            "plan_ms_median": float(np.median(trace.compute_ms)) if trace.compute_ms else None,
-            "rejected_plans": len(trace.rejected), "contacts": summary["contacts"][:2],
-            "machine": machine(),
-            "link": {"via": "mavlink", "command_latency_s": round(latency, 4),
-                     "link_latency_s": round(link_latency, 4), "wall_s": round(wall, 3),
-                     "loop_hz": round(len(trace.stamps) / wall, 2) if wall > 0 else None,
-                     "vehicle_collisions": summary["collisions"],
-                     "vehicle_overruns": summary["overruns"],
-                     "gcs_failsafes": summary["gcs_failsafes"],
-                     "frames": summary["frames_published"],
-                     "advance_overruns": counters.get("advance_overruns", 0)}}
+    row, _ = episode_row(job, trace, layout, on_control_grid(trace.stamps, trace.positions, period),
+                         1.0 / period, summary["contacts"][:2],
+                         float(trace.stamps[-1] - trace.stamps[0]))
+    row["link"] = {"via": "mavlink", "command_latency_s": round(latency, 4),
+                   "link_latency_s": round(link_latency, 4), "wall_s": round(wall, 3),
+                   "loop_hz": round(len(trace.stamps) / wall, 2) if wall > 0 else None,
+                   "vehicle_collisions": summary["collisions"],
+                   "vehicle_overruns": summary["overruns"],
+                   "gcs_failsafes": summary["gcs_failsafes"], "frames": summary["frames_published"],
+                   "advance_overruns": counters.get("advance_overruns", 0)}
+    return row
 
 
 def run(spec: EvalSpec, out: Path | str, against: Path | str | None = None,
         progress: bool = True) -> dict:
     """Every episode of ``spec`` not yet in ``out``, one at a time (each is real time and takes
     a vehicle process of its own), then the reports and, with ``against`` (a ``stepnav eval``
-    folder), ``comparison.md``."""
+    folder), the comparison with it (``comparison_path``)."""
     from sim.pipelines.jobs import run_logged
     from sim.pipelines.report import write_reports
 
@@ -193,7 +182,8 @@ def run(spec: EvalSpec, out: Path | str, against: Path | str | None = None,
     if against is not None:
         from stepnav.atomic import write_text
 
-        write_text(out / COMPARISON, comparison(records, read_episodes(Path(against)), against))
+        write_text(comparison_path(out, against),
+                   comparison(records, read_episodes(Path(against)), against))
     return summary
 
 
@@ -207,6 +197,14 @@ class _Runner:
         return run_hil_job(job, self.logs)
 
 
+def _episode(row: dict) -> tuple:
+    return tuple(row.get(k) for k in ("method", "steps", "task", "kind", "seed", "plan_weight"))
+
+
+def _count(rows: list[dict], outcome: str) -> int:
+    return sum(r["outcome"] == outcome for r in rows)
+
+
 def comparison(records: list[dict], in_process: dict[str, dict], source) -> str:
     """Each cell's outcomes over MAVLink beside the in-process ones of the same keys: how many
     agree, goals and collisions each way, and every seed where they differ."""
@@ -214,23 +212,26 @@ def comparison(records: list[dict], in_process: dict[str, dict], source) -> str:
     for r in records:
         cells.setdefault((r["method"], r["steps"], r["task"], r["kind"]), []).append(r)
     lines = [f"# Over MAVLink against in process ({source})\n",
-             "Outcomes of the same episodes (method, task, kind, seed), driven over MAVLink by "
-             "`stepnav hil eval` and in process by `stepnav eval`. Goals and collisions are "
-             "counts of the episodes both ran.\n",
-             "| method | task | kind | episodes | same outcome | goals in process | goals over MAVLink "
-             "| collisions in process | collisions over MAVLink | differences (seed: in process -> MAVLink) |",
+             ("Outcomes of the same episodes (method, task, kind, seed), driven over MAVLink by "
+              "`stepnav hil eval` and in process by `stepnav eval`. Goals and collisions are "
+              "counts of the episodes both ran.\n"),
+             ("| method | task | kind | episodes | same outcome | goals in process | goals over "
+              "MAVLink | collisions in process | collisions over MAVLink | differences (seed: in "
+              "process -> MAVLink) |"),
              "|---|---|---|---|---|---|---|---|---|---|"]
+    # by the episode, not the key: an in-process run with its frames through JPEG
+    # (``stepnav eval --camera-jpeg``) keys its rows apart
+    by_episode = {_episode(r): r for r in in_process.values()}
     for (method, steps, task, kind), rows in cells.items():
-        pairs = [(r, in_process[r["key"]]) for r in rows if r["key"] in in_process]
+        pairs = [(r, by_episode[_episode(r)]) for r in rows if _episode(r) in by_episode]
         if not pairs:
             lines.append(f"| {method} | {task} | {kind} | 0 | - | - | - | - | - | not in {source} |")
             continue
         same = sum(h["outcome"] == p["outcome"] for h, p in pairs)
         diffs = ", ".join(f"{h['seed']}: {p['outcome']} -> {h['outcome']}"
                           for h, p in pairs if h["outcome"] != p["outcome"]) or "none"
-        count = lambda rs, o: sum(r["outcome"] == o for r in rs)  # noqa: E731
         hil, proc = [h for h, _ in pairs], [p for _, p in pairs]
         lines.append(f"| {method} | {task} | {kind} | {len(pairs)} | {same} of {len(pairs)} | "
-                     f"{count(proc, 'success')} | {count(hil, 'success')} | "
-                     f"{count(proc, 'collision')} | {count(hil, 'collision')} | {diffs} |")
+                     f"{_count(proc, 'success')} | {_count(hil, 'success')} | "
+                     f"{_count(proc, 'collision')} | {_count(hil, 'collision')} | {diffs} |")
     return "\n".join(lines) + "\n"

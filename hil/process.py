@@ -72,7 +72,7 @@ class SimVehicleProcess:
             self.proc.wait(5)
         self._err.close()
 
-    def __enter__(self) -> "SimVehicleProcess":
+    def __enter__(self) -> SimVehicleProcess:
         return self
 
     def __exit__(self, *exc) -> None:

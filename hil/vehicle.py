@@ -52,6 +52,10 @@ class VehicleConfig:
     - ``peer_timeout`` (5 s): telemetry goes to every address that sent an accepted message
       within this time.
     - ``max_peers`` (8): at most this many such addresses; the stalest is dropped beyond it.
+    - ``start_on_arm``: the simulation stands still (no physics, the walkers waiting, the
+      camera repeating its first view at its rate) until the vehicle is first armed in
+      GUIDED, so that an episode starts at its time 0 whenever the navigator arms it, as it
+      does in process (``stepnav hil eval``).
     """
 
     system_id: int = 1
@@ -67,6 +71,7 @@ class VehicleConfig:
     # where the odometry frame's origin lies on Earth (latitude, longitude in degrees, altitude
     # in m), for GLOBAL_POSITION_INT and HOME_POSITION: ArduPilot SITL's default home
     origin: tuple[float, float, float] = (-35.363261, 149.165230, 584.0)
+    start_on_arm: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.system_id, int) or not 1 <= self.system_id <= 255:
@@ -195,6 +200,8 @@ class Vehicle:
             del self.intervals[M.MAVLINK_MSG_ID_ODOMETRY]
         self._due = {k: 0.0 for k in self.intervals}
         self._frame_stamp = -math.inf
+        self.started = not config.start_on_arm  # the simulation's clock runs
+        self._held_frame = -math.inf  # when the still view was last sent, standing still
         self._frame_index = 0
 
     # -- receiving -------------------------------------------------------------------------
@@ -464,7 +471,13 @@ class Vehicle:
             self.sim.command(*self.guided_command())
         else:
             self.sim.stop()
-        self.sim.step()
+        if not self.started and self.armed and self.mode == link.MODE_GUIDED:
+            self.started = True
+            self._event("armed in GUIDED: the simulation starts", now)
+        if self.started:
+            self.sim.step()
+        elif self.camera is not None and now - self._held_frame >= 1.0 / self.sim.config.camera.rate_hz:
+            self._frame_stamp, self._held_frame = -math.inf, now  # the still view, fresh
         link.resync_signing(self.out)  # before this tick's telemetry is signed
         if self.sim.collided and not self._collision_reported:
             self._report_collision(now)
@@ -669,7 +682,7 @@ def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: byte
         info = {"scene": scene, "seed": seed, "randomization": randomization,
                 "start": [round(v, 4) for v in layout.start.as_tuple()],
                 "goal": [round(v, 4) for v in layout.goal.as_tuple()]}
-        start = layout.start.as_tuple() if pose is None else tuple(pose)
+        start = None if pose is None else tuple(pose)  # built at the scene's start already
     else:
         from sim import world as worlds
         from sim.base import SimConfig
@@ -678,7 +691,8 @@ def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: byte
             else worlds.from_xml(camera=cam)
         sim = SimBase(w, SimConfig(camera=cam))
         start = (0.0, 0.0, 0.0) if pose is None else tuple(pose)
-    sim.reset(start)
+    if start is not None:  # a second reset would draw the sensor noise of frame 0 again
+        sim.reset(start)
     vehicle = Vehicle(sim, config, key=key, camera=server, peers=peers,
                       agents=episode.agents if scene is not None else None)
     announce(json.dumps({"mavlink": f"udpin:{vehicle.peers.address[0]}:{vehicle.peers.address[1]}",

@@ -128,6 +128,14 @@ class PerturbedBase:
             self.base.command(v, omega)
         self.base.advance(max(end - self.base.time, 0.0))
 
+    def then(self, stage) -> None:
+        """``stage(rgb)`` after the sensor model on every frame from now, the frame held
+        included (a codec between the camera and the navigator)."""
+        sensor = self.image_filter
+        self.image_filter = lambda rgb, rng: stage(sensor(rgb, rng) if sensor else rgb)
+        if self._frame is not None:
+            self._frame = (self._frame[0], stage(self._frame[1]))
+
     def observe(self) -> Observation:
         obs = self.base.observe()
         if self.image_filter is None:

@@ -157,7 +157,7 @@ def _eval(args: argparse.Namespace) -> int:
                     kinds=comma_list(args.kinds, "kinds"), episodes=args.episodes, groups=args.groups,
                     steps=steps, latency=args.latency, checkpoints=args.checkpoints,
                     device=args.device, plan_weight=args.plan_weight, split=args.split,
-                    threads=args.threads)
+                    threads=args.threads, camera_jpeg=args.camera_jpeg)
     run(spec, Path(args.out), workers=args.workers, progress=not args.no_progress,
         rerun=args.rerun, backend=args.backend, address=args.address)
     print((Path(args.out) / "table.md").read_text())
@@ -185,6 +185,10 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
                         "task alike; an episode repeats only at the same count (default: 1)")
     p.add_argument("--workers", type=int, default=1,
                    help="episodes at once: processes, or Ray tasks (default: 1)")
+    p.add_argument("--camera-jpeg", type=int, default=None, metavar="QUALITY",
+                   help="pass the camera frames through JPEG at this quality, as the simulated "
+                        "vehicle's camera side channel does (90) for stepnav hil eval "
+                        "(default: the rendered frames)")
     p.add_argument("--out", default="results", help="(default: results)")
     p.add_argument("--rerun", default=None, help="record the first episode run to this .rrd")
     add_backend_args(p)

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.pipelines.jobs import read_jsonl, run_logged
+from sim.pipelines.metrics import EpisodeRecord, evaluate
 from sim.pipelines.provenance import machine
 from stepnav.navigator import plan_weight
 
@@ -49,6 +50,9 @@ class EvalSpec:
     plan_weight: float | None = None  # learned methods' NavigatorConfig.plan_weight (None: its default)
     split: str = "test"  # "val" to tune a setting without looking at the test seeds
     threads: int = 1  # torch intra-op threads of a learned policy, wherever its episode runs
+    # the camera frames through JPEG at this quality, as over hil eval's camera side channel
+    # (None: the rendered frames as they are)
+    camera_jpeg: int | None = None
 
     def __post_init__(self) -> None:
         import scenarios
@@ -72,6 +76,9 @@ class EvalSpec:
             raise ValueError(f"split must be val or test (train seeds are for training), got "
                              f"{self.split!r}")
         plan_weight(self.plan_weight)
+        if self.camera_jpeg is not None and (isinstance(self.camera_jpeg, bool) or not isinstance(
+                self.camera_jpeg, int) or not 1 <= self.camera_jpeg <= 100):
+            raise ValueError(f"camera_jpeg must be a JPEG quality in [1, 100], got {self.camera_jpeg!r}")
 
 
 @dataclass(frozen=True)
@@ -89,14 +96,17 @@ class Job:
     plan_weight: float = 1.0
     rerun: str | None = None
     threads: int = 1
+    camera_jpeg: int | None = None
 
     @property
     def key(self) -> str:
-        # plans executed as they come, on one thread, keep the key they had before either
-        # setting existed
+        # plans executed as they come, on one thread, from the rendered frames, keep the key
+        # they had before these settings existed
         weight = "" if self.plan_weight == 1 else f"|w{self.plan_weight:g}"
         threads = "" if self.threads == 1 else f"|t{self.threads}"
-        return f"{self.method}|{self.steps}|{self.task}|{self.kind}|{self.seed}{weight}{threads}"
+        jpeg = "" if self.camera_jpeg is None else f"|jpeg{self.camera_jpeg}"
+        return (f"{self.method}|{self.steps}|{self.task}|{self.kind}|{self.seed}{weight}{threads}"
+                f"{jpeg}")
 
 
 def jobs_of(spec: EvalSpec) -> list[Job]:
@@ -105,7 +115,7 @@ def jobs_of(spec: EvalSpec) -> list[Job]:
     chosen = seeds(spec.split, spec.episodes, spec.first_seed)
     return [Job(m, s, task, kind, seed, i % spec.groups, spec.latency, spec.checkpoints,
                 spec.device, spec.max_plans, plan_weight(spec.plan_weight, exact_plans(m)),
-                threads=spec.threads)
+                threads=spec.threads, camera_jpeg=spec.camera_jpeg)
             for m in spec.methods for s in spec.steps for task in spec.tasks
             for kind in spec.kinds for i, seed in enumerate(chosen)]
 
@@ -145,7 +155,6 @@ def learned_policy(job: Job):
 def run_job(job: Job) -> dict:
     from sim.camera import CameraConfig
     from sim.episode import build
-    from sim.pipelines.metrics import EpisodeRecord, evaluate
     from sim.privileged.expert import ExpertPolicy
     from sim.privileged.map_field import base_for
     from sim.randomize import tracker_config
@@ -155,6 +164,8 @@ def run_job(job: Job) -> dict:
     # a method on a depth field gets the depth image too, rendered with the same camera
     camera = CameraConfig(depth=bool(getattr(policy, "needs_depth", False)))
     episode = build(job.kind, job.seed, TASKS[job.task], camera=camera)
+    if job.camera_jpeg is not None:
+        through_jpeg(episode.base, job.camera_jpeg)
     if policy is None:
         policy = ExpertPolicy(episode.layout, pose=episode.sim.pose, agents=episode.agents.circles)
     cfg = NavigatorConfig(latency=job.latency, max_plans=job.max_plans,
@@ -168,26 +179,46 @@ def run_job(job: Job) -> dict:
         recorder = EpisodeRecorder(job.rerun, episode)
     trace = Navigator(base_for(episode, policy), policy, cfg).run(
         episode.route, on_tick=recorder.tick if recorder else None)
-    layout = episode.layout
-    record = EpisodeRecord(trace.positions, 1.0 / cfg.tracker.control_period,
-                           np.array(layout.goal.as_tuple()[:2]), layout.shortest_path_length,
-                           collided=trace.outcome == "collision",
-                           reached=trace.outcome == "success")
-    metrics = evaluate(record)
+    row, metrics = episode_row(job, trace, episode.layout, trace.positions,
+                               1.0 / cfg.tracker.control_period, episode.sim.contacts[:2],
+                               trace.stamps[-1])
     if recorder:
         recorder.close(metrics)
     episode.close()
-    out = {"key": job.key, **{k: v for k, v in asdict(job).items()
+    return row
+
+
+def through_jpeg(base, quality: int) -> None:
+    """``base``'s frames (a PerturbedBase's, after its sensor model) encoded as JPEG at
+    ``quality`` and decoded, as the simulated vehicle's MJPEG camera delivers them."""
+    import cv2
+
+    def codec(rgb):
+        ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
+                                [cv2.IMWRITE_JPEG_QUALITY, quality])
+        return cv2.cvtColor(cv2.imdecode(jpeg, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+
+    base.then(codec)
+
+
+def episode_row(job: Job, trace, layout, positions, sample_hz: float, contacts,
+                seconds: float) -> tuple[dict, dict]:
+    """A finished episode's line of ``episodes.jsonl`` and its metrics, from its trace and the
+    base positions sampled at ``sample_hz`` (in process and over MAVLink alike)."""
+    record = EpisodeRecord(positions, sample_hz, np.array(layout.goal.as_tuple()[:2]),
+                           layout.shortest_path_length, collided=trace.outcome == "collision",
+                           reached=trace.outcome == "success")
+    metrics = evaluate(record)
+    row = {"key": job.key, **{k: v for k, v in asdict(job).items()
                               if k in ("method", "steps", "task", "kind", "seed", "group",
                                        "plan_weight")},
            "threads": None if exact_plans(job.method) else job.threads,
            "outcome": trace.outcome, **metrics, "path_length": record.path_length,
            "shortest_path_length": layout.shortest_path_length,
-           "sim_seconds": trace.stamps[-1], "plans": len(trace.compute_ms),
+           "sim_seconds": seconds, "plans": len(trace.compute_ms),
            "plan_ms_median": float(np.median(trace.compute_ms)) if trace.compute_ms else None,
-           "rejected_plans": len(trace.rejected), "contacts": episode.sim.contacts[:2],
-           "machine": machine()}
-    return out
+           "rejected_plans": len(trace.rejected), "contacts": contacts, "machine": machine()}
+    return row, metrics
 
 
 def read_episodes(out: Path) -> dict[str, dict]:

@@ -14,8 +14,8 @@ import pytest
 
 from hil.camera import MjpegServer
 from hil.evaluate import StreamedAgents, comparison, on_control_grid
-from sim.scene import circles_ahead
 from sim.pipelines.evaluate import EvalSpec, jobs_of, run_job
+from sim.scene import circles_ahead
 
 PLANS = 24
 
@@ -45,9 +45,9 @@ def test_an_episode_over_mavlink_drives_the_in_process_one(cli, tmp_path):
     assert ref["path_length"] > 2.0
     assert abs(rec["path_length"] - ref["path_length"]) < 0.15 * ref["path_length"]
     assert abs(rec["sim_seconds"] - ref["sim_seconds"]) < 1.0
-    table = (out / "comparison.md").read_text()
+    table = (out / "comparison-in-process.md").read_text()
     assert "| expert | basic | indoor | 1 | 1 of 1 | 0 | 0 | 0 | 0 | none |" in table, table
-    assert (out / "table.md").is_file() and "comparison.md" not in r.stderr
+    assert (out / "table.md").is_file() and "Over MAVLink against in process" in r.stdout
 
 
 def test_comparison_names_every_seed_whose_outcome_differs():
@@ -106,3 +106,37 @@ def test_the_agents_stream_gives_the_expert_the_circles_moved_on_by_their_age():
     ahead = (got[1, 0] - moving[1, 0]) / moving[1, 3]
     assert 1.5 - 1e-4 <= ahead <= 1.0 + (now - captured) + 1e-4
     assert np.allclose(got[1], circles_ahead(moving, ahead)[1], atol=1e-4)
+
+
+@pytest.mark.wallclock
+def test_a_vehicle_started_on_arm_stands_still_until_armed(vehicle):
+    """``--start-on-arm``: no physics, walkers waiting and the first view repeated (fresh, at
+    the camera's rate) until the first arm in GUIDED; then the episode's clock runs."""
+    from hil.bridge import BridgeConfig, MavlinkBase
+    from hil.camera import CameraConfig
+    from hil.link import MODE_GUIDED
+
+    veh = vehicle("--scene", "indoor", "--seed", "32", "--start-on-arm")
+    agents = StreamedAgents(veh.agents)
+    try:
+        with MavlinkBase(BridgeConfig(veh.connect), CameraConfig(veh.camera)) as base:
+            base.reset()
+            before = agents.source.latest()[0][0].copy()
+            time.sleep(1.5)
+            still = base.observe()
+            assert not [r for r in base.reasons if "camera" in r]  # the still view stays fresh
+            assert np.array_equal(agents.source.latest()[0][0], before)  # the walkers wait
+            base.set_mode(MODE_GUIDED)
+            armed = time.monotonic()
+            base.arm()
+            time.sleep(2.0)
+            moved = agents.source.latest()[0][0]
+            running = time.monotonic() - armed
+            base.disarm()
+        s = veh.finish()
+    finally:
+        agents.close()
+    assert still.image is not None
+    assert np.abs(moved[:, :2] - before[:, :2]).max() > 0.1  # walking since the arm
+    assert running - 0.5 < s["sim_time"] < running + 1.0  # the clock ran from the arm, not the start
+    assert any("the simulation starts" in e for _, e in s["events"])

@@ -274,3 +274,48 @@ def test_the_folders_are_the_truth_after_a_killed_run(tmp_path):
     info = json.loads((tmp_path / "dataset.json").read_text())
     assert info["metric_waypoint_spacing"] == pytest.approx(0.176, abs=1e-4)
     assert not dead.exists() and live.exists()
+
+
+def test_a_collection_killed_at_its_first_trajectory_resumes_to_exact_bookkeeping(tmp_path):
+    """``stepnav collect`` on two workers, SIGKILLed the moment its first trajectory folder (or
+    a worker's temporary one) appears; its workers stop with it. The rerun leaves the three
+    trajectories, no temporary folder, no episode logged twice or cut short, and the spacing
+    and split file of all the folders (a folder renamed just before the kill has no log line:
+    the folders are the truth)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from test_job_backends import _children, _running
+
+    out = tmp_path / "data"
+    args = [sys.executable, "-m", "stepnav.cli", "collect", "--kinds", "indoor", "--split", "train",
+            "--episodes", "3", "--start", "8", "--workers", "2", "--out", str(out), "--no-progress"]
+    first = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline, workers = time.monotonic() + 240, set()
+    while time.monotonic() < deadline and first.poll() is None:
+        workers |= set(_children(first.pid))
+        if out.is_dir() and any(p.name.startswith(("indoor_", ".indoor_")) for p in out.iterdir()):
+            break
+        time.sleep(0.02)
+    assert first.poll() is None, "the collection ended before it could be killed"
+    first.send_signal(signal.SIGKILL)
+    first.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_running(p) for p in workers):
+        time.sleep(0.2)
+    assert workers and not any(_running(p) for p in workers)  # none finishes an episode orphaned
+    done = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    folders = sorted(p.name for p in out.iterdir() if p.is_dir() and p.name.startswith("indoor_"))
+    assert len(folders) == 3 and not list(out.glob(".*.tmp-*"))
+    logged = [json.loads(line) for line in (out / "collect_log.jsonl").read_text().splitlines()]
+    names = [r["name"] for r in logged]  # every line whole, and no episode twice
+    assert len(names) == len(set(names)) and set(names) | set(folders) == set(folders), logged
+    spacing = np.mean([np.linalg.norm(np.diff(pickle.load(open(out / n / "traj_data.pkl", "rb"))
+                                              ["position"], axis=0), axis=1).mean() for n in folders])
+    info = json.loads((out / "dataset.json").read_text())
+    assert info["metric_waypoint_spacing"] == pytest.approx(spacing, abs=1e-4)
+    split = (out / "data_splits" / "sim" / "train" / "traj_names.txt").read_text().split()
+    assert split == folders

@@ -3,6 +3,7 @@
 import dataclasses
 import json
 
+import numpy as np
 import pytest
 
 from sim.pipelines.evaluate import EvalSpec, jobs_of, read_episodes, run
@@ -202,3 +203,35 @@ def test_plan_weight_applies_to_the_learned_methods_and_keys_their_rows():
     assert smoothed["plan_weight"] == 0.3 and raw["plan_weight"] == 1.0
     assert smoothed["plans"] == raw["plans"] == 6
     assert smoothed["path_length"] != raw["path_length"]  # the same views, another drive
+
+
+def test_frames_through_jpeg_are_what_the_vehicle_camera_delivers():
+    """``--camera-jpeg 90``: each frame after the sensor model, JPEG-encoded and decoded as the
+    simulated vehicle's MJPEG side channel does it; the rows key apart from the plain ones."""
+    import cv2
+
+    from sim.pipelines.evaluate import EvalSpec, jobs_of, through_jpeg
+
+    from sim.randomize import PerturbedBase
+
+    class Base:
+        pass
+
+    rng = np.random.default_rng(0)
+    y, x = np.mgrid[:96, :96]
+    rgb = np.stack([2 * x, 2 * y, 255 - x - y], axis=-1).astype(np.uint8)  # a smooth view
+    rgb[30:60, 40:70] = (200, 40, 40)  # and an edge
+    base = PerturbedBase(Base(), image_filter=lambda rgb, rng: rgb // 2)  # a sensor model
+    base._frame = (0.0, rgb // 2)  # the frame held since the reset is coded too
+    through_jpeg(base, 90)
+    got = base.image_filter(rgb, rng)
+    assert np.array_equal(base._frame[1], got)
+    ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(rgb // 2, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
+    assert np.array_equal(got, cv2.cvtColor(cv2.imdecode(jpeg, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB))
+    assert 0 < np.abs(got.astype(int) - rgb // 2).mean() < 2  # lossy, but the same picture
+    plain, = jobs_of(EvalSpec(methods=("stepnav",), tasks=("basic",), kinds=("indoor",), episodes=1))
+    coded, = jobs_of(EvalSpec(methods=("stepnav",), tasks=("basic",), kinds=("indoor",), episodes=1,
+                              camera_jpeg=90))
+    assert coded.key == plain.key + "|jpeg90"
+    with pytest.raises(ValueError, match="camera_jpeg must be a JPEG quality in"):
+        EvalSpec(camera_jpeg=0)
