@@ -66,12 +66,12 @@ def on_control_grid(stamps, positions, period: float) -> np.ndarray:
 
 
 class AgentSource(PartStream):
-    """The vehicle's ``/agents`` stream: (M, 5) moving circles and their capture time."""
+    """The vehicle's ``/agents`` stream: (M, 7) moving circles and their capture time."""
 
     what = "agents"
 
     def decode(self, data: bytes, headers: dict[bytes, bytes]) -> tuple[np.ndarray, float]:
-        return np.asarray(json.loads(data), float).reshape(-1, 5), float(headers[b"x-timestamp"])
+        return np.asarray(json.loads(data), float).reshape(-1, 7), float(headers[b"x-timestamp"])
 
 
 class StreamedAgents:

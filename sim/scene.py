@@ -147,9 +147,10 @@ def _body_radius(parts) -> float:
 
 def circles_ahead(moving: np.ndarray, dt: float) -> np.ndarray:
     """(M, 3) x, y, radius of ``moving`` circles (``AgentDriver.moving_circles``) ``dt``
-    seconds on, each at its velocity."""
-    m = np.asarray(moving, float).reshape(-1, 5)
-    return np.column_stack([m[:, :2] + dt * m[:, 3:5], m[:, 2]])
+    seconds on, each at its agent's velocity: the agent's centre moved on, then the circle's
+    offset from it (in that order, the arithmetic the expert has always planned on)."""
+    m = np.asarray(moving, float).reshape(-1, 7)
+    return np.column_stack([m[:, :2] + dt * m[:, 3:5] + m[:, 5:7], m[:, 2]])
 
 
 class AgentDriver:
@@ -251,17 +252,18 @@ class AgentDriver:
         return circles_ahead(self.moving_circles(), dt)
 
     def moving_circles(self) -> np.ndarray:
-        """(M, 5) x, y, radius, vx, vy of the circles covering every agent body now, each with
-        its agent's velocity: ``circles_ahead`` moves them on."""
+        """(M, 7) of the circles covering every agent body now: its agent's centre x, y, the
+        circle's radius, the agent's velocity vx, vy, and the circle's offset from the centre
+        (a car's three along its heading); ``circles_ahead`` moves them on."""
         out = []
         for k, (x, y, vx, vy) in enumerate(self.states()):
             heading = self.pose[k, 2]
             if self._cars[k]:
                 d = np.array([np.cos(heading), np.sin(heading)])
-                out += [(x + off * d[0], y + off * d[1], r, vx, vy) for off, r in CAR_CIRCLES]
+                out += [(x, y, r, vx, vy, *(off * d)) for off, r in CAR_CIRCLES]
             else:
-                out.append((x, y, PEDESTRIAN_RADIUS, vx, vy))
-        return np.array(out, float).reshape(-1, 5)
+                out.append((x, y, PEDESTRIAN_RADIUS, vx, vy, 0.0, 0.0))
+        return np.array(out, float).reshape(-1, 7)
 
     def states(self) -> np.ndarray:
         """(count, 4): x, y and the velocity (vx, vy) of each agent now (zero while waiting)."""

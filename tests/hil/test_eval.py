@@ -90,7 +90,8 @@ def test_eval_refuses_a_map_method_or_a_missing_comparison_before_any_vehicle_st
 
 def test_the_agents_stream_gives_the_expert_the_circles_moved_on_by_their_age():
     server = MjpegServer()
-    moving = np.array([[1.0, 2.0, 0.3, 0.0, 0.0], [-3.0, 0.5, 0.25, 1.2, -0.4]])
+    # a waiting walker, and a car's rear circle 1 m behind its centre, driving
+    moving = np.array([[1.0, 2.0, 0.3, 0.0, 0.0, 0.0, 0.0], [-3.0, 0.5, 0.25, 1.2, -0.4, -0.9, 0.3]])
     captured = time.time() - 0.5  # half a second old when read
     server.publish_agents(moving, captured)
     agents = StreamedAgents(server.agents_url)
@@ -103,7 +104,7 @@ def test_the_agents_stream_gives_the_expert_the_circles_moved_on_by_their_age():
     assert agents.source.count == 1 and got.shape == (2, 3)
     assert np.allclose(got[0], [1.0, 2.0, 0.3])  # a waiting walker stays put
     # moved on by dt and by its age when read, which lies between 0.5 s and its age now
-    ahead = (got[1, 0] - moving[1, 0]) / moving[1, 3]
+    ahead = (got[1, 0] - moving[1, 0] - moving[1, 5]) / moving[1, 3]
     assert 1.5 - 1e-4 <= ahead <= 1.0 + (now - captured) + 1e-4
     assert np.allclose(got[1], circles_ahead(moving, ahead)[1], atol=1e-4)
 
