@@ -76,7 +76,8 @@ class MjpegServer:
 
     def publish_agents(self, moving_circles: np.ndarray, stamp: float) -> None:
         """The simulator's moving agents, for a privileged planner in rehearsal (never a real
-        robot's): (M, 7) ``sim.scene.AgentDriver.moving_circles`` in the odometry frame, as one JSON part."""
+        robot's): (M, 7) ``sim.scene.AgentDriver.moving_circles`` in the odometry frame, as one
+        JSON part."""
         data = json.dumps(np.round(np.asarray(moving_circles, float), 5).tolist()).encode()
         self._put("agents", b"application/json", data, stamp)
 

@@ -632,7 +632,8 @@ def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: byte
 
     ``scene`` ("indoor" or "urban") serves the procedural scene of ``seed`` under
     ``randomization``, with its moving agents, command latency and image sensor, from the
-    scene's start pose unless ``pose`` is given; otherwise ``world`` picks robots/jackal/scene.xml or an empty arena, from the origin.
+    scene's start pose unless ``pose`` is given; otherwise ``world`` picks
+    robots/jackal/scene.xml or an empty arena, from the origin.
     ``depth`` renders the camera's depth too and serves it beside the colour frames.
     """
     from hil.addresses import bind_error, check_listen, check_port
