@@ -94,6 +94,9 @@ def test_a_cluster_started_with_ray_start_runs_the_episodes(tmp_path):
 
     ray_cli = Path(sys.executable).with_name("ray")
     assert ray_cli.is_file() or shutil.which("ray"), "the cluster extra installs the ray command"
+    # `ray stop --force` below ends every Ray process here: the module's in-process cluster
+    # (the `cluster` fixture, the tests before this one) is shut down first, not killed under it
+    ray.shutdown()
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
