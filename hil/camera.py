@@ -155,7 +155,8 @@ class PartStream:
         try:
             self._sock = socket.create_connection((parts.hostname, parts.port or 80), timeout=open_timeout)
         except OSError as exc:
-            raise ValueError(f"{self.what} stream {url!r} could not be opened: {exc.strerror or exc}") from None
+            raise ValueError(f"{self.what} stream {url!r} could not be opened: "
+                             f"{exc.strerror or exc}") from None
         path = (parts.path or "/") + (f"?{parts.query}" if parts.query else "")
         self._sock.sendall(f"GET {path} HTTP/1.0\r\nHost: {parts.hostname}\r\n\r\n".encode())
         self._lock = threading.Lock()

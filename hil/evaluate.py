@@ -114,7 +114,8 @@ def run_hil_job(job: Job, logs: Path | None = None) -> dict:
     layout, route = episode.layout, episode.route
     episode.close()
     logs = Path(logs) if logs is not None else Path(tempfile.gettempdir())
-    with SimVehicleProcess(*vehicle_args(job, depth), log=logs / f"vehicle-{job.kind}-{job.seed}.log") as veh:
+    log = logs / f"vehicle-{job.kind}-{job.seed}.log"
+    with SimVehicleProcess(*vehicle_args(job, depth), log=log) as veh:
         camera = CameraConfig(veh.camera, depth=veh.depth)
         with MavlinkBase(BridgeConfig(veh.connect), camera) as base:
             start = base.reset()

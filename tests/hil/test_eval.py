@@ -74,7 +74,8 @@ def test_jittered_ticks_are_resampled_onto_the_control_grid():
 
 
 def test_eval_refuses_a_map_method_or_a_missing_comparison_before_any_vehicle_starts(cli, tmp_path):
-    cases = [(["--methods", "expert,stepnav-mapfield"], "--methods stepnav-mapfield plans on the simulator's map"),
+    cases = [(["--methods", "expert,stepnav-mapfield"],
+              "--methods stepnav-mapfield plans on the simulator's map"),
              (["--methods", "nosuch"], "nosuch"),
              (["--against", str(tmp_path / "none")], "holds no episodes.jsonl"),
              (["--episodes", "0"], "--episodes must be a whole number >= 1, got 0"),
