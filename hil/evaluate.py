@@ -28,6 +28,7 @@ import numpy as np
 from hil.camera import PartStream
 from sim.pipelines.evaluate import (EPISODES, TASKS, EvalSpec, Job, episode_row, jobs_of,
                                     learned_policy, read_episodes)
+from sim.scene import circles_ahead
 
 
 
@@ -83,8 +84,6 @@ class StreamedAgents:
         self.source.wait_first()
 
     def __call__(self, dt: float) -> np.ndarray:
-        from sim.scene import circles_ahead
-
         (moving, captured), _ = self.source.latest()
         return circles_ahead(moving, max(time.time() - captured, 0.0) + dt)
 
