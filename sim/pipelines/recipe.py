@@ -103,9 +103,11 @@ def load(path: Path | str) -> Recipe:
             if key in RESERVED[command]:
                 raise RecipeError(f"{where} ({name}): {key!r} is set by the runner, not the "
                                   "recipe")
-            if not isinstance(value, (str, int, float, bool)):
+            scalars = value if isinstance(value, list) else [value]
+            if not scalars or not all(isinstance(v, (str, int, float, bool)) for v in scalars):
                 raise RecipeError(f"{where} ({name}): argument {key!r} must be a string, "
-                                  f"number or boolean, got {value!r}")
+                                  f"number or boolean, or a list of them (the flag repeated), "
+                                  f"got {value!r}")
         stage = Stage(name, command, dict(args), str(entry.get("dataset", "data")))
         for ref in stage.refs():
             if ref not in seen:
@@ -158,6 +160,9 @@ class Runner:
             flag = "--" + key.replace("_", "-")
             if value is True:
                 argv.append(flag)
+            elif isinstance(value, list):  # a repeatable flag: --set A=1 --set B=2
+                for item in value:
+                    argv += [flag, str(item)]
             elif value is not False:
                 argv += [flag, str(value)]
         return argv + (["--no-progress"] if stage.command in ("collect", "train") else [])

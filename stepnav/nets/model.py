@@ -40,6 +40,7 @@ from stepnav.nets.normalisation import Normalisation
 from stepnav.plan import PlanSpec
 from stepnav.planning.field_grid import FieldGrid
 from stepnav.planning.prior import PriorConfig, PriorExtractor
+from stepnav.planning.success_field import SuccessFieldConfig
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,11 @@ class StepNavConfig:
     encoder: EncoderConfig = _default(default_factory=EncoderConfig)
     context: int = 4  # frames, oldest first, the current one last (at 4 Hz: the last 0.75 s)
     difp: bool = True  # False: features pass unrefined (the no-DIFP ablation)
+    # A per-frame Linear + SiLU, shared by the frames, between DIFP and the fusion. Without it
+    # DIFP (a fixed linear map across frames) is followed only by fuse's first Linear, which
+    # absorbs it: with or without DIFP the model spans the same functions. With it DIFP acts
+    # before a nonlinearity, as the paper's figure places it, and the ablation can differ.
+    frame_mlp: bool = False
     cond_dim: int = 128
     goal_sigma: float = 0.5  # m, width of the goal heatmap the field decoder sees
     field_mu: float = 0.01
@@ -58,6 +64,10 @@ class StepNavConfig:
     # below 1 the field is not pushed to recall what the camera could not have shown, yet
     # still guesses on past corners where plans go
     field_unseen_weight: float = 1.0
+    # the field's label: "free" (reachable free space, the shipped models) or "success" (the
+    # goal's success field, stepnav.planning.success_field, with ``success``'s bounds)
+    field_target: str = "free"
+    success: SuccessFieldConfig = _default(default_factory=SuccessFieldConfig)
     prior: PriorConfig = _default(default_factory=PriorConfig)
     prior_kind: str = "structured"  # or "gaussian": Reg-CFM from N(0, I) in network units
     prior_selection: str = "best"  # "best" (highest weight) or "sample" (by the weights)
@@ -72,6 +82,8 @@ class StepNavConfig:
     def __post_init__(self):
         if not 0.0 <= self.field_unseen_weight <= 1.0:
             raise ValueError(f"field_unseen_weight must be in [0, 1], got {self.field_unseen_weight!r}")
+        if self.field_target not in ("free", "success"):
+            raise ValueError(f"field_target must be 'free' or 'success', got {self.field_target!r}")
         if self.field_kind not in ("learned", "regress"):
             raise ValueError(f"field_kind must be 'learned' or 'regress', got {self.field_kind!r}")
         if self.refinement not in ("cfm", "ddim"):
@@ -91,6 +103,7 @@ class StepNavModel(nn.Module):
         d = cfg.encoder.dim
         self.encoder = build_encoder(cfg.encoder)
         self.difp = DIFP(d, cfg.context, enabled=cfg.difp)
+        self.frame_mlp = nn.Sequential(nn.Linear(d, d), nn.SiLU()) if cfg.frame_mlp else None
         self.goal_pos = nn.Sequential(nn.Linear(3, 32), nn.SiLU(), nn.Linear(32, 32))
         fused = cfg.context * d + d + (d + 1) + 32 + 1
         self.fuse = nn.Sequential(nn.Linear(fused, 2 * cfg.cond_dim), nn.SiLU(),
@@ -123,8 +136,11 @@ class StepNavModel(nn.Module):
         return self.encoder(frames)
 
     def condition(self, feats, batch):
-        """DIFP on the context features, then fusion with goal and speed -> (cond, z_c)."""
+        """DIFP on the context features (then the per-frame MLP), then fusion with goal and
+        speed -> (cond, z_c)."""
         z, zc = self.difp(feats[:, :-1])
+        if self.frame_mlp is not None:
+            z = self.frame_mlp(z)
         img = batch["has_image"].to(z.dtype)[:, None]
         pos = batch["has_position"].to(z.dtype)[:, None]
         gp = self.norm.to_net(batch["goal_position"].to(z.dtype)) * pos

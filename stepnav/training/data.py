@@ -59,7 +59,8 @@ A sample (numpy, collated by torch's default collate) holds ``context`` (T, S, S
 oldest first; ``goal_image`` (S, S, 3); ``has_image``/``has_position`` (True);
 ``goal_position`` (2,) m in the robot frame; ``goal_heatmap`` (H, W); ``speed`` m/s;
 ``waypoints`` (K, 2) m, the expert's future at the plan's arc-length spacing;
-``field_label`` (2, H, W) uint8; ``clearance`` (H, W), channel 0 lightly smoothed (the field
+``field_label`` (2, H, W) uint8, channel 0 the free space above or, with
+``DataConfig.field_target`` "success", the goal's success field; ``clearance`` (H, W), channel 0 lightly smoothed (the field
 from which training priors are drawn, and the barrier's clearance under ``barrier_input``
 "field"); ``signed_distance`` (H, W) m, channel 0's signed distance (the barrier's clearance
 under "distance", ``stepnav.planning.prior.label_distance``); ``prior`` (M, K, 2) m and
@@ -88,11 +89,13 @@ from stepnav.plan import GOAL_RANGE_M, PlanSpec
 from stepnav.planning.field_grid import FieldGrid, visible_cells
 from stepnav.planning.geometry import resample_arclength, to_robot_frame
 from stepnav.planning.prior import PriorConfig, PriorExtractor, label_distance, label_field
+from stepnav.planning.success_field import SuccessField, SuccessFieldConfig
 
 # metres between frames, from visualnav-transformer's data_config.yaml
 PUBLIC_SPACING = {"recon": 0.25, "scand": 0.38, "go_stanford": 0.12, "sacson": 0.255}
 SIDECAR = "sidecar.npz"
 TRAJ_DATA = "traj_data.pkl"
+FIELD_TARGETS = ("free", "success")
 ON_POLICY = ("expert_waypoints", "goal_position", "speed", "goal_index", "goal_images")
 
 
@@ -116,6 +119,15 @@ class DataConfig:
     seed: int = 0  # the goal-frame draw
     visibility: bool = False  # compute ``visible``, the cells the context frames see
     fov_deg: float = 90.0  # the camera's horizontal field of view, for ``visible``
+    # what ``field_label`` channel 0 holds: "free", the reachable free space (the shipped
+    # models'), or "success", the goal-conditioned success field of
+    # ``stepnav.planning.success_field`` (the barrier's signed distance stays the free space's)
+    field_target: str = "free"
+    success: SuccessFieldConfig = _default(default_factory=SuccessFieldConfig)
+
+    def __post_init__(self):
+        if self.field_target not in FIELD_TARGETS:
+            raise ValueError(f"field_target must be one of {FIELD_TARGETS}, got {self.field_target!r}")
 
 
 def read_dataset_info(data_dir: Path) -> dict:
@@ -229,6 +241,7 @@ class TrajectoryDataset:
         self.fingerprint = digest.hexdigest()[:16]
         self._index = self._build_index(max_samples)
         self._extractor = PriorExtractor(cfg.grid, cfg.plan, cfg.prior)
+        self._success = SuccessField(cfg.grid, cfg.success) if cfg.field_target == "success" else None
         self._prior_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     # -- scanning ------------------------------------------------------------------------------
@@ -418,6 +431,9 @@ class TrajectoryDataset:
             speed = (np.linalg.norm(tr["position"][t] - tr["position"][t - 1]) * cfg.frame_rate
                      if t > 0 else 0.0)
         lab = self.label(i)
+        free = lab[0]
+        if self._success is not None:
+            lab = np.stack([self.success_label(i, free, goal), lab[1]])
         clearance = label_field(lab[0])
         if i not in self._prior_cache:
             res = self._extractor.extract(clearance, goal)
@@ -428,8 +444,20 @@ class TrajectoryDataset:
                 "goal_heatmap": cfg.grid.heatmap(goal, cfg.goal_sigma),
                 "speed": np.float32(speed), "waypoints": self.waypoints(i),
                 "field_label": lab, "clearance": clearance,
-                "signed_distance": label_distance(lab[0], cfg.grid), "prior": prior,
+                "signed_distance": label_distance(free, cfg.grid), "prior": prior,
                 "prior_weights": weights, "visible": self.visible(i, ctx_idx)}
+
+    def success_label(self, i: int, free: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """(H, W) uint8: sample ``i``'s success field towards ``goal`` (robot frame) on the
+        free space ``free``; the demonstration is the drive from the frame to its goal frame,
+        or on an on-policy trajectory (whose drive may have failed) the expert's plan."""
+        ti, t, g = (int(v) for v in self._index[i])
+        tr = self.trajs[ti]
+        if _on_policy(tr):
+            demo = tr["sidecar"]["expert_waypoints"][t]
+        else:
+            demo = to_robot_frame((*tr["position"][t], tr["yaw"][t]), tr["position"][t + 1:g + 1])
+        return self._success.label(free, goal, demo)
 
     def visible(self, i: int, ctx_idx: np.ndarray) -> np.ndarray:
         """(H, W) uint8: the cells that some context frame's camera sees, on the occupancy at
@@ -449,8 +477,11 @@ class TrajectoryDataset:
     def label_source(self) -> str:
         """What the field labels are, for the model card."""
         n = len(self.trajs)
+        what = ("the goal-conditioned success field (stepnav.planning.success_field) on the "
+                "sidecars' free space" if self.cfg.field_target == "success"
+                else "the sidecars' reachable free space")
         if not self.path_labels:
-            return "the success field of the sidecars"
+            return what
         return (f"the path inflated by {self.cfg.label_radius} m (no sidecar) for "
                 f"{self.path_labels} of {n} trajectories")
 

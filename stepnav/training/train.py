@@ -26,6 +26,7 @@ from stepnav import checkpoint, methods
 from stepnav.config import from_dict, to_dict
 from stepnav.nets.normalisation import Normalisation
 from stepnav.training import distributed
+from stepnav.planning.success_field import SuccessFieldConfig
 from stepnav.training.data import DataConfig, TrajectoryDataset, path_label_warning
 from stepnav.training.warm_start import warm_start
 
@@ -72,7 +73,9 @@ class TrainConfig:
 def data_config_for(cfg) -> DataConfig:
     return DataConfig(grid=cfg.grid, plan=cfg.plan, prior=cfg.prior, context=cfg.context,
                       image_size=cfg.encoder.image_size, goal_sigma=cfg.goal_sigma,
-                      visibility=getattr(cfg, "field_unseen_weight", 1.0) < 1.0)
+                      visibility=getattr(cfg, "field_unseen_weight", 1.0) < 1.0,
+                      field_target=getattr(cfg, "field_target", "free"),
+                      success=getattr(cfg, "success", SuccessFieldConfig()))
 
 
 def _cores() -> int:

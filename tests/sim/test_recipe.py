@@ -30,7 +30,7 @@ args = {{ kinds = "indoor", split = "val", episodes = 1 }}
 [[stages]]
 name = "train"
 command = "train"
-args = {{ epochs = {epochs}, batch_size = 16, max_samples = 32, threads = 1 }}
+args = {{ epochs = {epochs}, batch_size = 16, max_samples = 32, threads = 1, own_priors = 0.5, set = ["field_target=success", "frame_mlp=true"] }}
 
 [[stages]]
 name = "ship"
@@ -65,6 +65,7 @@ def test_a_dry_run_says_what_each_stage_would_run_and_writes_nothing(tmp_path):
     assert [line.split(":")[0] for line in lines] == ["expert", "expert-val", "train", "ship"]
     assert all(": run (" in line for line in lines)
     assert f"--data {work / 'data'} --out {work / 'train.pt'}" in lines[2]
+    assert "--set field_target=success --set frame_mlp=true --data" in lines[2]
     assert f"ship --checkpoint {work / 'train.pt'} --dtype float16 --out " \
            f"{work / 'ship' / 'stepnav-sim.pt'}" in lines[3]
     assert not work.exists()
@@ -137,6 +138,8 @@ def test_a_stage_killed_midway_resumes_where_it_stopped(tmp_path):
      'args = { checkpoint = "@train" }\n', "@train names no earlier stage"),
     ('name = "x"\nmethod = "stepnav"\n[[stages]]\nname = "a"\ncommand = "train"\n'
      '[[stages]]\nname = "a"\ncommand = "ship"\n', "taken by an earlier stage"),
+    ('name = "x"\nmethod = "stepnav"\n[[stages]]\nname = "a"\ncommand = "train"\n'
+     'args = { set = [] }\n', "or a list of them"),
     ('name = "x"\nmethod = "stepnav"\n', "has no [[stages]]"),
     ('name = "x"\nmethod = ', "is not valid TOML"),
     ('method = "stepnav"\n[[stages]]\nname = "a"\ncommand = "train"\n', "needs a string 'name'"),

@@ -38,6 +38,38 @@ def test_difp_output_zeroes_the_objective_gradient():
     assert torch.equal(same, z) and zc2.shape == (3, 6)
 
 
+def _span_residual(on: torch.Tensor, off: torch.Tensor) -> float:
+    """Relative residual of the least-squares fit of ``on`` (n, p) by a linear map of ``off``
+    (n, q): 0 when a Linear layer fed ``off`` could give what it gives fed ``on``."""
+    sol = torch.linalg.lstsq(off, on).solution
+    return float((off @ sol - on).norm() / on.norm())
+
+
+def test_difp_acts_only_before_a_nonlinearity():
+    """DIFP fed straight into the fusion's Linear is absorbed by it (the no-DIFP model spans
+    the same functions); with the per-frame MLP between them (``StepNavConfig.frame_mlp``), no
+    Linear layer after the MLP recovers what DIFP did."""
+    from stepnav.nets.model import StepNavConfig, StepNavModel
+
+    torch.manual_seed(0)
+    cfg = StepNavConfig(encoder=EncoderConfig(dim=8, image_size=32), frame_mlp=True)
+    model = StepNavModel(cfg).double().eval()
+    z = 2.0 * torch.randn(600, cfg.context, 8, dtype=torch.float64)
+    with torch.no_grad():
+        refined, zc = model.difp(z)
+        model.difp.enabled = False
+        plain, _ = model.difp(z)
+        model.difp.enabled = True
+        ones = torch.ones(len(z), 1, dtype=torch.float64)
+        # the fusion also sees z_c, so the regressors hold it
+        linear_on, linear_off = refined.flatten(1), torch.cat([plain.flatten(1), zc, ones], 1)
+        mlp_on = model.frame_mlp(refined).flatten(1)
+        mlp_off = torch.cat([model.frame_mlp(plain).flatten(1), zc, ones], 1)
+    assert _span_residual(linear_on, linear_off) < 1e-9
+    assert _span_residual(mlp_on, mlp_off) > 0.05
+    assert model.frame_mlp is not None and StepNavModel(StepNavConfig()).frame_mlp is None
+
+
 def _difference_operators(h, w):
     def d1(n):
         return sp.diags([-np.ones(n - 1), np.ones(n - 1)], [0, 1], shape=(n - 1, n))
