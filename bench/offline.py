@@ -20,6 +20,7 @@ table, then the same figures as one JSON line, last.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -28,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.machine import describe
+from stepnav.planning.prior import hausdorff_matrix
 from stepnav.arguments import comma_list, method_names
 
 
@@ -64,17 +66,39 @@ def _observations(ds, count):
                                goal_position=np.asarray(s["goal_position"], np.float64),
                                speed=float(s["speed"]), field=np.asarray(s["clearance"]))
         out.append((ob, np.asarray(s["waypoints"]), ds.occupancy(i),
-                    np.asarray(s["field_label"])[0].astype(bool)))
+                    np.asarray(s["field_label"])[0].astype(bool),
+                    np.asarray(s["visible"]).astype(bool)))
     return out
 
 
-def field_iou(field: np.ndarray, free: np.ndarray, threshold: float = 0.5) -> float | None:
-    """IoU of the field's confident cells (F > threshold) with the ground-truth free space."""
+def field_iou(field: np.ndarray, label: np.ndarray, threshold: float = 0.5,
+              cells: np.ndarray | None = None) -> float | None:
+    """IoU of the field's confident cells (F > threshold) with the label (the model's own
+    training target: free space or success field), over ``cells`` only where given (the
+    cells the context frames see)."""
     if field.size == 0:
         return None
-    pred = field > threshold
-    union = (pred | free).sum()
-    return float((pred & free).sum() / union) if union else 1.0
+    pred, label = field > threshold, np.asarray(label, bool)
+    if cells is not None:
+        pred, label = pred & cells, label & cells
+    union = (pred | label).sum()
+    return float((pred & label).sum() / union) if union else 1.0
+
+
+def prior_diversity(priors: np.ndarray, weights: np.ndarray) -> tuple[float, bool] | None:
+    """The mean pairwise Hausdorff distance (m) of a plan's priors that carry weight, each
+    from the robot (0 with a single one), and whether two of them weigh >= 0.1 (two modes).
+    None for a plan without priors."""
+    if priors.size == 0:
+        return None
+    keep = np.asarray(weights) > 0
+    pts = np.asarray(priors, np.float64)[keep]
+    if len(pts) < 2:
+        return 0.0, False
+    pts = np.concatenate([np.zeros((len(pts), 1, 2)), pts], axis=1)
+    h = hausdorff_matrix(pts)
+    mean = float(h[np.triu_indices(len(pts), 1)].mean())
+    return mean, int((np.asarray(weights) >= 0.1).sum()) >= 2
 
 
 def collision_fraction(waypoints: np.ndarray, occupancy: np.ndarray, grid) -> float:
@@ -93,24 +117,32 @@ def evaluate(name, policy, samples, steps_list, repeats):
         row["note"] = "no data" if samples is None else "needs depth, the data has none"
     else:
         # Quality at every step count: refinement is where the methods differ.
-        ious = []
+        ious, seen_ious, spreads, two_modes = [], [], [], []
         for n in steps_list:
             ade, coll = [], []
-            for ob, expert, occ, free in samples:
+            for ob, expert, occ, label, seen in samples:
                 plan = policy.plan(ob, steps=n)
                 wp = plan.waypoints
                 ade.append(float(np.linalg.norm(wp - expert, axis=1).mean()))
                 if occ is not None:
                     coll.append(collision_fraction(wp, occ, policy.cfg.grid))
                 if n == steps_list[0]:
-                    iou = field_iou(np.asarray(plan.field), free)
+                    iou = field_iou(np.asarray(plan.field), label)
                     if iou is not None:
                         ious.append(iou)
+                        seen_ious.append(field_iou(np.asarray(plan.field), label, cells=seen))
+                    diversity = prior_diversity(np.asarray(plan.priors), np.asarray(plan.weights))
+                    if diversity is not None:
+                        spreads.append(diversity[0])
+                        two_modes.append(diversity[1])
             row[f"ade_{n}"] = float(np.mean(ade)) if ade else None
             row[f"collision_{n}"] = float(np.mean(coll)) if coll else None
         row["ade_m"] = row[f"ade_{steps_list[-1]}"]
         row["collision"] = row[f"collision_{steps_list[-1]}"]
         row["field_iou"] = float(np.mean(ious)) if ious else None
+        row["field_iou_seen"] = float(np.mean(seen_ious)) if seen_ious else None
+        row["prior_spread_m"] = float(np.mean(spreads)) if spreads else None
+        row["two_modes"] = float(np.mean(two_modes)) if two_modes else None
         row["samples"] = len(samples)
     ob = (samples[0][0] if samples and not _needs_depth(policy)
           else _synthetic(policy.cfg.grid.shape))  # every method's config has its FieldGrid
@@ -168,7 +200,8 @@ def main(argv=None) -> int:
         policy, source = _policy(name, ck, args.device, args.seed)
         samples = None
         if args.data:
-            dcfg = data_config_for(policy.cfg)
+            # the model's own label target, and the cells its context sees
+            dcfg = dataclasses.replace(data_config_for(policy.cfg), visibility=True)
             if dcfg not in datasets:
                 ds = TrajectoryDataset(args.data, args.split, dcfg)
                 datasets[dcfg] = _observations(ds, args.max_samples)
@@ -180,15 +213,18 @@ def main(argv=None) -> int:
     fmt = lambda v, f: "n/a" if v is None else f.format(v)
     print(f"Machine: {describe()}; torch threads {args.threads}; device {args.device}; "
           f"data {args.data or 'none'} ({args.split}); median of {args.repeats}\n")
-    print("| method | checkpoint | params | field IoU | " + " | ".join(
+    print("| method | checkpoint | params | field IoU | IoU seen | prior spread (m) | two modes | "
+          + " | ".join(
         f"ADE @ N={n} (m) | coll. @ N={n}" for n in steps_list) + " | " +
         " | ".join(f"ms @ N={n}" for n in steps_list) + " |")
-    print("|" + "---|" * (4 + 3 * len(steps_list)))
+    print("|" + "---|" * (7 + 3 * len(steps_list)))
     for r in rows:
         quality = " | ".join(f"{fmt(r.get(f'ade_{n}'), '{:.3f}')} | "
                              f"{fmt(r.get(f'collision_{n}'), '{:.1%}')}" for n in steps_list)
         print(f"| {r['method']} | {Path(r['checkpoint']).name} | {r['params']:,} | "
-              f"{fmt(r.get('field_iou'), '{:.3f}')} | {quality} | "
+              f"{fmt(r.get('field_iou'), '{:.3f}')} | {fmt(r.get('field_iou_seen'), '{:.3f}')} | "
+              f"{fmt(r.get('prior_spread_m'), '{:.2f}')} | {fmt(r.get('two_modes'), '{:.0%}')} | "
+              f"{quality} | "
               + " | ".join(f"{r[f'ms_{n}']:.1f}" for n in steps_list) + " |")
     print(json.dumps({"machine": describe(), "threads": args.threads, "device": args.device,
                       "data": args.data, "split": args.split, "rows": rows}))

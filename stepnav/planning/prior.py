@@ -431,7 +431,7 @@ class PriorExtractor:
         cfg, k, spacing = self.cfg, self.plan.waypoints, self.plan.spacing
         n = len(polylines)
         score, dense, length, sample = self._scores(polylines, field, goal_pt)
-        hausdorff = _hausdorff(dense)
+        hausdorff = hausdorff_matrix(dense)
 
         chosen = [int(np.argmax(score))]
         mind = hausdorff[chosen[0]]
@@ -469,7 +469,7 @@ class PriorExtractor:
             usable = every[:, -1, 0] >= 0.0
             if not usable.any():
                 usable[:] = True
-        hausdorff = _hausdorff(np.concatenate([np.zeros((n, 1, 2)), every], axis=1))
+        hausdorff = hausdorff_matrix(np.concatenate([np.zeros((n, 1, 2)), every], axis=1))
         ranked = [int(i) for i in np.argsort(-score) if usable[i]]
         chosen = [ranked[0]]
         # another mode reaches most of the way the best one goes: a peak a metre off is a
@@ -496,7 +496,7 @@ class PriorExtractor:
                            [polylines[c] for c in chosen], costs[chosen], n)
 
 
-def _hausdorff(points: np.ndarray) -> np.ndarray:
+def hausdorff_matrix(points: np.ndarray) -> np.ndarray:
     """(n, n) symmetric Hausdorff distances between n point sets (n, q, 2), from one distance
     matrix over all their points: h[a, b] = max over a's points of the distance to b's nearest."""
     n, q = points.shape[:2]

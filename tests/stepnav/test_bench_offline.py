@@ -41,6 +41,20 @@ def test_field_iou():
     field[:, 1:3] = 0.9  # half right, half wrong
     assert offline.field_iou(field, free) == pytest.approx(4 / 12)
     assert offline.field_iou(np.zeros((0, 0)), free) is None
+    seen = np.zeros((4, 4), bool)
+    seen[:2] = True  # the top half only: 2 right, 2 wrong, 2 missed
+    assert offline.field_iou(field, free, cells=seen) == pytest.approx(2 / 6)
+
+
+def test_prior_diversity_is_the_mean_hausdorff_of_the_weighted_priors():
+    straight = np.stack([np.linspace(0.25, 2.0, 8), np.zeros(8)], axis=1)
+    left, right = straight + [0.0, 1.0], straight - [0.0, 1.0]  # 1 m either side
+    priors = np.stack([straight, left, right, straight])
+    spread, two = offline.prior_diversity(priors, np.array([0.5, 0.3, 0.2, 0.0]))
+    assert spread == pytest.approx((1.0 + 1.0 + 2.0) / 3) and two
+    assert offline.prior_diversity(priors, np.array([0.95, 0.05, 0.0, 0.0]))[1] is False
+    assert offline.prior_diversity(priors[:1], np.array([1.0])) == (0.0, False)
+    assert offline.prior_diversity(np.zeros((0, 0, 2)), np.zeros(0)) is None
 
 
 def test_quality_is_reported_at_every_step_count(tmp_path, capsys):
@@ -49,4 +63,5 @@ def test_quality_is_reported_at_every_step_count(tmp_path, capsys):
                          "--max-samples", "2", "--steps", "1,2", "--repeats", "1"]) == 0
     row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["rows"][0]
     assert row["ade_1"] > 0 and row["ade_2"] > 0 and row["ade_m"] == row["ade_2"]
-    assert 0.0 <= row["field_iou"] <= 1.0
+    assert 0.0 <= row["field_iou"] <= 1.0 and 0.0 <= row["field_iou_seen"] <= 1.0
+    assert row["prior_spread_m"] >= 0.0 and 0.0 <= row["two_modes"] <= 1.0
