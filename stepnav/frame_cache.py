@@ -13,6 +13,9 @@ in its last bits depends on how many frames share the batch (oneDNN and MKL choo
 shape), so encoding one frame at a time is what makes a frame's feature a function of that
 frame alone, and the cache exact: plans are bit-identical with and without it (tested). This
 is also the natural form on the robot: encode each frame once, when it arrives.
+
+A clip encoder (``Encoder.clip`` > 1, V-JEPA 2) gives a frame's feature from the frames before
+it too; its features are then stored by the whole window of frames, the newest last.
 """
 
 from __future__ import annotations
@@ -51,32 +54,41 @@ class FrameEncoder:
         """Forget every stored feature (needed only if the encoder's weights change)."""
         self._store.clear()
 
-    def _encode(self, frame: np.ndarray) -> torch.Tensor:
-        x = to_tensor(resize_frames(frame, self.size)[None, None], self.device)
-        return self.encoder(x)[0, 0]
+    def _encode(self, window: tuple) -> torch.Tensor:
+        x = to_tensor(resize_frames(np.stack(window), self.size)[None], self.device)
+        # a window of several frames is a sequence ending at its last; one frame stands alone
+        return self.encoder(x, sequence=len(window) if len(window) > 1 else None)[0, -1]
 
-    def _feature(self, frame: np.ndarray) -> torch.Tensor:
+    def _feature(self, window: tuple) -> torch.Tensor:
+        """The feature of ``window``'s last frame, seen with the frames before it (a clip
+        encoder's ``clip``; one frame for the CNN)."""
         if not self.cache:
             self.misses += 1
-            return self._encode(frame)
-        key = frame_key(frame)
+            return self._encode(window)
+        key = tuple(frame_key(f) for f in window)
         entry = self._store.get(key)
-        if entry is not None and np.array_equal(entry[0], frame):
+        if entry is not None and all(np.array_equal(a, b) for a, b in zip(entry[0], window)):
             self._store.move_to_end(key)
             self.hits += 1
             return entry[1]
         self.misses += 1
-        feat = self._encode(frame)
-        self._store[key] = (np.array(frame, copy=True), feat)
+        feat = self._encode(window)
+        self._store[key] = (tuple(np.array(f, copy=True) for f in window), feat)
         self._store.move_to_end(key)
         if len(self._store) > self.capacity:
             self._store.popitem(last=False)
         return feat
 
     def features(self, observations: Sequence) -> torch.Tensor:
+        clip = int(getattr(self.encoder, "clip", 1))
         rows = []
         for ob in observations:
             goal = ob.goal_image if ob.goal_image is not None else self._blank
-            rows.append(torch.stack([self._feature(f) for f in ob.context]
-                                    + [self._feature(goal)]))
+            ctx = list(ob.context)
+            # context frame i with the clip - 1 before it, the first repeated before the start,
+            # as the encoder forms clips in training
+            windows = [tuple(ctx[max(j, 0)] for j in range(i - clip + 1, i + 1))
+                       for i in range(len(ctx))]
+            rows.append(torch.stack([self._feature(w) for w in windows]
+                                    + [self._feature((goal,))]))
         return torch.stack(rows)

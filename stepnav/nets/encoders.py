@@ -2,9 +2,16 @@
 
 ``CNNEncoder`` is the default, small and trained from scratch (fast on a CPU).
 ``VJEPA2Encoder`` wraps a V-JEPA 2 video model from ``transformers`` (the optional ``vjepa``
-extra), loaded only from a local directory, frozen, with a trained linear projection. Each frame
-is presented as a clip of ``tubelet_size`` copies of itself, so that one feature per frame comes
-out, as the DIFP stage expects.
+extra), loaded only from a local directory, frozen, with a trained linear projection. A context
+frame is presented as the clip of the ``tubelet_size`` frames that end at it (the first frame
+repeated before the start), so that its feature sees the motion into it, one feature per frame
+as the DIFP stage expects; a frame that stands alone (the goal image) is a clip of copies of
+itself. The patch tokens keep their grid: pooled to ``vjepa2_grid`` x ``vjepa2_grid`` cells and
+flattened before the projection, as the CNN keeps its last map.
+
+``forward(frames, sequence=None)``: the first ``sequence`` frames are consecutive in time,
+oldest first (the context); the others stand alone. ``clip`` is the number of frames one
+feature sees (1 for the CNN), which the inference frame cache keys its features by.
 """
 
 from __future__ import annotations
@@ -27,21 +34,26 @@ class EncoderConfig:
     # needs; "mean" pools it away.
     pool: str = "flatten"
     vjepa2_path: str = ""  # local directory of a VJEPA2 checkpoint (config.json + weights)
+    vjepa2_grid: int = 2  # the V-JEPA 2 patch tokens pooled to this grid, then flattened
 
     def __post_init__(self):
         if self.pool not in ("flatten", "mean"):
             raise ValueError(f"EncoderConfig.pool must be 'flatten' or 'mean', got {self.pool!r}")
         if self.kind not in ("cnn", "vjepa2"):
             raise ValueError(f"EncoderConfig.kind must be 'cnn' or 'vjepa2', got {self.kind!r}")
+        if not (isinstance(self.vjepa2_grid, int) and self.vjepa2_grid >= 1):
+            raise ValueError(f"EncoderConfig.vjepa2_grid must be an integer >= 1, got "
+                             f"{self.vjepa2_grid!r}")
         if self.dim < 1 or self.image_size < 16:
             raise ValueError(f"EncoderConfig.dim must be >= 1 and image_size >= 16, got "
                              f"{self.dim}, {self.image_size}")
 
 
 class Encoder(nn.Module):
-    """Interface: ``forward(frames (B, T, 3, H, W)) -> (B, T, dim)``."""
+    """Interface: ``forward(frames (B, T, 3, H, W), sequence=None) -> (B, T, dim)``."""
 
     dim: int
+    clip: int = 1  # frames one feature sees, the frame itself last
 
 
 class CNNEncoder(Encoder):
@@ -60,15 +72,16 @@ class CNNEncoder(Encoder):
         self.head = nn.Linear(c_in * (side * side if cfg.pool == "flatten" else 1), cfg.dim)
         self.dim = cfg.dim
 
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        b, t = frames.shape[:2]
+    def forward(self, frames: torch.Tensor, sequence: int | None = None) -> torch.Tensor:
+        b, t = frames.shape[:2]  # each frame alone: ``sequence`` changes nothing here
         x = self.body((frames.flatten(0, 1) - 0.5) * 2.0)  # all frames in one pass
         x = x.flatten(1) if self.pool == "flatten" else x.mean(dim=(2, 3))
         return self.head(x).view(b, t, self.dim)
 
 
 class VJEPA2Encoder(Encoder):
-    """A frozen V-JEPA 2 backbone from a local directory, mean-pooled, then projected to dim."""
+    """A frozen V-JEPA 2 backbone from a local directory; each feature from a clip of
+    ``tubelet_size`` frames, its token grid pooled and flattened, then projected to dim."""
 
     def __init__(self, cfg: EncoderConfig, model: nn.Module | None = None):
         super().__init__()
@@ -81,26 +94,41 @@ class VJEPA2Encoder(Encoder):
         conf = self.backbone.config
         self.tubelet = int(getattr(conf, "tubelet_size", 2))
         self.crop = int(getattr(conf, "crop_size", cfg.image_size))
-        self.proj = nn.Linear(int(conf.hidden_size), cfg.dim)
-        self.dim = cfg.dim
+        self.patches = self.crop // int(getattr(conf, "patch_size", 16))
+        self.grid = min(cfg.vjepa2_grid, self.patches)
+        self.proj = nn.Linear(int(conf.hidden_size) * self.grid ** 2, cfg.dim)
+        self.dim, self.clip = cfg.dim, self.tubelet
 
     def train(self, mode: bool = True):
         super().train(mode)
         self.backbone.eval()  # frozen: never in training mode
         return self
 
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+    def clips(self, frames: torch.Tensor, sequence: int | None) -> torch.Tensor:
+        """(B, T, 3, H, W) -> (B, T, tubelet, 3, H, W): frame t of the sequence with the frames
+        before it (the first repeated), each other frame with copies of itself."""
+        t = frames.shape[1]
+        seq = min(sequence or 0, t)
+        offsets = torch.arange(self.tubelet - 1, -1, -1)
+        index = [(torch.clamp(i - offsets, min=0) if i < seq else torch.full_like(offsets, i))
+                 for i in range(t)]
+        return frames[:, torch.stack(index).to(frames.device)]
+
+    def forward(self, frames: torch.Tensor, sequence: int | None = None) -> torch.Tensor:
         b, t = frames.shape[:2]
-        x = frames.flatten(0, 1)
+        x = self.clips(frames, sequence).flatten(0, 2)  # (B T tubelet, 3, H, W)
         if x.shape[-1] != self.crop or x.shape[-2] != self.crop:
             x = nn.functional.interpolate(x, size=(self.crop, self.crop), mode="bilinear",
                                           align_corners=False, antialias=True)
         mean = x.new_tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
         std = x.new_tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
-        clip = ((x - mean) / std).unsqueeze(1).expand(-1, self.tubelet, -1, -1, -1)
+        clip = ((x - mean) / std).view(b * t, self.tubelet, 3, self.crop, self.crop)
         with torch.no_grad():
-            tokens = self.backbone(pixel_values_videos=clip).last_hidden_state  # (BT, N, H)
-        return self.proj(tokens.mean(dim=1)).view(b, t, self.dim)
+            tokens = self.backbone(pixel_values_videos=clip).last_hidden_state  # (BT, N, C)
+        # one tubelet in time: the tokens are the patch grid, row by row
+        grid = tokens.transpose(1, 2).reshape(b * t, -1, self.patches, self.patches)
+        pooled = nn.functional.adaptive_avg_pool2d(grid, self.grid).flatten(1)
+        return self.proj(pooled).view(b, t, self.dim)
 
 
 def load_vjepa2(path: str | Path) -> nn.Module:

@@ -133,7 +133,7 @@ class StepNavModel(nn.Module):
         frames = to_tensor(frames) if frames.dtype == torch.uint8 else frames
         if self.training and self.cfg.augment.active:
             frames = augment(frames, self.cfg.augment, generator)
-        return self.encoder(frames)
+        return self.encoder(frames, sequence=frames.shape[1] - 1)  # the context, then the goal
 
     def condition(self, feats, batch):
         """DIFP on the context features (then the per-frame MLP), then fusion with goal and

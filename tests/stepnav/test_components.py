@@ -157,22 +157,73 @@ def test_vjepa2_adapter_refuses_a_missing_directory(tmp_path):
         load_vjepa2("")
 
 
-def test_vjepa2_adapter_with_a_tiny_random_model(tmp_path):
-    transformers = pytest.importorskip("transformers")
+def _tiny_vjepa2(path):
+    import transformers
+
     conf = transformers.VJEPA2Config(
-        crop_size=32, patch_size=16, frames_per_clip=2, tubelet_size=2, hidden_size=32,
+        crop_size=32, patch_size=8, frames_per_clip=2, tubelet_size=2, hidden_size=32,
         num_hidden_layers=1, num_attention_heads=2, mlp_ratio=2.0, pred_hidden_size=16,
         pred_num_hidden_layers=1, pred_num_attention_heads=2, pred_num_mask_tokens=2)
     torch.manual_seed(0)
-    transformers.VJEPA2Model(conf).save_pretrained(tmp_path / "vjepa2")
-    enc = VJEPA2Encoder(EncoderConfig(kind="vjepa2", dim=8, image_size=32,
-                                      vjepa2_path=str(tmp_path / "vjepa2")))
+    transformers.VJEPA2Model(conf).save_pretrained(path)
+    return EncoderConfig(kind="vjepa2", dim=8, image_size=32, vjepa2_path=str(path))
+
+
+def test_vjepa2_adapter_sees_clips_and_keeps_the_token_grid(tmp_path):
+    enc = VJEPA2Encoder(_tiny_vjepa2(tmp_path / "vjepa2")).double()
     assert not any(p.requires_grad for p in enc.backbone.parameters())
     assert all(p.requires_grad for p in enc.proj.parameters())
-    z = enc(torch.rand(2, 3, 3, 32, 32))
-    assert z.shape == (2, 3, 8) and torch.isfinite(z).all()
+    # a 4 x 4 patch grid pooled to 2 x 2, flattened: 4 cells of 32 channels
+    assert enc.proj.in_features == 4 * 32 and enc.clip == 2
+    frames = torch.rand(2, 4, 3, 32, 32, dtype=torch.float64)
+    z = enc(frames, sequence=3)  # three context frames, then a goal image
+    assert z.shape == (2, 4, 8) and torch.isfinite(z).all()
+    moved = frames.clone()
+    moved[:, 1] = torch.rand(2, 3, 32, 32, dtype=torch.float64)
+    z2 = enc(moved, sequence=3)
+    # frame 1 changes its own feature and frame 2's (its clip holds frame 1), not 0's or the goal's
+    assert torch.equal(z2[:, 0], z[:, 0]) and torch.equal(z2[:, 3], z[:, 3])
+    assert (z2[:, 1] - z[:, 1]).abs().max() > 1e-6 and (z2[:, 2] - z[:, 2]).abs().max() > 1e-6
+    # standing alone (no sequence), every frame is a static clip: frame 2 no longer sees frame 1
+    alone = enc(frames, sequence=None)
+    assert torch.allclose(enc(moved, sequence=None)[:, 2], alone[:, 2])
+    assert torch.allclose(alone[:, 0], z[:, 0])  # the first frame's clip repeats it either way
     enc.train()
     assert not enc.backbone.training
+
+
+def test_stepnav_on_a_tiny_vjepa2_trains_and_plans_as_it_trained(tmp_path):
+    """One loss step through the clip adapter, and the inference frame cache gives the
+    features the training pass gives (windows of clip frames, the first repeated)."""
+    from stepnav.frame_cache import FrameEncoder
+    from stepnav.nets.model import StepNavConfig, StepNavModel
+    from stepnav.plan import PolicyObservation
+
+    model = StepNavModel(StepNavConfig(encoder=_tiny_vjepa2(tmp_path / "vjepa2"), context=3))
+    rng = np.random.default_rng(0)
+    context = rng.integers(0, 255, (3, 32, 32, 3), dtype=np.uint8)
+    goal = rng.integers(0, 255, (32, 32, 3), dtype=np.uint8)
+    batch = {"context": torch.from_numpy(context)[None], "goal_image": torch.from_numpy(goal)[None]}
+    model.eval()
+    with torch.no_grad():
+        trained = model.features(batch)
+        cache = FrameEncoder(model.encoder, 32, torch.device("cpu"))
+        ob = PolicyObservation(context, goal_image=goal, goal_position=np.array([2.0, 0.0]))
+        served = cache.features([ob])
+        assert torch.allclose(served, trained, atol=1e-5)
+        cache.features([ob])
+        assert cache.hits == 4 and cache.misses == 4
+    model.train()
+    full = {**batch, "has_image": torch.ones(1, dtype=torch.bool),
+            "has_position": torch.ones(1, dtype=torch.bool), "goal_position": torch.tensor([[2.0, 0.0]]),
+            "goal_heatmap": torch.rand(1, 64, 64), "speed": torch.zeros(1),
+            "waypoints": torch.rand(1, 8, 2), "field_label": torch.ones(1, 2, 64, 64, dtype=torch.uint8),
+            "prior": torch.rand(1, 5, 8, 2), "prior_weights": torch.full((1, 5), 0.2),
+            "clearance": torch.ones(1, 64, 64), "signed_distance": torch.ones(1, 64, 64)}
+    loss = model.loss(full, torch.Generator().manual_seed(0))["loss"]
+    loss.backward()
+    assert torch.isfinite(loss) and model.encoder.proj.weight.grad.abs().sum() > 0
+    assert all(p.grad is None for p in model.encoder.backbone.parameters())
 
 
 def test_the_distance_barrier_pushes_plans_everywhere_the_field_barrier_is_flat():
