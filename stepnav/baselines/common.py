@@ -68,6 +68,8 @@ class ContextEncoder(nn.Module):
 
     def forward(self, batch, feats: torch.Tensor | None = None) -> torch.Tensor:
         """``feats`` (B, T+1, D): frame features already encoded (a policy's FrameEncoder)."""
+        if feats is None and "features" in batch:  # a frozen encoder's, cached by the loader
+            feats = batch["features"]
         if feats is None:
             frames = torch.cat([batch["context"], batch["goal_image"][:, None]], dim=1)
             feats = self.encoder(to_tensor(frames) if frames.dtype == torch.uint8 else frames)

@@ -128,7 +128,10 @@ class StepNavModel(nn.Module):
     # -- stages ----------------------------------------------------------------------------
     def features(self, batch, generator: torch.Generator | None = None) -> torch.Tensor:
         """Encoder over context and goal image in one pass -> (B, T+1, D); in training the
-        frames are augmented first (``StepNavConfig.augment``)."""
+        frames are augmented first (``StepNavConfig.augment``). A batch with ``features``
+        (a frozen encoder's, cached by the loader) is already encoded."""
+        if "features" in batch:
+            return batch["features"]
         frames = torch.cat([batch["context"], batch["goal_image"][:, None]], dim=1)
         frames = to_tensor(frames) if frames.dtype == torch.uint8 else frames
         if self.training and self.cfg.augment.active:

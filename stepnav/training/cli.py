@@ -41,7 +41,8 @@ def _train(args: argparse.Namespace) -> int:
     cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                       workers=args.workers, threads=args.threads, max_samples=args.max_samples,
                       device=args.device, lr_schedule=args.lr_schedule, init=args.init or "",
-                      warm_start=args.warm_start or "", own_priors=args.own_priors)
+                      warm_start=args.warm_start or "", own_priors=args.own_priors,
+                      freeze_encoder=args.freeze_encoder)
     summary = train(args.method, Path(args.data), Path(args.out), cfg, model_config=model_config,
                     resume=not args.no_resume,
                     progress=not args.no_progress,
@@ -79,6 +80,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--own-priors", type=float, default=0.0, metavar="SHARE",
                    help="share of samples whose structured prior is extracted from the model's "
                         "own field, as at inference, instead of the label's (default: 0)")
+    p.add_argument("--freeze-encoder", action="store_true",
+                   help="keep the --init or --warm-start encoder fixed and encode every frame "
+                        "once before training (epochs cost the heads alone; no augmentation)")
     p.add_argument("--seed", type=int, default=0, help="(default: 0)")
     p.add_argument("--workers", type=int, default=0, help="loader processes (default: 0)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (default: all cores)")

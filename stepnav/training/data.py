@@ -439,8 +439,12 @@ class TrajectoryDataset:
             res = self._extractor.extract(clearance, goal)
             self._prior_cache[i] = (res.priors, res.weights)
         prior, weights = self._prior_cache[i]
-        return {"context": tr["frames"][ctx_idx], "goal_image": goal_image,
-                "has_image": True, "has_position": True, "goal_position": goal,
+        images = {"context": tr["frames"][ctx_idx], "goal_image": goal_image}
+        if "features" in tr:  # a frozen encoder's (``cache_features``)
+            goal_feature = (side["goal_features"][side["goal_index"][t]] if _on_policy(tr)
+                            else tr["features"][g])
+            images = {"features": np.concatenate([tr["features"][ctx_idx], goal_feature[None]])}
+        return {**images, "has_image": True, "has_position": True, "goal_position": goal,
                 "goal_heatmap": cfg.grid.heatmap(goal, cfg.goal_sigma),
                 "speed": np.float32(speed), "waypoints": self.waypoints(i),
                 "field_label": lab, "clearance": clearance,
@@ -458,6 +462,21 @@ class TrajectoryDataset:
         else:
             demo = to_robot_frame((*tr["position"][t], tr["yaw"][t]), tr["position"][t + 1:g + 1])
         return self._success.label(free, goal, demo)
+
+    def cache_features(self, encode) -> int:
+        """Encode every frame (and every on-policy goal image) once with ``encode``, uint8
+        frames (N, S, S, 3) -> (N, D) float32, for training with a frozen encoder: samples
+        then carry ``features`` (T+1, D), the context's then the goal's, instead of images.
+        Returns the number of frames encoded."""
+        count = 0
+        for tr in self.trajs:
+            tr["features"] = encode(tr["frames"])
+            count += len(tr["frames"])
+            side = tr["sidecar"]
+            if side is not None and "goal_images" in side:
+                side["goal_features"] = encode(side["goal_images"])
+                count += len(side["goal_images"])
+        return count
 
     def visible(self, i: int, ctx_idx: np.ndarray) -> np.ndarray:
         """(H, W) uint8: the cells that some context frame's camera sees, on the occupancy at

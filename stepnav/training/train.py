@@ -47,6 +47,10 @@ class TrainConfig:
     init: str = ""  # a checkpoint of the same method and config to start from (fine-tuning)
     warm_start: str = ""  # a checkpoint of any method whose fitting weights start this one
     own_priors: float = 0.0  # share of samples whose prior comes from the model's own field
+    # The encoder of the initial checkpoint kept as it is and run once over every frame before
+    # the first step (its features cached by the loader): an epoch then costs the heads alone,
+    # about a third of a full step, but frames are not augmented
+    freeze_encoder: bool = False
 
     def __post_init__(self):
         for name in ("epochs", "batch_size"):
@@ -58,6 +62,8 @@ class TrainConfig:
             raise ValueError(f"lr_schedule must be constant or cosine, got {self.lr_schedule!r}")
         if not 0.0 <= self.own_priors <= 1.0:
             raise ValueError(f"own_priors must be a share in [0, 1], got {self.own_priors!r}")
+        if self.freeze_encoder and not (self.init or self.warm_start):
+            raise ValueError("freeze_encoder keeps a trained encoder: give --init or --warm-start")
         if self.init and self.warm_start:
             raise ValueError("init and warm_start are exclusive: init continues a run of the same "
                              "method and config, warm_start starts another from its weights")
@@ -76,6 +82,24 @@ def data_config_for(cfg) -> DataConfig:
                       visibility=getattr(cfg, "field_unseen_weight", 1.0) < 1.0,
                       field_target=getattr(cfg, "field_target", "free"),
                       success=getattr(cfg, "success", SuccessFieldConfig()))
+
+
+def _frozen_encode(encoder, device, batch: int = 256):
+    """uint8 frames (N, S, S, 3) -> (N, D) float32 features of ``encoder`` in eval mode, as
+    at inference (batch norm on its running statistics)."""
+    from stepnav.nets.images import to_tensor
+
+    encoder.eval()
+
+    def encode(frames: np.ndarray) -> np.ndarray:
+        out = []
+        with torch.no_grad():
+            for i in range(0, len(frames), batch):
+                x = to_tensor(frames[i:i + batch], device)[:, None]
+                out.append(encoder(x)[:, 0].float().cpu().numpy())
+        return np.concatenate(out) if out else np.zeros((0, encoder.dim), np.float32)
+
+    return encode
 
 
 def _cores() -> int:
@@ -201,6 +225,8 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
             raise ValueError(f"own_priors: method {method!r} refines no structured prior drawn "
                              "from a learned field")
         model.own_prior_share = cfg.own_priors  # validation draws the same mix, so it measures it
+    if cfg.freeze_encoder:
+        model.frame_encoder.requires_grad_(False)
     loss_fn = distributed.loss_fn(model, world, device)
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=cfg.lr,
                             weight_decay=cfg.weight_decay)
@@ -216,6 +242,13 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
         moved = warm_start(model, source_model.to(device))
         log(f"warm start from {cfg.warm_start} ({initial['method']}): "
             f"{len(moved['copied'])} tensors copied, {len(moved['kept'])} initialised afresh")
+
+    if cfg.freeze_encoder:  # with the weights loaded above
+        t0 = time.perf_counter()
+        encode = _frozen_encode(model.frame_encoder, device)
+        frames = train_ds.cache_features(encode) + val_ds.cache_features(encode)
+        log(f"frozen encoder: {frames} frames encoded once in {time.perf_counter() - t0:.0f} s; "
+            "frames are not augmented")
 
     # One permutation per epoch for all ranks; rank r takes every world.size-th sample, so
     # that its j-th batch is its share of the global batch j of a single process.

@@ -177,6 +177,53 @@ def test_fine_tuning_starts_from_the_initial_weights(trained, tmp_path):
         TrainConfig(lr_schedule="step")
 
 
+def test_a_frozen_encoder_stays_as_loaded_and_its_cached_features_are_its_own(trained, tmp_path):
+    """--freeze-encoder: the encoder (weights and batch-norm statistics) leaves training as it
+    came, every other part learns, and the loader's features are the encoder's in eval mode."""
+    from stepnav.training.data import TrajectoryDataset
+    from stepnav.training.train import _frozen_encode, data_config_for
+
+    root, out, *_ = trained
+    frozen = tmp_path / "frozen.pt"
+    logs = []
+    run = train("stepnav", root, frozen, TrainConfig(epochs=1, batch_size=32, lr=3e-3, threads=2,
+                                                     init=str(out), freeze_encoder=True),
+                model_config=TINY, progress=False, log=logs.append)
+    a, b = (torch.load(p, weights_only=True) for p in (out, frozen))
+    enc = [k for k in a["model"] if k.startswith("encoder.")]
+    heads = [k for k in a["model"] if k.startswith(("fuse.", "velocity.", "field."))
+             and a["model"][k].is_floating_point()]
+    assert len(enc) > 10 and len(heads) > 10
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in enc)
+    assert sum(not torch.equal(a["model"][k], b["model"][k]) for k in heads) > 0.9 * len(heads)
+    assert np.isfinite(run["history"][0]["val_loss"])
+    assert any("frozen encoder:" in line and "not augmented" in line for line in logs)
+    from stepnav.config import from_dict
+    from stepnav.nets.normalisation import Normalisation
+
+    model = StepNavModel(TINY, from_dict(Normalisation, a["normalisation"]))
+    model.load_state_dict(a["model"])
+    ds = TrajectoryDataset(root, "train", data_config_for(TINY), warn_labels=False)
+    ds.cache_features(_frozen_encode(model.frame_encoder, torch.device("cpu")))
+    s = ds[5]
+    ti, t, g = ds._index[5]
+    frames = torch.from_numpy(np.stack([*_context_frames(ds, 5), ds.trajs[ti]["frames"][g]]))
+    model.eval()
+    with torch.no_grad():
+        want = model.frame_encoder(frames.movedim(-1, -3).float().div(255)[:, None])[:, 0]
+    assert s["features"].shape == (5, 16) and "context" not in s
+    np.testing.assert_allclose(s["features"], want.numpy(), atol=1e-5)
+    with pytest.raises(ValueError, match="freeze_encoder keeps a trained encoder"):
+        TrainConfig(freeze_encoder=True)
+
+
+def _context_frames(ds, i):
+    """The context frames of sample ``i``, oldest first (as the loader picks them)."""
+    ti, t, _ = ds._index[i]
+    idx = np.maximum(t - ds.cfg.context_spacing * np.arange(ds.cfg.context - 1, -1, -1), 0)
+    return ds.trajs[ti]["frames"][idx]
+
+
 def test_cosine_schedule_is_a_function_of_the_step():
     cfg = TrainConfig(lr=2e-3, lr_schedule="cosine")
     assert cfg.lr_at(0, 100) == pytest.approx(2e-3)
