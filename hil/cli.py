@@ -90,6 +90,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (default: checkpoints)")
     q.add_argument("--steps", type=int, default=None, help="refinement steps (default: the method's)")
     q.add_argument("--device", default="auto", help="auto, cpu or cuda[:N] (default: auto)")
+    q.add_argument("--runtime", choices=("torch", "onnx"), default="torch",
+                   help="where StepNav's networks run: PyTorch or onnxruntime on the CPU "
+                        "(stepnav.runtime; default: torch)")
     q.add_argument("--goal", action="append", default=None, metavar="X,Y",
                    help="goal in metres; in the start frame (x forward, y left) unless --goal-frame odom "
                         "(default: 5,0). Repeat it for a route of subgoals, the last the goal: "

@@ -118,6 +118,11 @@ def load_run_policy(args: argparse.Namespace):
     runtime = {"device": args.device}
     if args.steps is not None:
         runtime["steps"] = args.steps
+    if getattr(args, "runtime", "torch") != "torch":
+        from stepnav.runtime import check_runtime
+
+        check_runtime(args.runtime, [args.method])
+        runtime["runtime"] = args.runtime
     if args.checkpoint is not None:
         path = Path(args.checkpoint)
         if not path.is_file():

@@ -11,6 +11,9 @@ the field it was planned on (``relax=None`` leaves it as refined) and, with ``re
 ``stop_depth``, kept clear of and stopped short of what the depth image sees
 (``stepnav.planning.depth_guard``); the prior and the refinement stay on the policy's own field.
 
+``runtime`` "onnx" runs the encoder, the context network and the velocity net in onnxruntime
+(``stepnav.runtime``) instead of PyTorch; everything between them is the same code.
+
 Deterministic for a given seed: the only random choices (sampling a prior by its weights, the
 Gaussian prior's noise) come from generators seeded at construction or by ``reseed``. The
 device is chosen at run time: ``auto`` takes CUDA when there is one.
@@ -34,6 +37,7 @@ from stepnav.planning.depth_guard import PlanFinish
 from stepnav.planning.peaks import PeaksConfig, peaks_prior
 from stepnav.planning.prior import PriorExtractor
 from stepnav.planning.relax import RelaxConfig
+from stepnav.runtime import OnnxNetworks, check_runtime
 
 PRIOR_KINDS = ("structured", "gaussian", "peaks")
 FIELD_SOURCES = ("learned", "depth", "map", "static-map")
@@ -97,13 +101,19 @@ class StepNavPolicy:
                  depth_config: DepthFieldConfig | None = None,
                  peaks_config: PeaksConfig | None = None, frame_cache: bool = True,
                  relax: RelaxConfig | None = RelaxConfig(), relax_depth: bool = False,
-                 stop_depth: bool = False):
+                 stop_depth: bool = False, runtime: str = "torch"):
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.cfg: StepNavConfig = model.cfg
+        self.runtime = check_runtime(runtime)
+        if difp is not None:
+            self.model.difp.enabled = bool(difp)
+        if self.runtime == "onnx" and self.device.type != "cpu":
+            raise ValueError("runtime 'onnx' runs on the CPU here: use device cpu")
+        self.onnx = OnnxNetworks(self.model) if self.runtime == "onnx" else None
         # per-frame features, kept across replans (exact: see stepnav.frame_cache)
-        self.frames = FrameEncoder(self.model.encoder, self.cfg.encoder.image_size, self.device,
-                                   cache=frame_cache)
+        self.frames = FrameEncoder(self.onnx.encoder if self.onnx else self.model.encoder,
+                                   self.cfg.encoder.image_size, self.device, cache=frame_cache)
         default_steps = (self.cfg.diffusion.steps if self.cfg.refinement == "ddim"
                          else self.cfg.cfm.steps)
         self.steps = default_steps if steps is None else _check_steps(steps)
@@ -118,8 +128,6 @@ class StepNavPolicy:
                                                  or self.prior_kind == "peaks"):
             raise ValueError("a model with field_kind='regress' has no field: a field_source "
                              "other than 'learned' and prior_kind 'peaks' need one")
-        if difp is not None:
-            self.model.difp.enabled = bool(difp)
         self.depth_config = depth_config or DepthFieldConfig()
         self.peaks_config = peaks_config or PeaksConfig()
         self.finish = PlanFinish(relax, relax_depth, stop_depth, self.depth_config)
@@ -193,7 +201,10 @@ class StepNavPolicy:
             feats = self.frames.features(observations)
             self._sync()
             t2 = clock()
-            cond, _ = model.condition(feats, batch)
+            if self.onnx is not None:
+                cond, onnx_fields = self.onnx.context(feats, batch)
+            else:
+                cond, _ = model.condition(feats, batch)
             self._sync()
             t3 = clock()
             b, k = len(observations), cfg.plan.waypoints
@@ -201,6 +212,8 @@ class StepNavPolicy:
                 fields = np.stack([self._depth_field(ob) for ob in observations])
             elif self.field_source in MAP_SOURCES:
                 fields = np.stack([self._map_field(ob) for ob in observations])
+            elif self.onnx is not None:
+                fields = onnx_fields
             elif cfg.field_kind == "learned":
                 fields = torch.sigmoid(model.field_logits(cond, batch)).float().cpu().numpy()
             else:
@@ -233,7 +246,8 @@ class StepNavPolicy:
             if cfg.refinement == "ddim":
                 tau = self._ddim(tau0, cond, steps)
             else:
-                tau = integrate(model.velocity, tau0, cond, steps)
+                tau = integrate(self.onnx.velocity if self.onnx else model.velocity, tau0, cond,
+                                steps)
             plans = norm.to_metres(tau).float().cpu().numpy()
             t6 = clock()
         # a regressing model has no field: the relaxation smooths only

@@ -157,7 +157,8 @@ def _eval(args: argparse.Namespace) -> int:
                     kinds=comma_list(args.kinds, "kinds"), episodes=args.episodes, groups=args.groups,
                     steps=steps, latency=args.latency, checkpoints=args.checkpoints,
                     device=args.device, plan_weight=args.plan_weight, split=args.split,
-                    threads=args.threads, camera_jpeg=args.camera_jpeg)
+                    threads=args.threads, camera_jpeg=args.camera_jpeg,
+                    runtime=args.runtime)
     run(spec, Path(args.out), workers=args.workers, progress=not args.no_progress,
         rerun=args.rerun, backend=args.backend, address=args.address)
     print((Path(args.out) / "table.md").read_text())
@@ -185,6 +186,9 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
                         "task alike; an episode repeats only at the same count (default: 1)")
     p.add_argument("--workers", type=int, default=1,
                    help="episodes at once: processes, or Ray tasks (default: 1)")
+    p.add_argument("--runtime", choices=("torch", "onnx"), default="torch",
+                   help="where a learned StepNav's networks run: PyTorch or onnxruntime "
+                        "(stepnav.runtime; default: torch)")
     p.add_argument("--camera-jpeg", type=int, default=None, metavar="QUALITY",
                    help="pass the camera frames through JPEG at this quality, as the simulated "
                         "vehicle's camera side channel does (90) for stepnav hil eval "

@@ -53,6 +53,7 @@ class EvalSpec:
     # the camera frames through JPEG at this quality, as over hil eval's camera side channel
     # (None: the rendered frames as they are)
     camera_jpeg: int | None = None
+    runtime: str = "torch"  # where a learned StepNav's networks run (stepnav.runtime)
 
     def __post_init__(self) -> None:
         import scenarios
@@ -79,6 +80,9 @@ class EvalSpec:
         if self.camera_jpeg is not None and (isinstance(self.camera_jpeg, bool) or not isinstance(
                 self.camera_jpeg, int) or not 1 <= self.camera_jpeg <= 100):
             raise ValueError(f"camera_jpeg must be a JPEG quality in [1, 100], got {self.camera_jpeg!r}")
+        from stepnav.runtime import check_runtime
+
+        check_runtime(self.runtime, self.methods)
 
 
 @dataclass(frozen=True)
@@ -97,6 +101,7 @@ class Job:
     rerun: str | None = None
     threads: int = 1
     camera_jpeg: int | None = None
+    runtime: str = "torch"
 
     @property
     def key(self) -> str:
@@ -105,8 +110,9 @@ class Job:
         weight = "" if self.plan_weight == 1 else f"|w{self.plan_weight:g}"
         threads = "" if self.threads == 1 else f"|t{self.threads}"
         jpeg = "" if self.camera_jpeg is None else f"|jpeg{self.camera_jpeg}"
+        runtime = "" if self.runtime == "torch" or self.method == "expert" else f"|{self.runtime}"
         return (f"{self.method}|{self.steps}|{self.task}|{self.kind}|{self.seed}{weight}{threads}"
-                f"{jpeg}")
+                f"{jpeg}{runtime}")
 
 
 def jobs_of(spec: EvalSpec) -> list[Job]:
@@ -115,7 +121,7 @@ def jobs_of(spec: EvalSpec) -> list[Job]:
     chosen = seeds(spec.split, spec.episodes, spec.first_seed)
     return [Job(m, s, task, kind, seed, i % spec.groups, spec.latency, spec.checkpoints,
                 spec.device, spec.max_plans, plan_weight(spec.plan_weight, exact_plans(m)),
-                threads=spec.threads, camera_jpeg=spec.camera_jpeg)
+                threads=spec.threads, camera_jpeg=spec.camera_jpeg, runtime=spec.runtime)
             for m in spec.methods for s in spec.steps for task in spec.tasks
             for kind in spec.kinds for i, seed in enumerate(chosen)]
 
@@ -137,16 +143,18 @@ _POLICIES: dict = {}
 def learned_policy(job: Job):
     from stepnav.methods import load_policy
 
-    key = (job.method, job.steps, job.checkpoints, job.device)
-    if key not in _POLICIES:
-        _POLICIES[key] = load_policy(job.method, checkpoints=job.checkpoints, steps=job.steps,
-                                     device=job.device)
-    policy = _POLICIES[key]
-    # One setting decides the threads, in process, in a pool worker and in a Ray task alike:
-    # a plan's floating-point sums, and so the episode, depend on how they are split.
     import torch
 
+    # One setting decides the threads, in process, in a pool worker and in a Ray task alike:
+    # a plan's floating-point sums, and so the episode, depend on how they are split (set
+    # first: an onnxruntime session takes its thread count when it is made).
     torch.set_num_threads(job.threads)
+    key = (job.method, job.steps, job.checkpoints, job.device, job.runtime)
+    if key not in _POLICIES:
+        options = {} if job.runtime == "torch" else {"runtime": job.runtime}
+        _POLICIES[key] = load_policy(job.method, checkpoints=job.checkpoints, steps=job.steps,
+                                     device=job.device, **options)
+    policy = _POLICIES[key]
     if hasattr(policy, "reseed"):
         policy.reseed(job.seed)  # the same episode plans the same, whatever ran before it
     return policy

@@ -130,7 +130,8 @@ def test_summary_reports_mean_and_std_over_groups():
     (dict(episodes=0), "episodes"), (dict(steps=(0,)), "steps"), (dict(latency="x"), "latency"),
     (dict(methods=()), "methods"), (dict(plan_weight=0.0), "plan_weight"),
     (dict(plan_weight=1.5), "plan_weight"), (dict(plan_weight=True), "plan_weight"),
-    (dict(split="train"), "split")])
+    (dict(split="train"), "split"), (dict(runtime="tensorrt"), "runtime must be one of"),
+    (dict(methods=("stepnav", "nomad"), runtime="onnx"), "nomad run on 'torch' only")])
 def test_bad_specs(kwargs, match):
     with pytest.raises(ValueError, match=match):
         EvalSpec(**kwargs)
@@ -235,3 +236,38 @@ def test_frames_through_jpeg_are_what_the_vehicle_camera_delivers():
     assert coded.key == plain.key + "|jpeg90"
     with pytest.raises(ValueError, match="camera_jpeg must be a JPEG quality in"):
         EvalSpec(camera_jpeg=0)
+
+
+def test_the_onnx_runtime_plans_in_closed_loop_what_torch_plans(monkeypatch):
+    """``--runtime onnx``: the shipped StepNav's networks in onnxruntime drive six plans of an
+    episode under their own key, and every one of its plans is, to 1e-4 m, the plan PyTorch
+    makes of the same observation. (The two drives part all the same: a 1e-7 m difference in
+    the first plan moves an edge in the next frame by a pixel level, as another thread count
+    would.)"""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from sim.pipelines.evaluate import run_job
+    from stepnav.methods import load_policy
+    from stepnav.policy import StepNavPolicy
+
+    shipped = str(Path(__file__).resolve().parents[2] / "checkpoints")
+    job, = jobs_of(EvalSpec(methods=("stepnav",), tasks=("basic",), kinds=("indoor",), episodes=1,
+                            groups=1, max_plans=6, checkpoints=shipped))
+    onnx = replace(job, runtime="onnx")
+    assert onnx.key == job.key + "|onnx"
+    reference = load_policy("stepnav", checkpoints=shipped, device="cpu")
+    served = StepNavPolicy.plan_batch
+    gaps = []
+
+    def plan_both(policy, observations, steps=None):
+        plans = served(policy, observations, steps)
+        if policy.runtime == "onnx":
+            want = served(reference, observations, steps)
+            gaps.append(max(float(abs(a.waypoints - b.waypoints).max()) for a, b in zip(plans, want)))
+        return plans
+
+    monkeypatch.setattr(StepNavPolicy, "plan_batch", plan_both)
+    row = run_job(onnx)
+    assert row["plans"] == 6 and row["path_length"] > 0.2 and len(gaps) == 6
+    assert max(gaps) < 1e-4

@@ -1,0 +1,61 @@
+"""The onnxruntime runtime plans what PyTorch plans (to 1e-4 m), and refuses what it cannot run."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from stepnav import methods
+from stepnav.nets.normalisation import Normalisation
+from stepnav.plan import PolicyObservation
+from stepnav.policy import StepNavPolicy
+from tiny_methods import tiny_config
+
+
+def _model(name="stepnav", **changes):
+    cfg = dataclasses.replace(tiny_config(name), **changes)
+    torch.manual_seed(0)
+    model = methods.get(name).build_model(cfg, Normalisation((1.3, 0.6)))
+    with torch.no_grad():
+        for p in model.parameters():  # zero-initialised output layers would hide mistakes
+            p.add_(0.05 * torch.randn_like(p))
+    return model.eval()
+
+
+def _observations(n=3):
+    rng = np.random.default_rng(3)
+    return [PolicyObservation(rng.integers(0, 255, (4, 48, 64, 3), dtype=np.uint8),
+                              goal_image=None if i == 1 else rng.integers(0, 255, (48, 64, 3),
+                                                                           dtype=np.uint8),
+                              goal_position=None if i == 2 else np.array([2.5, 0.4 * i]),
+                              speed=0.3 * i) for i in range(n)]
+
+
+@pytest.mark.parametrize("changes, runtime_options", [
+    ({}, {}), ({"frame_mlp": True}, {"difp": False})])
+def test_onnx_plans_as_torch_plans(changes, runtime_options):
+    model = _model(**changes)
+    torch_policy = StepNavPolicy(model, device="cpu", **runtime_options)
+    onnx_policy = StepNavPolicy(_model(**changes), device="cpu", runtime="onnx", **runtime_options)
+    obs = _observations()
+    for steps in (1, 5):
+        for a, b in zip(torch_policy.plan_batch(obs, steps), onnx_policy.plan_batch(obs, steps)):
+            np.testing.assert_allclose(b.field, a.field, atol=1e-5)
+            np.testing.assert_allclose(b.priors, a.priors, atol=1e-4)
+            np.testing.assert_allclose(b.waypoints, a.waypoints, atol=1e-4)
+            assert a.chosen == b.chosen and np.abs(a.waypoints).max() > 0.1
+    # one plan at a time, through the frame cache, is the same plan again
+    single = onnx_policy.plan(obs[0], steps=5)
+    np.testing.assert_allclose(single.waypoints, torch_policy.plan(obs[0], steps=5).waypoints,
+                               atol=1e-4)
+    assert onnx_policy.frames.hits > 0
+
+
+def test_runtimes_it_cannot_run_are_refused_by_name():
+    with pytest.raises(ValueError, match="runtime must be one of"):
+        StepNavPolicy(_model(), device="cpu", runtime="tensorrt")
+    with pytest.raises(ValueError, match="refinement 'ddim'"):
+        StepNavPolicy(_model("stepnav-ddim"), device="cpu", runtime="onnx")
+    with pytest.raises(ValueError, match="field_kind 'regress'"):
+        StepNavPolicy(_model("stepnav-regress"), device="cpu", runtime="onnx")
