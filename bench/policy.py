@@ -247,8 +247,12 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--synthetic", action="store_true", help="noise frames instead of a scene")
     ap.add_argument("--no-cache", action="store_true", help="every plan encodes every frame")
+    ap.add_argument("--onnx", action="store_true",
+                    help="also time StepNav with its networks in onnxruntime (CPU), interleaved")
     ap.add_argument("--json", action="store_true", help="print one JSON object last")
     args = ap.parse_args(argv)
+    if args.onnx and args.device != "cpu":
+        ap.error("--onnx times onnxruntime on the CPU: use --device cpu")
     if args.repeats < 2 or args.warmup < 1 or args.threads < 1:
         ap.error("--repeats must be >= 2, --warmup >= 1 and --threads >= 1")
 
@@ -283,12 +287,19 @@ def main(argv=None) -> int:
                   "nomad, no frame cache": ("nomad", lambda: load(
                       "nomad", args.checkpoints, args.device, frame_cache=False)[0]),
                   "nomad sampler, StepNav-size noise net": ("nomad", lambda: nomad_small_reference(
-                      args.device))}
+                      args.device)),
+                  # the same checkpoint's networks in onnxruntime (stepnav.runtime), one thread
+                  # a torch thread: the runtime comparison in the same interleaved rounds
+                  "stepnav, onnx runtime": ("stepnav", lambda: load(
+                      "stepnav", args.checkpoints, args.device, frame_cache=cache,
+                      runtime="onnx")[0])}
     extra = {}
     for label, (base, make) in references.items():
         if base not in names or (not cache and "no frame cache" in label):
             continue
         for n in [n for n in steps_list if n in (5, 10)]:
+            if "onnx" in label and not args.onnx:
+                continue
             policy = make()
             subjects.append(Subject(label, base, n, policy, ""))
             extra.setdefault(label, {"params": parameters(policy.model)["total"], "ms": {}})
