@@ -75,7 +75,10 @@ class OnnxNetworks:
         """(cond (B, C) tensor, field (B, H, W) float32 in [0, 1]), one sample at a time (the
         graphs are exported at batch 1)."""
         conds, fields = [], []
-        f = lambda x, j: x[j:j + 1].float().cpu().numpy()
+
+        def f(x, j):
+            return x[j:j + 1].float().cpu().numpy()
+
         for j in range(feats.shape[0]):
             cond, field = self.sessions["context"].run(None, {
                 "features": f(feats, j), "has_image": f(batch["has_image"], j),
