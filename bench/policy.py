@@ -287,19 +287,20 @@ def main(argv=None) -> int:
                   "nomad, no frame cache": ("nomad", lambda: load(
                       "nomad", args.checkpoints, args.device, frame_cache=False)[0]),
                   "nomad sampler, StepNav-size noise net": ("nomad", lambda: nomad_small_reference(
-                      args.device)),
-                  # the same checkpoint's networks in onnxruntime (stepnav.runtime), one thread
-                  # a torch thread: the runtime comparison in the same interleaved rounds
-                  "stepnav, onnx runtime": ("stepnav", lambda: load(
-                      "stepnav", args.checkpoints, args.device, frame_cache=cache,
-                      runtime="onnx")[0])}
+                      args.device))}
+    # the same checkpoints' networks in onnxruntime (stepnav.runtime), one thread a torch
+    # thread: the runtime comparison, and the methods compared on one runtime, in the same rounds
+    for name in ("stepnav", "flownav", "nomad"):
+        references[f"{name}, onnx runtime"] = (name, lambda name=name: load(
+            name, args.checkpoints, args.device, frame_cache=cache, runtime="onnx")[0])
     extra = {}
     for label, (base, make) in references.items():
         if base not in names or (not cache and "no frame cache" in label):
             continue
-        for n in [n for n in steps_list if n in (5, 10)]:
-            if "onnx" in label and not args.onnx:
-                continue
+        onnx = "onnx" in label
+        if onnx and not args.onnx:
+            continue
+        for n in [n for n in steps_list if onnx or n in (5, 10)]:
             policy = make()
             subjects.append(Subject(label, base, n, policy, ""))
             extra.setdefault(label, {"params": parameters(policy.model)["total"], "ms": {}})

@@ -246,8 +246,7 @@ class StepNavPolicy:
             if cfg.refinement == "ddim":
                 tau = self._ddim(tau0, cond, steps)
             else:
-                tau = integrate(self.onnx.velocity if self.onnx else model.velocity, tau0, cond,
-                                steps)
+                tau = integrate(self.onnx.step if self.onnx else model.velocity, tau0, cond, steps)
             plans = norm.to_metres(tau).float().cpu().numpy()
             t6 = clock()
         # a regressing model has no field: the relaxation smooths only

@@ -1,12 +1,14 @@
 """Where a policy's networks run: PyTorch (``torch``) or onnxruntime (``onnx``).
 
 ``onnx`` exports the model's graphs as ``stepnav export`` does (``stepnav.export.graphs``:
-the per-frame encoder, the context network with the field, the velocity net), loads them into
+the per-frame encoder, the context network (with StepNav's field), the step network: StepNav's
+and FlowNav's velocity net, NoMaD's noise net, NaviBridger's denoiser), loads them into
 onnxruntime sessions on the CPU, one intra-op thread per torch thread, and deletes the files;
-everything between the graphs (the frame cache, the structured prior, the Euler steps, the
-relaxation) is the policy's own code either way. It is what the robot's TensorRT engines
-would run, measured here on the CPU. Models the exported graphs do not cover (a clip encoder,
-the regression head, DDIM refinement) are refused by name.
+everything between the graphs (the frame cache, the structured prior, the sampler's loop and
+its noise, the relaxation) is the policy's own code either way. It is what the robot's
+TensorRT engines would run, measured here on the CPU. Models the exported graphs do not cover
+(a clip encoder, StepNav's regression head or DDIM refinement, ViNT's head, NaviBridger's
+CVAE prior) are refused by name.
 """
 
 from __future__ import annotations
@@ -16,8 +18,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch import nn
 
 RUNTIMES = ("torch", "onnx")
+# the methods (checkpoints) whose networks the exported graphs hold in full
+ONNX_METHODS = ("stepnav", "flownav", "nomad")
 
 
 def check_runtime(runtime: str, names=()) -> str:
@@ -27,31 +32,36 @@ def check_runtime(runtime: str, names=()) -> str:
         raise ValueError(f"runtime must be one of {RUNTIMES}, got {runtime!r}")
     if runtime != "torch":
         from stepnav import methods
-        from stepnav.policy import StepNavPolicy
 
-        other = [m for m in names if m != "expert"
-                 and methods.get(m).build_policy is not StepNavPolicy]
+        other = [m for m in names if m != "expert" and methods.get(m).base not in ONNX_METHODS]
         if other:
-            raise ValueError(f"runtime {runtime!r} runs StepNav's networks; "
-                             f"{', '.join(other)} run on 'torch' only")
+            raise ValueError(f"runtime {runtime!r} runs {', '.join(ONNX_METHODS)} and their "
+                             f"variants; {', '.join(other)} run on 'torch' only")
     return runtime
 
 
 class OnnxNetworks:
-    """A StepNav model's encoder, context and velocity graphs in onnxruntime."""
+    """A model's encoder, context and step graphs in onnxruntime; ``step`` is the step network
+    as a module (it replaces the PyTorch one in a baseline's sampler)."""
 
     def __init__(self, model, threads: int | None = None):
+        from stepnav.export import _onnx, _step_network, graphs
+
         cfg = model.cfg
-        if getattr(model.encoder, "clip", 1) != 1:
+        encoder = model.frame_encoder
+        if getattr(encoder, "clip", 1) != 1:
             raise ValueError("runtime 'onnx' exports a per-frame encoder; this model's encoder "
                              "sees clips of frames (V-JEPA 2): use runtime 'torch'")
-        if cfg.field_kind != "learned" or cfg.refinement != "cfm":
+        self.stepnav = hasattr(model, "field_logits")
+        if self.stepnav and (cfg.field_kind != "learned" or cfg.refinement != "cfm"):
             raise ValueError("runtime 'onnx' covers the learned field and Reg-CFM refinement; "
                              f"this model has field_kind {cfg.field_kind!r} and refinement "
                              f"{cfg.refinement!r}: use runtime 'torch'")
+        if not self.stepnav and (_step_network(model) is None or not getattr(model, "exported_in_full", True)):
+            raise ValueError(f"runtime 'onnx' runs a sampler's step network; "
+                             f"{type(model).__name__} plans with networks outside the exported "
+                             "graphs: use runtime 'torch'")
         import onnxruntime as ort
-
-        from stepnav.export import _onnx, graphs
 
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = int(threads or torch.get_num_threads())
@@ -59,7 +69,7 @@ class OnnxNetworks:
         opts.log_severity_level = 3
         self.sessions = {}
         fast = torch.backends.mha.get_fastpath_enabled()
-        torch.backends.mha.set_fastpath_enabled(False)
+        torch.backends.mha.set_fastpath_enabled(False)  # the fused attention kernel does not export
         try:
             with tempfile.TemporaryDirectory(prefix="stepnav-onnx-") as folder, torch.no_grad():
                 for name, (module, example, inputs, outputs) in graphs(model).items():
@@ -69,31 +79,44 @@ class OnnxNetworks:
                         str(path), opts, providers=["CPUExecutionProvider"])
         finally:
             torch.backends.mha.set_fastpath_enabled(fast)
-        self.encoder = _Encoder(self.sessions["encoder"], model.encoder.dim)
+        self.encoder = _Encoder(self.sessions["encoder"], encoder.dim)
+        self.step = _Step(self.sessions["velocity"])
 
-    def context(self, feats: torch.Tensor, batch: dict) -> tuple[torch.Tensor, np.ndarray]:
-        """(cond (B, C) tensor, field (B, H, W) float32 in [0, 1]), one sample at a time (the
-        graphs are exported at batch 1)."""
+    def context(self, feats: torch.Tensor, batch: dict) -> tuple[torch.Tensor, np.ndarray | None]:
+        """(cond (B, C) tensor, StepNav's field (B, H, W) float32 in [0, 1] or None), one sample
+        at a time (the graphs are exported at batch 1)."""
         conds, fields = [], []
 
-        def f(x, j):
+        def row(x, j):
             return x[j:j + 1].float().cpu().numpy()
 
         for j in range(feats.shape[0]):
-            cond, field = self.sessions["context"].run(None, {
-                "features": f(feats, j), "has_image": f(batch["has_image"], j),
-                "has_position": f(batch["has_position"], j),
-                "goal_position": f(batch["goal_position"], j), "speed": f(batch["speed"], j),
-                "goal_heatmap": f(batch["goal_heatmap"], j)})
-            conds.append(cond)
-            fields.append(field)
-        return torch.from_numpy(np.concatenate(conds)), np.concatenate(fields)
+            inputs = {"features": row(feats, j), "has_image": row(batch["has_image"], j),
+                      "has_position": row(batch["has_position"], j),
+                      "goal_position": row(batch["goal_position"], j),
+                      "speed": row(batch["speed"], j)}
+            if self.stepnav:
+                inputs["goal_heatmap"] = row(batch["goal_heatmap"], j)
+            out = self.sessions["context"].run(None, inputs)
+            conds.append(out[0])
+            fields.extend(out[1:])
+        cond = torch.from_numpy(np.concatenate(conds))
+        return cond, (np.concatenate(fields) if fields else None)
 
-    def velocity(self, tau: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        out = [self.sessions["velocity"].run(None, {
-            "tau": tau[j:j + 1].float().numpy(), "t": t[j:j + 1].float().numpy(),
+
+class _Step(nn.Module):
+    """The exported step network, ``(tau (B, K, 2), t (B,), cond (B, C)) -> (B, K, 2)``."""
+
+    def __init__(self, session):
+        super().__init__()
+        self.session = session
+
+    def forward(self, tau: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        t = t.expand(tau.shape[0]) if t.ndim == 1 and t.shape[0] == 1 else t
+        out = [self.session.run(None, {
+            "tau": tau[j:j + 1].float().numpy(), "t": t[j:j + 1].float().reshape(1).numpy(),
             "cond": cond[j:j + 1].float().numpy()})[0] for j in range(tau.shape[0])]
-        return torch.from_numpy(np.concatenate(out))
+        return torch.from_numpy(np.concatenate(out)).to(tau.dtype)
 
 
 class _Encoder:

@@ -72,6 +72,9 @@ def bridge_point(x0, x1, t, sigma: float, eps=None):
 
 
 class NaviBridgerModel(BaselineModel):
+    # its CVAE prior (q, p) and angle head plan outside the exported graphs (stepnav.export)
+    exported_in_full = False
+
     def __init__(self, cfg: NaviBridgerConfig = NaviBridgerConfig(),
                  norm: Normalisation = Normalisation()):
         super().__init__(cfg, norm)

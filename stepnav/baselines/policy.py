@@ -1,5 +1,8 @@
 """The inference wrapper every baseline uses: observation -> context encoder -> sampler -> Plan.
 
+``runtime`` "onnx" runs the encoder, the context network and the step network in onnxruntime
+(``stepnav.runtime``), the sampler's loop and noise the same code.
+
 Deterministic for a given seed (the sampler's noise comes from a generator seeded at
 construction or by ``reseed``). ``steps`` is the number of sampler steps, per call or as a
 default; methods without steps (ViNT) accept and ignore it. Runtime options (NoMaD's ``eta``,
@@ -24,18 +27,31 @@ from stepnav.planning.depth_guard import PlanFinish
 from stepnav.planning.field_grid import FieldGrid
 from stepnav.planning.relax import RelaxConfig
 from stepnav.policy import _check_steps, observation_batch, resolve_device
+from stepnav.runtime import OnnxNetworks, check_runtime
+
+
+def _step_network_name(model) -> str:
+    return next(n for n in ("velocity", "noise", "denoiser")
+                if isinstance(getattr(model, n, None), torch.nn.Module))
 
 
 class BaselinePolicy:
     def __init__(self, model, device: str = "auto", seed: int = 0, steps: int | None = None,
                  frame_cache: bool = True, relax: RelaxConfig | None = None,
-                 relax_depth: bool = False, stop_depth: bool = False, **options):
+                 relax_depth: bool = False, stop_depth: bool = False, runtime: str = "torch",
+                 **options):
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.cfg = model.cfg
+        self.runtime = check_runtime(runtime)
+        if self.runtime == "onnx" and self.device.type != "cpu":
+            raise ValueError("runtime 'onnx' runs on the CPU here: use device cpu")
+        self.onnx = OnnxNetworks(self.model) if self.runtime == "onnx" else None
+        if self.onnx is not None:  # the sampler calls the exported step network
+            setattr(self.model, _step_network_name(self.model), self.onnx.step)
         # the shared frame encoder, per frame and cached across replans as in StepNavPolicy
-        self.frames = FrameEncoder(model.context_encoder.encoder, self.cfg.encoder.image_size,
-                                   self.device, cache=frame_cache)
+        self.frames = FrameEncoder(self.onnx.encoder if self.onnx else model.context_encoder.encoder,
+                                   self.cfg.encoder.image_size, self.device, cache=frame_cache)
         allowed = set(model.runtime_options())
         unknown = sorted(set(options) - allowed)
         if unknown:
@@ -75,7 +91,9 @@ class BaselinePolicy:
         with torch.inference_mode():
             batch = observation_batch(observations, self.cfg, self.device, images=False)
             t1 = clock()
-            cond = model.condition(batch, self.frames.features(observations))
+            feats = self.frames.features(observations)
+            cond = (self.onnx.context(feats, batch)[0] if self.onnx is not None
+                    else model.condition(batch, feats))
             self._sync()
             t2 = clock()
             out = model.sample(batch, steps, self.torch_gen, cond=cond, **self.options)

@@ -52,6 +52,21 @@ def test_onnx_plans_as_torch_plans(changes, runtime_options):
     assert onnx_policy.frames.hits > 0
 
 
+@pytest.mark.parametrize("name", ["flownav", "nomad"])
+def test_a_baselines_onnx_sampler_plans_as_its_torch_sampler(name):
+    """The sampler's loop and noise are the policy's own; the encoder, context and step
+    network run in onnxruntime: the same seed gives the same plans."""
+    from stepnav.baselines.policy import BaselinePolicy
+
+    torch_policy = BaselinePolicy(_model(name), device="cpu", seed=4)
+    onnx_policy = BaselinePolicy(_model(name), device="cpu", seed=4, runtime="onnx")
+    obs = _observations()
+    for steps in (2, 5):
+        for a, b in zip(torch_policy.plan_batch(obs, steps), onnx_policy.plan_batch(obs, steps)):
+            np.testing.assert_allclose(b.waypoints, a.waypoints, atol=1e-4)
+            assert np.abs(a.waypoints).max() > 0.05
+
+
 def test_runtimes_it_cannot_run_are_refused_by_name():
     with pytest.raises(ValueError, match="runtime must be one of"):
         StepNavPolicy(_model(), device="cpu", runtime="tensorrt")
@@ -59,3 +74,12 @@ def test_runtimes_it_cannot_run_are_refused_by_name():
         StepNavPolicy(_model("stepnav-ddim"), device="cpu", runtime="onnx")
     with pytest.raises(ValueError, match="field_kind 'regress'"):
         StepNavPolicy(_model("stepnav-regress"), device="cpu", runtime="onnx")
+    from stepnav.baselines.policy import BaselinePolicy
+    from stepnav.runtime import check_runtime
+
+    for name in ("vint", "navibridger"):
+        with pytest.raises(ValueError, match="outside the exported graphs"):
+            BaselinePolicy(_model(name), device="cpu", runtime="onnx")
+    with pytest.raises(ValueError, match="navibridger run on 'torch' only"):
+        check_runtime("onnx", ["stepnav-depthsafe", "flownav", "expert", "navibridger"])
+    assert check_runtime("onnx", ["stepnav-nodifp", "nomad-smoothed"]) == "onnx"
