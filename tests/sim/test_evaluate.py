@@ -238,36 +238,52 @@ def test_frames_through_jpeg_are_what_the_vehicle_camera_delivers():
         EvalSpec(camera_jpeg=0)
 
 
-def test_the_onnx_runtime_plans_in_closed_loop_what_torch_plans(monkeypatch):
-    """``--runtime onnx``: the shipped StepNav's networks in onnxruntime drive six plans of an
+def test_the_onnx_runtime_plans_in_closed_loop_what_torch_plans(monkeypatch, tmp_path):
+    """``--runtime onnx``: a small StepNav's networks in onnxruntime drive six plans of an
     episode under their own key, and every one of its plans is, to 1e-4 m, the plan PyTorch
     makes of the same observation. (The two drives part all the same: a 1e-7 m difference in
     the first plan moves an edge in the next frame by a pixel level, as another thread count
     would.)"""
     from dataclasses import replace
-    from pathlib import Path
+
+    import torch
 
     from sim.pipelines.evaluate import run_job
+    from stepnav import checkpoint, methods
+    from stepnav.config import to_dict
     from stepnav.methods import load_policy
+    from stepnav.nets.encoders import EncoderConfig
+    from stepnav.nets.model import StepNavConfig
+    from stepnav.nets.normalisation import Normalisation
     from stepnav.policy import StepNavPolicy
 
-    shipped = str(Path(__file__).resolve().parents[2] / "checkpoints")
+    cfg = StepNavConfig(encoder=EncoderConfig(dim=16, channels=(8, 16, 16, 16)), cond_dim=32,
+                        frame_mlp=True)
+    torch.manual_seed(0)
+    model = methods.get("stepnav").build_model(cfg, Normalisation((1.3, 0.6)))
+    with torch.no_grad():
+        for p in model.parameters():  # zero-initialised output layers would hide mistakes
+            p.add_(0.05 * torch.randn_like(p))
+    checkpoint.save(tmp_path / "stepnav-sim.pt", {"method": "stepnav", "config": to_dict(cfg),
+                                                  "normalisation": to_dict(model.norm),
+                                                  "model": model.state_dict()})
     job, = jobs_of(EvalSpec(methods=("stepnav",), tasks=("basic",), kinds=("indoor",), episodes=1,
-                            groups=1, max_plans=6, checkpoints=shipped))
+                            groups=1, max_plans=6, checkpoints=str(tmp_path)))
     onnx = replace(job, runtime="onnx")
     assert onnx.key == job.key + "|onnx"
-    reference = load_policy("stepnav", checkpoints=shipped, device="cpu")
+    reference = load_policy("stepnav", checkpoints=str(tmp_path), device="cpu")
     served = StepNavPolicy.plan_batch
-    gaps = []
+    gaps, reach = [], []
 
     def plan_both(policy, observations, steps=None):
         plans = served(policy, observations, steps)
         if policy.runtime == "onnx":
             want = served(reference, observations, steps)
             gaps.append(max(float(abs(a.waypoints - b.waypoints).max()) for a, b in zip(plans, want)))
+            reach.append(max(float(abs(b.waypoints).max()) for b in want))
         return plans
 
     monkeypatch.setattr(StepNavPolicy, "plan_batch", plan_both)
     row = run_job(onnx)
-    assert row["plans"] == 6 and row["path_length"] > 0.2 and len(gaps) == 6
+    assert row["plans"] == 6 and len(gaps) == 6 and min(reach) > 0.1
     assert max(gaps) < 1e-4

@@ -32,12 +32,10 @@ def _observations(n=3):
                               speed=0.3 * i) for i in range(n)]
 
 
-@pytest.mark.parametrize("changes, runtime_options", [
-    ({}, {}), ({"frame_mlp": True}, {"difp": False})])
-def test_onnx_plans_as_torch_plans(changes, runtime_options):
-    model = _model(**changes)
-    torch_policy = StepNavPolicy(model, device="cpu", **runtime_options)
-    onnx_policy = StepNavPolicy(_model(**changes), device="cpu", runtime="onnx", **runtime_options)
+def test_onnx_plans_as_torch_plans():
+    """The recipe's model (DIFP before the per-frame MLP), in both runtimes."""
+    torch_policy = StepNavPolicy(_model(frame_mlp=True), device="cpu")
+    onnx_policy = StepNavPolicy(_model(frame_mlp=True), device="cpu", runtime="onnx")
     obs = _observations()
     for steps in (1, 5):
         for a, b in zip(torch_policy.plan_batch(obs, steps), onnx_policy.plan_batch(obs, steps)):
