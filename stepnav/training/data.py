@@ -60,10 +60,11 @@ oldest first; ``goal_image`` (S, S, 3); ``has_image``/``has_position`` (True);
 ``goal_position`` (2,) m in the robot frame; ``goal_heatmap`` (H, W); ``speed`` m/s;
 ``waypoints`` (K, 2) m, the expert's future at the plan's arc-length spacing;
 ``field_label`` (2, H, W) uint8, channel 0 the free space above or, with
-``DataConfig.field_target`` "success", the goal's success field; ``clearance`` (H, W), channel 0 lightly smoothed (the field
-from which training priors are drawn, and the barrier's clearance under ``barrier_input``
-"field"); ``signed_distance`` (H, W) m, channel 0's signed distance (the barrier's clearance
-under "distance", ``stepnav.planning.prior.label_distance``); ``prior`` (M, K, 2) m and
+``DataConfig.field_target`` "success", the goal's success field; ``clearance`` (H, W),
+channel 0 lightly smoothed (the field from which training priors are drawn, and the barrier's
+clearance under ``barrier_input`` "field"); ``signed_distance`` (H, W) m, the free space's
+signed distance (the barrier's clearance under "distance",
+``stepnav.planning.prior.label_distance``); ``prior`` (M, K, 2) m and
 ``prior_weights`` (M,); ``visible`` (H, W) uint8, the cells the context frames see (all ones
 unless ``DataConfig.visibility``). Everything is in metres: normalisation happens only inside the model
 (``stepnav.nets.normalisation``).
