@@ -119,7 +119,7 @@ def load_run_policy(args: argparse.Namespace):
     if args.steps is not None:
         runtime["steps"] = args.steps
     if getattr(args, "runtime", "torch") != "torch":
-        from stepnav.runtime import check_runtime
+        from stepnav.methods import check_runtime
 
         check_runtime(args.runtime, [args.method])
         runtime["runtime"] = args.runtime

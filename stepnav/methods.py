@@ -126,6 +126,21 @@ def untrained_policy(name: str, device: str = "auto", config=None, normalisation
     return spec.build_policy(model, device=device, seed=seed, **{**spec.runtime, **runtime})
 
 
+def check_runtime(runtime: str, names) -> str:
+    """``runtime``, or ValueError unless it is one (``stepnav.runtime``) and every learned
+    method of ``names`` ("expert" plans on the map) runs from a checkpoint whose networks the
+    exported graphs hold in full."""
+    from stepnav.runtime import ONNX_METHODS, check_runtime as check
+
+    check(runtime)
+    if runtime != "torch":
+        other = [m for m in names if m != "expert" and get(m).base not in ONNX_METHODS]
+        if other:
+            raise ValueError(f"runtime {runtime!r} runs {', '.join(ONNX_METHODS)} and their "
+                             f"variants; {', '.join(other)} run on 'torch' only")
+    return runtime
+
+
 _BUILTIN = False
 
 

@@ -1,6 +1,6 @@
 """Where a policy's networks run: PyTorch (``torch``) or onnxruntime (``onnx``).
 
-``onnx`` exports the model's graphs as ``stepnav export`` does (``stepnav.export.graphs``:
+``onnx`` exports the model's graphs as ``stepnav export`` does (``stepnav.graphs``:
 the per-frame encoder, the context network (with StepNav's field), the step network: StepNav's
 and FlowNav's velocity net, NoMaD's noise net, NaviBridger's denoiser), loads them into
 onnxruntime sessions on the CPU, one intra-op thread per torch thread, and deletes the files;
@@ -25,18 +25,9 @@ RUNTIMES = ("torch", "onnx")
 ONNX_METHODS = ("stepnav", "flownav", "nomad")
 
 
-def check_runtime(runtime: str, names=()) -> str:
-    """``runtime``, or ValueError unless it is one and every learned method of ``names``
-    (registered names; "expert" plans on the map) can run on it."""
+def check_runtime(runtime: str) -> str:
     if runtime not in RUNTIMES:
         raise ValueError(f"runtime must be one of {RUNTIMES}, got {runtime!r}")
-    if runtime != "torch":
-        from stepnav import methods
-
-        other = [m for m in names if m != "expert" and methods.get(m).base not in ONNX_METHODS]
-        if other:
-            raise ValueError(f"runtime {runtime!r} runs {', '.join(ONNX_METHODS)} and their "
-                             f"variants; {', '.join(other)} run on 'torch' only")
     return runtime
 
 
@@ -45,7 +36,7 @@ class OnnxNetworks:
     as a module (it replaces the PyTorch one in a baseline's sampler)."""
 
     def __init__(self, model, threads: int | None = None):
-        from stepnav.export import _onnx, _step_network, graphs
+        from stepnav.graphs import graphs, onnx_file, step_network
 
         cfg = model.cfg
         encoder = model.frame_encoder
@@ -57,7 +48,7 @@ class OnnxNetworks:
             raise ValueError("runtime 'onnx' covers the learned field and Reg-CFM refinement; "
                              f"this model has field_kind {cfg.field_kind!r} and refinement "
                              f"{cfg.refinement!r}: use runtime 'torch'")
-        if not self.stepnav and (_step_network(model) is None or not getattr(model, "exported_in_full", True)):
+        if not self.stepnav and (step_network(model) is None or not getattr(model, "exported_in_full", True)):
             raise ValueError(f"runtime 'onnx' runs a sampler's step network; "
                              f"{type(model).__name__} plans with networks outside the exported "
                              "graphs: use runtime 'torch'")
@@ -74,7 +65,7 @@ class OnnxNetworks:
             with tempfile.TemporaryDirectory(prefix="stepnav-onnx-") as folder, torch.no_grad():
                 for name, (module, example, inputs, outputs) in graphs(model).items():
                     path = Path(folder) / f"{name}.onnx"
-                    _onnx(module.eval(), example, inputs, outputs, path)
+                    onnx_file(module.eval(), example, inputs, outputs, path)
                     self.sessions[name] = ort.InferenceSession(
                         str(path), opts, providers=["CPUExecutionProvider"])
         finally:
@@ -130,7 +121,7 @@ class _Encoder:
 
     def __call__(self, frames: torch.Tensor, sequence: int | None = None) -> torch.Tensor:
         b, t = frames.shape[:2]
-        # the graph takes the uint8 image as float 0..255 (stepnav.export.EncoderGraph)
+        # the graph takes the uint8 image as float 0..255 (stepnav.graphs.EncoderGraph)
         x = (frames.flatten(0, 1).movedim(1, -1) * 255.0).float().numpy()
         out = [self.session.run(None, {"frame": x[j:j + 1]})[0] for j in range(len(x))]
         return torch.from_numpy(np.concatenate(out)).view(b, t, self.dim)

@@ -80,7 +80,7 @@ class EvalSpec:
         if self.camera_jpeg is not None and (isinstance(self.camera_jpeg, bool) or not isinstance(
                 self.camera_jpeg, int) or not 1 <= self.camera_jpeg <= 100):
             raise ValueError(f"camera_jpeg must be a JPEG quality in [1, 100], got {self.camera_jpeg!r}")
-        from stepnav.runtime import check_runtime
+        from stepnav.methods import check_runtime
 
         check_runtime(self.runtime, self.methods)
 

@@ -131,7 +131,7 @@ def test_summary_reports_mean_and_std_over_groups():
     (dict(methods=()), "methods"), (dict(plan_weight=0.0), "plan_weight"),
     (dict(plan_weight=1.5), "plan_weight"), (dict(plan_weight=True), "plan_weight"),
     (dict(split="train"), "split"), (dict(runtime="tensorrt"), "runtime must be one of"),
-    (dict(methods=("stepnav", "nomad"), runtime="onnx"), "nomad run on 'torch' only")])
+    (dict(methods=("stepnav", "navibridger"), runtime="onnx"), "navibridger run on 'torch' only")])
 def test_bad_specs(kwargs, match):
     with pytest.raises(ValueError, match=match):
         EvalSpec(**kwargs)

@@ -104,5 +104,5 @@ def test_the_encoder_graph_scales_frames_as_the_policy_does(tmp_path):
     frame = np.random.default_rng(3).integers(0, 256, (size, size, 3), dtype=np.uint8)
     with torch.no_grad():
         graph = graphs(model)["encoder"][0](torch.as_tensor(frame[None]).float())
-        policy_side = FrameEncoder(model.encoder, size, torch.device("cpu"))._encode(frame)
+        policy_side = FrameEncoder(model.encoder, size, torch.device("cpu"))._encode((frame,))
     np.testing.assert_allclose(graph[0].numpy(), policy_side.numpy(), atol=1e-6, rtol=0)

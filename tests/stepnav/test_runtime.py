@@ -73,7 +73,7 @@ def test_runtimes_it_cannot_run_are_refused_by_name():
     with pytest.raises(ValueError, match="field_kind 'regress'"):
         StepNavPolicy(_model("stepnav-regress"), device="cpu", runtime="onnx")
     from stepnav.baselines.policy import BaselinePolicy
-    from stepnav.runtime import check_runtime
+    from stepnav.methods import check_runtime
 
     for name in ("vint", "navibridger"):
         with pytest.raises(ValueError, match="outside the exported graphs"):
