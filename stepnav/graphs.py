@@ -56,11 +56,16 @@ class HeadGraph(nn.Module):
         return self.model.sample({}, None, cond=cond)["waypoints"]
 
 
+def step_network_name(model) -> str | None:
+    """The attribute holding a sampler's step network: StepNav's and FlowNav's velocity net,
+    NoMaD's noise net, NaviBridger's denoiser (None for ViNT)."""
+    return next((name for name in ("velocity", "noise", "denoiser")
+                 if isinstance(getattr(model, name, None), nn.Module)), None)
+
+
 def step_network(model) -> nn.Module | None:
-    for name in ("velocity", "noise", "denoiser"):
-        if isinstance(getattr(model, name, None), nn.Module):
-            return getattr(model, name)
-    return None
+    name = step_network_name(model)
+    return None if name is None else getattr(model, name)
 
 
 def graphs(model) -> dict:

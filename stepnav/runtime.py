@@ -2,7 +2,7 @@
 
 ``onnx`` exports the model's graphs as ``stepnav export`` does (``stepnav.graphs``:
 the per-frame encoder, the context network (with StepNav's field), the step network: StepNav's
-and FlowNav's velocity net, NoMaD's noise net, NaviBridger's denoiser), loads them into
+and FlowNav's velocity net, NoMaD's noise net), loads them into
 onnxruntime sessions on the CPU, one intra-op thread per torch thread, and deletes the files;
 everything between the graphs (the frame cache, the structured prior, the sampler's loop and
 its noise, the relaxation) is the policy's own code either way. It is what the robot's
@@ -48,7 +48,8 @@ class OnnxNetworks:
             raise ValueError("runtime 'onnx' covers the learned field and Reg-CFM refinement; "
                              f"this model has field_kind {cfg.field_kind!r} and refinement "
                              f"{cfg.refinement!r}: use runtime 'torch'")
-        if not self.stepnav and (step_network(model) is None or not getattr(model, "exported_in_full", True)):
+        if not self.stepnav and (step_network(model) is None
+                                 or not getattr(model, "exported_in_full", True)):
             raise ValueError(f"runtime 'onnx' runs a sampler's step network; "
                              f"{type(model).__name__} plans with networks outside the exported "
                              "graphs: use runtime 'torch'")

@@ -27,12 +27,8 @@ from stepnav.planning.depth_guard import PlanFinish
 from stepnav.planning.field_grid import FieldGrid
 from stepnav.planning.relax import RelaxConfig
 from stepnav.policy import _check_steps, observation_batch, resolve_device
+from stepnav.graphs import step_network_name
 from stepnav.runtime import OnnxNetworks, check_runtime
-
-
-def _step_network_name(model) -> str:
-    return next(n for n in ("velocity", "noise", "denoiser")
-                if isinstance(getattr(model, n, None), torch.nn.Module))
 
 
 class BaselinePolicy:
@@ -48,7 +44,7 @@ class BaselinePolicy:
             raise ValueError("runtime 'onnx' runs on the CPU here: use device cpu")
         self.onnx = OnnxNetworks(self.model) if self.runtime == "onnx" else None
         if self.onnx is not None:  # the sampler calls the exported step network
-            setattr(self.model, _step_network_name(self.model), self.onnx.step)
+            setattr(self.model, step_network_name(self.model), self.onnx.step)
         # the shared frame encoder, per frame and cached across replans as in StepNavPolicy
         self.frames = FrameEncoder(self.onnx.encoder if self.onnx else model.context_encoder.encoder,
                                    self.cfg.encoder.image_size, self.device, cache=frame_cache)
