@@ -37,7 +37,7 @@ from stepnav.planning.depth_guard import PlanFinish
 from stepnav.planning.peaks import PeaksConfig, peaks_prior
 from stepnav.planning.prior import PriorExtractor
 from stepnav.planning.relax import RelaxConfig
-from stepnav.runtime import OnnxNetworks, check_runtime
+from stepnav.runtime import networks_for
 
 PRIOR_KINDS = ("structured", "gaussian", "peaks")
 FIELD_SOURCES = ("learned", "depth", "map", "static-map")
@@ -105,12 +105,10 @@ class StepNavPolicy:
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.cfg: StepNavConfig = model.cfg
-        self.runtime = check_runtime(runtime)
+        self.runtime = runtime
         if difp is not None:
             self.model.difp.enabled = bool(difp)
-        if self.runtime == "onnx" and self.device.type != "cpu":
-            raise ValueError("runtime 'onnx' runs on the CPU here: use device cpu")
-        self.onnx = OnnxNetworks(self.model) if self.runtime == "onnx" else None
+        self.onnx = networks_for(runtime, self.model, self.device)
         # per-frame features, kept across replans (exact: see stepnav.frame_cache)
         self.frames = FrameEncoder(self.onnx.encoder if self.onnx else self.model.encoder,
                                    self.cfg.encoder.image_size, self.device, cache=frame_cache)

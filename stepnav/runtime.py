@@ -31,6 +31,16 @@ def check_runtime(runtime: str) -> str:
     return runtime
 
 
+def networks_for(runtime: str, model, device: torch.device) -> "OnnxNetworks | None":
+    """The onnxruntime networks of ``model`` for ``runtime`` "onnx" (None for "torch"), after
+    checking the runtime and that the policy runs on the CPU."""
+    if check_runtime(runtime) == "torch":
+        return None
+    if device.type != "cpu":
+        raise ValueError("runtime 'onnx' runs on the CPU here: use device cpu")
+    return OnnxNetworks(model)
+
+
 class OnnxNetworks:
     """A model's encoder, context and step graphs in onnxruntime; ``step`` is the step network
     as a module (it replaces the PyTorch one in a baseline's sampler)."""

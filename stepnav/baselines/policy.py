@@ -28,7 +28,7 @@ from stepnav.planning.field_grid import FieldGrid
 from stepnav.planning.relax import RelaxConfig
 from stepnav.policy import _check_steps, observation_batch, resolve_device
 from stepnav.graphs import step_network_name
-from stepnav.runtime import OnnxNetworks, check_runtime
+from stepnav.runtime import networks_for
 
 
 class BaselinePolicy:
@@ -39,10 +39,8 @@ class BaselinePolicy:
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.cfg = model.cfg
-        self.runtime = check_runtime(runtime)
-        if self.runtime == "onnx" and self.device.type != "cpu":
-            raise ValueError("runtime 'onnx' runs on the CPU here: use device cpu")
-        self.onnx = OnnxNetworks(self.model) if self.runtime == "onnx" else None
+        self.runtime = runtime
+        self.onnx = networks_for(runtime, self.model, self.device)
         if self.onnx is not None:  # the sampler calls the exported step network
             setattr(self.model, step_network_name(self.model), self.onnx.step)
         # the shared frame encoder, per frame and cached across replans as in StepNavPolicy

@@ -40,7 +40,7 @@ from stepnav.nets.normalisation import Normalisation
 from stepnav.plan import PlanSpec
 from stepnav.planning.field_grid import FieldGrid
 from stepnav.planning.prior import PriorConfig, PriorExtractor
-from stepnav.planning.success_field import SuccessFieldConfig
+from stepnav.planning.success_field import FIELD_TARGETS, SuccessFieldConfig
 
 
 @dataclass(frozen=True)
@@ -82,8 +82,8 @@ class StepNavConfig:
     def __post_init__(self):
         if not 0.0 <= self.field_unseen_weight <= 1.0:
             raise ValueError(f"field_unseen_weight must be in [0, 1], got {self.field_unseen_weight!r}")
-        if self.field_target not in ("free", "success"):
-            raise ValueError(f"field_target must be 'free' or 'success', got {self.field_target!r}")
+        if self.field_target not in FIELD_TARGETS:
+            raise ValueError(f"field_target must be one of {FIELD_TARGETS}, got {self.field_target!r}")
         if self.field_kind not in ("learned", "regress"):
             raise ValueError(f"field_kind must be 'learned' or 'regress', got {self.field_kind!r}")
         if self.refinement not in ("cfm", "ddim"):

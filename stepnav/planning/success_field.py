@@ -28,6 +28,10 @@ from stepnav.planning.field_grid import FieldGrid
 from stepnav.planning.prior import GridGraph
 
 
+# what a field learns: the reachable free space (the shipped models), or this success field
+FIELD_TARGETS = ("free", "success")
+
+
 @dataclass(frozen=True)
 class SuccessFieldConfig:
     slack: float = 0.1  # a drive up to 10% longer than the shortest still succeeds
@@ -53,8 +57,9 @@ class SuccessField:
         where unreachable or not free)."""
         f = free.ravel()
         # one unit of cost a metre on free cells; edges touching any other cell are dropped
-        w = self.graph.slot_weights(np.where(f, 1.0, np.inf))
-        m = self.graph.matrix(np.where(f, 1.0, np.inf), w_slot=np.where(np.isfinite(w), w, 0.0))
+        cost = np.where(f, 1.0, np.inf)
+        w = self.graph.slot_weights(cost)
+        m = self.graph.matrix(cost, w_slot=np.where(np.isfinite(w), w, 0.0))
         m.eliminate_zeros()
         d = dijkstra(m, indices=cell)
         d[~f] = np.inf

@@ -90,13 +90,12 @@ from stepnav.plan import GOAL_RANGE_M, PlanSpec
 from stepnav.planning.field_grid import FieldGrid, visible_cells
 from stepnav.planning.geometry import resample_arclength, to_robot_frame
 from stepnav.planning.prior import PriorConfig, PriorExtractor, label_distance, label_field
-from stepnav.planning.success_field import SuccessField, SuccessFieldConfig
+from stepnav.planning.success_field import FIELD_TARGETS, SuccessField, SuccessFieldConfig
 
 # metres between frames, from visualnav-transformer's data_config.yaml
 PUBLIC_SPACING = {"recon": 0.25, "scand": 0.38, "go_stanford": 0.12, "sacson": 0.255}
 SIDECAR = "sidecar.npz"
 TRAJ_DATA = "traj_data.pkl"
-FIELD_TARGETS = ("free", "success")
 ON_POLICY = ("expert_waypoints", "goal_position", "speed", "goal_index", "goal_images")
 
 
