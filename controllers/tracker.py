@@ -10,6 +10,7 @@ that puts the robot on the goal.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from dataclasses import dataclass, field
 
@@ -42,6 +43,14 @@ class TrackerConfig:
     slipping base ran past a corner, is met the same way: the reference restarts at rest where
     the robot is, so the base brakes and turns towards the path instead of swinging its rear
     round at speed into what it passed.
+
+    Under a ``command_latency`` beyond ``latency_budget`` the reference's curvature limits (its
+    lateral acceleration and feedforward yaw rate) shrink by ``latency_budget / latency``: the
+    feedforward then turns the base by at most 0.1 rad within one latency, as it does within
+    50 ms at full limits. What the latency predictor gets wrong (a slipping tyre, a weaker
+    motor) grows with the heading change inside one latency; at 0.09-0.12 s and full limits a
+    base on tyres at friction 0.3 overshot a sharp corner by 0.3 rad and, one latency late on
+    each correction, wove into a wall or a kerb (val dynamics 304 and 250).
     """
 
     limits: MotionLimits = JACKAL_LIMITS
@@ -61,11 +70,13 @@ class TrackerConfig:
     command_latency: float = 0.0  # s from a command to the wheels; the loop closes on the pose
     # predicted that far ahead (controllers/latency.py)
     realign_angle: float = 1.0  # rad: a moving reference this far off the heading restarts at rest
+    latency_budget: float = 0.05  # s of command latency that the full curvature limits allow
 
     def __post_init__(self) -> None:
         for name in ("control_hz", "plan_timeout", "goal_tolerance", "approach_radius",
                      "max_plan_range",
-                     "path_resolution", "align_angle", "aligned_angle", "realign_angle"):
+                     "path_resolution", "align_angle", "aligned_angle", "realign_angle",
+                     "latency_budget"):
             positive(name, getattr(self, name))
         if not finite("command_latency", self.command_latency) >= 0:
             raise ValueError(f"command_latency must be a non-negative number of seconds, got "
@@ -90,6 +101,14 @@ class TrackerConfig:
     @property
     def control_period(self) -> float:
         return 1.0 / self.control_hz
+
+    def reference_speed(self) -> SpeedPolicy:
+        """``speed`` with its curvature limits scaled to the command latency (class docstring)."""
+        if self.command_latency <= self.latency_budget:
+            return self.speed
+        k = self.latency_budget / self.command_latency
+        return dataclasses.replace(self.speed, max_lateral_accel=k * self.speed.max_lateral_accel,
+                                   yaw_rate_fraction=k * self.speed.yaw_rate_fraction)
 
 
 
@@ -116,6 +135,7 @@ class Tracker:
     def __init__(self, config: TrackerConfig = TrackerConfig()):
         self.config = config
         self._reference_limits = config.limits.scaled(config.reference_headroom)
+        self._reference_speed = config.reference_speed()
         self.smoother = VelocitySmoother(config.limits)
         self.in_flight = CommandHistory(config.command_latency)
         self.reset()
@@ -188,7 +208,8 @@ class Tracker:
             # (filtered by heading, a robot that faces away from the path, as after stepping
             # aside, would start the reference on the next bend, metres ahead).
             s, _ = path.project(here[:2], heading=here[2] if abs(v) > STILL_SPEED else None)
-            self.reference = ArcLengthReference(path, self._reference_limits, cfg.speed, s=s, v=v, a=a)
+            self.reference = ArcLengthReference(path, self._reference_limits, self._reference_speed,
+                                                s=s, v=v, a=a)
         self.goal = goal
         self.mode = Mode.TRACKING
         self._approach = None
@@ -257,7 +278,8 @@ class Tracker:
         s, _ = path.project(pose[:2])
         if path.length - s < ALIGN_MIN_LENGTH:
             return False
-        self.reference = ArcLengthReference(path, self._reference_limits, self.config.speed, s=s)
+        self.reference = ArcLengthReference(path, self._reference_limits, self._reference_speed,
+                                            s=s)
         return self._align(pose)
 
     def _align(self, pose: np.ndarray) -> bool:

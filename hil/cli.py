@@ -120,8 +120,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--groups", type=int, default=3, help="disjoint seed groups (default: 3)")
     q.add_argument("--steps", type=int, default=5, help="refinement steps (default: 5)")
     q.add_argument("--plan-weight", type=float, default=None, help=PLAN_WEIGHT_HELP)
-    q.add_argument("--max-plans", type=int, default=500,
-                   help="planning steps per episode (default: 500, the paper's)")
+    q.add_argument("--max-plans", type=int, default=None,
+                   help="planning steps per episode (default: as stepnav eval, the paper's 500 or "
+                        "three times a longer route's drive, sim.pipelines.evaluate.plan_budget)")
     q.add_argument("--checkpoints", default="checkpoints", help="(default: checkpoints)")
     q.add_argument("--device", default="cpu", help="auto, cpu or cuda (default: cpu)")
     q.add_argument("--threads", type=int, default=1, help="torch threads of a learned policy (default: 1)")

@@ -260,7 +260,8 @@ def evaluate(args: argparse.Namespace) -> int:
         if m != "expert":
             reads_depth(m, "--methods")  # the vehicle serves depth to a method that reads it
     positive_count(args.episodes, "episodes")
-    positive_count(args.max_plans, "max-plans")
+    if args.max_plans is not None:
+        positive_count(args.max_plans, "max-plans")
     against = None
     if args.against is not None:
         against = Path(args.against)

@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from hil.camera import PartStream
-from sim.pipelines.evaluate import (EPISODES, TASKS, EvalSpec, Job, episode_row, jobs_of,
-                                    learned_policy, read_episodes)
+from sim.pipelines.evaluate import (EPISODES, TASKS, EvalSpec, Job, episode_plans, episode_row,
+                                    jobs_of, learned_policy, read_episodes)
 from sim.scene import circles_ahead
 
 
@@ -127,7 +127,9 @@ def run_hil_job(job: Job, logs: Path | None = None) -> dict:
                 policy = ExpertPolicy(layout, pose=lambda: base.observe().pose, agents=agents)
             link_latency = base.command_latency()
             latency = layout.params.dynamics.latency_s + link_latency
-            config = NavigatorConfig(latency="measured", max_plans=job.max_plans,
+            config = NavigatorConfig(latency="measured",
+                                     max_plans=episode_plans(job.max_plans,
+                                                             layout.shortest_path_length),
                                      plan_weight=job.plan_weight,
                                      tracker=TrackerConfig(command_latency=latency))
             base.set_mode(MODE_GUIDED)

@@ -94,6 +94,13 @@ def check_scaleout(out: str) -> None:
     assert all(positive(r["run_s"], r["per_min"], r["per_min_warm"]) for r in report["rows"])
 
 
+def check_prior(out: str) -> None:
+    report = last_json(out)
+    assert report["same_priors"] is True
+    assert positive(report["rows"]["compiled"]["median_ms"], report["rows"]["python"]["median_ms"],
+                    report["ratio_python_over_compiled"]["median"])
+
+
 BENCHMARKS = {
     "simulator": (["--repeats", "1", "--closed-loop", "stepnav,expert", "--episodes", "1",
                    "--kinds", "indoor", "--max-plans", "8", "--threads", "1", "--json"],
@@ -108,6 +115,8 @@ BENCHMARKS = {
                     "--episodes", "1", "--max-plans", "5"], check_plan_error),
     "mavlink": (["--seconds", "0.5", "--policy", "--steps", "1", "--device", "cpu", "--json"],
                 check_mavlink),
+    "prior": (["--scenes", "1", "--poses", "1", "--random", "1", "--rounds", "2", "--warmup", "0",
+               "--json"], check_prior),
     "scaleout": (["--episodes", "1", "--workers", "1", "--max-plans", "8",
                   "--backends", "local,ray" if RAY else "local", "--json"], check_scaleout),
 }

@@ -31,6 +31,10 @@ EPISODES = "episodes.jsonl"
 # Plan latency in sim time under ``latency="fixed"``: the medians of bench/policy.py on the
 # 2-core CPU, rounded up, so that a slow method pays for its slowness deterministically.
 FIXED_LATENCY_S = {"expert": 0.0}
+# The paper's limit of planning steps per episode, and the multiple of a route's shortest drive
+# at cruise speed that a longer route gets instead (plan_budget).
+PAPER_PLANS = 500
+ROUTE_TIME_FACTOR = 3.0
 DEFAULT_LATENCY_S = 0.05
 
 
@@ -46,7 +50,7 @@ class EvalSpec:
     checkpoints: str = "checkpoints"
     device: str = "cpu"
     first_seed: int = 0
-    max_plans: int = 500  # the paper's limit of planning steps per episode
+    max_plans: int | None = None  # planning steps per episode; None: plan_budget of the route
     plan_weight: float | None = None  # learned methods' NavigatorConfig.plan_weight (None: its default)
     split: str = "test"  # "val" to tune a setting without looking at the test seeds
     threads: int = 1  # torch intra-op threads of a learned policy, wherever its episode runs
@@ -67,6 +71,8 @@ class EvalSpec:
             scenarios.check_kind(kind)
         for name in ("episodes", "groups", "max_plans", "threads"):
             value = getattr(self, name)
+            if name == "max_plans" and value is None:
+                continue
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if any(isinstance(s, bool) or not isinstance(s, int) or s < 1 for s in self.steps):
@@ -96,7 +102,7 @@ class Job:
     latency: str = "fixed"
     checkpoints: str = "checkpoints"
     device: str = "cpu"
-    max_plans: int = 500
+    max_plans: int | None = None
     plan_weight: float = 1.0
     rerun: str | None = None
     threads: int = 1
@@ -176,7 +182,8 @@ def run_job(job: Job) -> dict:
         through_jpeg(episode.base, job.camera_jpeg)
     if policy is None:
         policy = ExpertPolicy(episode.layout, pose=episode.sim.pose, agents=episode.agents.circles)
-    cfg = NavigatorConfig(latency=job.latency, max_plans=job.max_plans,
+    cfg = NavigatorConfig(latency=job.latency,
+                          max_plans=episode_plans(job.max_plans, episode.layout.shortest_path_length),
                           tracker=tracker_config(episode.layout),
                           fixed_latency=FIXED_LATENCY_S.get(job.method, DEFAULT_LATENCY_S),
                           plan_weight=job.plan_weight)
@@ -194,6 +201,25 @@ def run_job(job: Job) -> dict:
         recorder.close(metrics)
     episode.close()
     return row
+
+
+def plan_budget(shortest_m: float) -> int:
+    """The planning steps an episode gets: the paper's 500 (125 s at 4 Hz), or, on a route whose
+    shortest drive at cruise speed takes more than a third of that, three times that drive.
+
+    Routes here reach 90 m, and 125 s is less than the expert needs for one of 50 m or more
+    through a crowd that it waits for (it timed out at 99% of such a route): a fixed budget
+    would make the length of a route, not the policy, decide the outcome."""
+    from stepnav.navigator import NavigatorConfig
+
+    cfg = NavigatorConfig()
+    drive = ROUTE_TIME_FACTOR * float(shortest_m) / cfg.tracker.speed.cruise_speed
+    return max(PAPER_PLANS, int(np.ceil(cfg.plan_hz * drive)))
+
+
+def episode_plans(max_plans: int | None, shortest_m: float) -> int:
+    """``max_plans`` when one is set (a short check), else the route's ``plan_budget``."""
+    return plan_budget(shortest_m) if max_plans is None else max_plans
 
 
 def through_jpeg(base, quality: int) -> None:

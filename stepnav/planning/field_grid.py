@@ -139,17 +139,25 @@ class FieldGrid:
         """Bilinear value of ``field`` (rows, cols) at ``points`` (..., 2) metres; clamped at
         the border (outside the grid a point reads the nearest border value). A stack of
         layers (rows, cols, C) gives (..., C), each layer exactly as sampled alone."""
-        f = self.fractional(points)
-        r = np.clip(f[..., 0], 0, self.rows - 1)
-        c = np.clip(f[..., 1], 0, self.cols - 1)
-        r0 = np.clip(np.floor(r).astype(np.int64), 0, self.rows - 2)
-        c0 = np.clip(np.floor(c).astype(np.int64), 0, self.cols - 2)
+        # np.minimum/np.maximum for np.clip and flat indices: the same numbers, a fraction of
+        # the numpy overhead (the prior samples its candidates on every plan)
+        p = np.asarray(points, dtype=np.float64)
+        r = np.minimum(np.maximum((p[..., 0] - self.x_min) / self.dx - 0.5, 0), self.rows - 1)
+        c = np.minimum(np.maximum((p[..., 1] - self.y_min) / self.dy - 0.5, 0), self.cols - 1)
+        r0 = np.minimum(np.maximum(np.floor(r).astype(np.int64), 0), self.rows - 2)
+        c0 = np.minimum(np.maximum(np.floor(c).astype(np.int64), 0), self.cols - 2)
         ar, ac = r - r0, c - c0
         v = np.asarray(field)
+        if v.shape[:2] != self.shape:
+            raise ValueError(f"field must have the grid's shape {self.shape}, got {v.shape}")
+        i = r0 * self.cols + c0
         if v.ndim == 3:  # the same weights for every layer
             ar, ac = ar[..., None], ac[..., None]
-        return ((1 - ar) * (1 - ac) * v[r0, c0] + (1 - ar) * ac * v[r0, c0 + 1]
-                + ar * (1 - ac) * v[r0 + 1, c0] + ar * ac * v[r0 + 1, c0 + 1])
+            v = v.reshape(self.rows * self.cols, v.shape[2])
+        else:
+            v = v.ravel()
+        return ((1 - ar) * (1 - ac) * v[i] + (1 - ar) * ac * v[i + 1]
+                + ar * (1 - ac) * v[i + self.cols] + ar * ac * v[i + self.cols + 1])
 
     def sample_torch(self, field, points):
         """Differentiable bilinear sampling: ``field`` (B, rows, cols) tensor, ``points``

@@ -39,6 +39,13 @@ candidate a plan uses: whole candidates that part only beyond the 2 m horizon ar
 there. It keeps modes ``mode_separation`` apart, softens the weights at ``mode_temperature``
 so that each branch of a junction keeps weight, and drops priors that end behind the robot
 when the goal is ahead. The shipped models were trained with ``selection="path"``.
+
+The edge weights and the searches (Dijkstra's and Yen's) run in the compiled kernel
+``_gridpaths`` (``_gridpaths.c``) wherever it was built, which ``compiled()`` tells
+(``use_compiled = False`` turns it off). The kernel settles nodes in the order of scipy's
+``dijkstra`` and follows ``k_shortest_paths_reference`` step by step, so both give the same
+paths and the same costs to the last bit. The Python implementation stays as the reference the
+kernel is tested against, and as the fallback where no compiler built it.
 """
 
 from __future__ import annotations
@@ -55,11 +62,24 @@ from scipy.spatial.distance import cdist
 from stepnav.plan import PlanSpec
 from stepnav.planning.field_grid import FieldGrid
 
+try:
+    from stepnav.planning import _gridpaths
+except ImportError:  # not built (no compiler): the Python searches serve alone
+    _gridpaths = None
+
 _BLOCKED = 1e12  # weight of an edge removed from the graph; any distance above _REACH is "no path"
 _REACH = 1e11
 # queue entries: exact spur, lower bound, resolved path, and a batch of the first two
 _SPUR, _BOUND, _PATH, _BATCH = 0, 1, 2, 3
 SELECTIONS = ("path", "horizon")
+# False runs the Python reference even where the kernel is built (the kernel's tests and
+# benchmark compare the two)
+use_compiled = True
+
+
+def compiled() -> bool:
+    """Whether the graph searches run in the compiled kernel rather than in Python and scipy."""
+    return use_compiled and _gridpaths is not None
 
 
 @dataclass(frozen=True)
@@ -159,9 +179,20 @@ class GridGraph:
         self.indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))])
         self.levels = int(np.ceil(np.log2(self.n))) + 1
         self._pad = np.full((h + 2, w + 2), np.inf)  # node costs with an off-grid border
+        self._kernel = None
+
+    def kernel(self):
+        """The compiled kernel's handle on this graph: its checked neighbour table and buffers."""
+        if self._kernel is None:
+            self._kernel = _gridpaths.grid(self.nbr)
+        return self._kernel
+
+    def __getstate__(self):  # the handle is a capsule, which does not pickle; rebuilt on use
+        return {**self.__dict__, "_kernel": None}
 
     def node_cost(self, field: np.ndarray, cfg: PriorConfig) -> np.ndarray:
-        f = np.clip(np.asarray(field, dtype=np.float64).ravel(), 0.0, 1.0)
+        # np.clip's numbers, without its Python overhead
+        f = np.minimum(np.maximum(np.asarray(field, dtype=np.float64).ravel(), 0.0), 1.0)
         return -np.log((f + cfg.delta) / (1.0 + cfg.delta)) + cfg.length_cost
 
     def matrix(self, cost: np.ndarray, removed: np.ndarray | None = None,
@@ -176,7 +207,13 @@ class GridGraph:
         return sp.csr_matrix((data, self.dst, self.indptr), shape=(self.n, self.n))
 
     def slot_weights(self, cost: np.ndarray) -> np.ndarray:
-        """(n, 8) edge weight from each node to each neighbour slot, inf where off the grid."""
+        """(n, 8) edge weight from each node to each neighbour slot, inf where off the grid.
+        Compiled where ``compiled()``: the same numbers without numpy's (n, 8) temporaries."""
+        if compiled():
+            out = np.empty((self.n, 8))
+            _gridpaths.slot_weights(self.kernel(), np.ascontiguousarray(cost, dtype=np.float64),
+                                    self.nbr_len, out)
+            return out
         h, w = self.grid.shape
         pad = self._pad.copy()
         pad[1:-1, 1:-1] = cost.reshape(h, w)
@@ -195,6 +232,39 @@ def _trace(pred: np.ndarray, v: int, stop: int) -> list[int]:
     return out
 
 
+def shortest_tree(graph: GridGraph, w_slot: np.ndarray, root: int, limit: float = np.inf,
+                  matrix: sp.csr_matrix | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Distances and predecessors (int32, -9999 at the root and where unreached) of Dijkstra's
+    search from ``root`` over the edge weights ``w_slot``, distances beyond ``limit`` left
+    infinite: scipy's ``dijkstra`` on ``graph.matrix`` (``matrix`` where the caller has it), or
+    the compiled search, whose ties fall as scipy's do. The weights are symmetric, so a search
+    from the target gives every node's distance to it."""
+    if not compiled():
+        m = graph.matrix(None, w_slot=w_slot) if matrix is None else matrix
+        return dijkstra(m, indices=root, return_predecessors=True, limit=limit)
+    dist = np.empty(graph.n)
+    pred = np.empty(graph.n, dtype=np.int32)
+    _gridpaths.dijkstra(graph.kernel(), np.ascontiguousarray(w_slot, dtype=np.float64), int(root),
+                        float(limit), dist, pred)
+    return dist, pred
+
+
+def trace_paths(graph: GridGraph, pred: np.ndarray, ends, root: int):
+    """The tree paths ``root`` -> end by ``pred`` for each of ``ends``, end to end:
+    ``(nodes, sizes)``, an int64 array and the node count of each path."""
+    ends = np.asarray(ends, dtype=np.int64)
+    if not compiled():
+        paths = [_trace(pred, int(c), root)[::-1] for c in ends]
+        return _joined(paths), [len(p) for p in paths]
+    nodes, sizes = _gridpaths.trace_paths(graph.kernel(), np.ascontiguousarray(pred, np.int32),
+                                          ends, int(root))
+    return np.frombuffer(nodes, dtype=np.int64), sizes
+
+
+def _joined(paths: list) -> np.ndarray:
+    return np.fromiter((v for p in paths for v in p), dtype=np.int64)
+
+
 def k_shortest_paths(graph: GridGraph, cost: np.ndarray, source: int, target: int, k: int,
                      matrix: sp.csr_matrix | None = None, w_slot: np.ndarray | None = None,
                      tree: tuple[np.ndarray, np.ndarray] | None = None):
@@ -202,8 +272,46 @@ def k_shortest_paths(graph: GridGraph, cost: np.ndarray, source: int, target: in
 
     Returns ``(paths, costs)``: lists of node lists and their energies, in non-decreasing cost.
     ``matrix``, ``w_slot`` and ``tree`` (distances and predecessors of a Dijkstra search from
-    the target) may be passed when the caller has them already.
+    the target) may be passed when the caller has them already. Compiled where ``compiled()``,
+    else ``k_shortest_paths_reference``: the same paths and costs either way.
     """
+    if not compiled():
+        return k_shortest_paths_reference(graph, cost, source, target, k, matrix, w_slot, tree)
+    nodes, sizes, costs = k_shortest_paths_joined(graph, cost, source, target, k, matrix, w_slot,
+                                                  tree)
+    flat, paths, at = nodes.tolist(), [], 0
+    for size in sizes:
+        paths.append(flat[at:at + size])
+        at += size
+    return paths, costs
+
+
+def k_shortest_paths_joined(graph: GridGraph, cost: np.ndarray, source: int, target: int, k: int,
+                            matrix: sp.csr_matrix | None = None, w_slot: np.ndarray | None = None,
+                            tree: tuple[np.ndarray, np.ndarray] | None = None):
+    """``k_shortest_paths`` with the paths end to end, as the candidates are used:
+    ``(nodes, sizes, costs)``, an int64 array, each path's node count and its energy."""
+    if not compiled():
+        paths, costs = k_shortest_paths_reference(graph, cost, source, target, k, matrix, w_slot,
+                                                  tree)
+        return _joined(paths), [len(p) for p in paths], costs
+    if w_slot is None:
+        w_slot = graph.slot_weights(cost)
+    w_slot = np.ascontiguousarray(w_slot, dtype=np.float64)
+    if source == target:
+        return np.array([source], dtype=np.int64), [1], [0.0]
+    d_t, pred_t = shortest_tree(graph, w_slot, target) if tree is None else tree
+    nodes, sizes, costs = _gridpaths.k_shortest_paths(
+        graph.kernel(), w_slot, int(source), int(target), int(k),
+        np.ascontiguousarray(d_t, dtype=np.float64), np.ascontiguousarray(pred_t, dtype=np.int32))
+    return np.frombuffer(nodes, dtype=np.int64), sizes, costs
+
+
+def k_shortest_paths_reference(graph: GridGraph, cost: np.ndarray, source: int, target: int,
+                               k: int, matrix: sp.csr_matrix | None = None,
+                               w_slot: np.ndarray | None = None,
+                               tree: tuple[np.ndarray, np.ndarray] | None = None):
+    """``k_shortest_paths`` in Python and scipy: the compiled kernel's reference and fallback."""
     if w_slot is None:
         w_slot = graph.slot_weights(cost)
     if source == target:
@@ -345,12 +453,22 @@ class PriorExtractor:
         sector = np.floor((bearing + np.pi) / (2 * np.pi) * s).astype(int) % s
         far = dist >= config.peak_min_distance
         self._sector_cells = [np.flatnonzero(far & (sector == q)) for q in range(s)]
+        # each sector's cells farthest first (the lower index first among equals), end to end:
+        # a sector's peak is then its first good cell in this order
+        by_distance = [c[np.argsort(-dist[c], kind="stable")] for c in self._sector_cells]
+        self._by_sector = np.concatenate(by_distance)
+        sizes = np.array([len(c) for c in by_distance])
+        self._sector_end = np.cumsum(sizes)
+        self._sector_start = self._sector_end - sizes
         self._dist = dist
         self._peak_ratio = (-np.log((config.peak_threshold + config.delta) / (1 + config.delta))
                             + config.length_cost)
         far_cells = [c for c in self._sector_cells if len(c)]
         reach = max((dist[c].max() for c in far_cells), default=0.0)
         self._peak_limit = self._peak_ratio * reach * (1 + 1e-9) + 1e-9
+        # arc lengths of the samples, per metre of a candidate's length and along the plan
+        self._unit_samples = np.linspace(0.0, 1.0, config.hausdorff_samples)[None, :]
+        self._waypoint_along = plan.spacing * np.arange(1, plan.waypoints + 1)[None, :]
 
     def goal_cell(self, goal) -> int:
         g = self.grid.project_to_border(np.asarray(goal, dtype=np.float64))
@@ -364,58 +482,66 @@ class PriorExtractor:
             raise ValueError(f"field must have shape {self.grid.shape}, got {field.shape}")
         cost = self.graph.node_cost(field, cfg)
         w_slot = self.graph.slot_weights(cost)
-        m = self.graph.matrix(cost, w_slot=w_slot)
-        fflat = field.ravel()
+        m = None if compiled() else self.graph.matrix(cost, w_slot=w_slot)  # scipy's input only
 
-        peaks = []
+        peaks, d_s, pred_s = [], None, None
         if cfg.peak_sectors > 0:
             # A peak needs d_s <= ratio * distance, so the search from the robot can stop at
             # the largest such bound: the distances below it are exact, the rest unused.
-            d_s, pred_s = dijkstra(m, indices=self.source, return_predecessors=True,
-                                   limit=self._peak_limit)
-            good = (fflat >= cfg.peak_threshold) & (d_s <= self._peak_ratio * self._dist)
-            for cells in self._sector_cells:
-                c = cells[good[cells]]
-                if len(c):
-                    peaks.append(int(c[np.argmax(self._dist[c])]))
+            d_s, pred_s = shortest_tree(self.graph, w_slot, self.source, self._peak_limit, m)
+            peaks = self._peaks(field.ravel(), d_s)
+        goal_pt, target = self._target(goal, peaks)
 
-        goal_pt = None
+        nodes, sizes, costs = k_shortest_paths_joined(self.graph, cost, self.source, target,
+                                                      cfg.k_paths, m, w_slot)
+        n_paths = len(sizes)
+        ends = [c for c in peaks if c != target and d_s[c] < _REACH]
+        if ends:
+            peak_nodes, peak_sizes = trace_paths(self.graph, pred_s, ends, self.source)
+            nodes, sizes = np.concatenate([nodes, peak_nodes]), sizes + peak_sizes
+        costs = np.concatenate([np.asarray(costs, dtype=np.float64), d_s[ends] if ends else []])
+        sizes = np.asarray(sizes)
+        starts = np.cumsum(sizes) - sizes
+        pts = self.centres[nodes]
+        pts[starts] = 0.0  # every candidate starts at the robot
+        if goal_pt is not None:  # and the goal's paths end at the goal itself
+            last = (starts + sizes - 1)[:n_paths]
+            pts[last[sizes[:n_paths] > 1]] = goal_pt
+        candidates = _Candidates(pts, sizes, starts)
+        if self.cfg.selection == "horizon":
+            return self._select_horizon(candidates, costs, field, goal_pt)
+        return self._select(candidates, costs, field, goal_pt)
+
+    def _peaks(self, fflat: np.ndarray, d_s: np.ndarray) -> list[int]:
+        """Per bearing sector (in order), the farthest good cell, if any (module docstring)."""
+        good = (fflat >= self.cfg.peak_threshold) & (d_s <= self._peak_ratio * self._dist)
+        hits = np.flatnonzero(good[self._by_sector])
+        if len(hits) == 0:
+            return []
+        at = hits[np.minimum(np.searchsorted(hits, self._sector_start), len(hits) - 1)]
+        found = (at >= self._sector_start) & (at < self._sector_end)
+        return self._by_sector[at[found]].tolist()
+
+    def _target(self, goal, peaks: list[int]):
+        """The goal projected onto the grid (None without a goal) and the search's target cell."""
         if goal is not None:
             goal_pt = self.grid.project_to_border(np.asarray(goal, dtype=np.float64))
-            target = int(self.grid.flat_index(self.grid.to_cell(goal_pt)))
-        elif peaks:
-            target = max(peaks, key=lambda c: self._dist[c])
-        else:  # nothing looks good and no goal: head for the far border straight ahead
-            ahead = self.grid.project_to_border(np.array([1e3, 0.0]))
-            target = int(self.grid.flat_index(self.grid.to_cell(ahead)))
+            return goal_pt, int(self.grid.flat_index(self.grid.to_cell(goal_pt)))
+        if peaks:
+            return None, max(peaks, key=lambda c: self._dist[c])
+        # nothing looks good and no goal: head for the far border straight ahead
+        ahead = self.grid.project_to_border(np.array([1e3, 0.0]))
+        return None, int(self.grid.flat_index(self.grid.to_cell(ahead)))
 
-        node_paths, costs = k_shortest_paths(self.graph, cost, self.source, target, cfg.k_paths,
-                                             m, w_slot)
-        polylines = []
-        for nodes in node_paths:
-            pts = self.centres[nodes]
-            pts[0] = 0.0
-            if goal_pt is not None and len(pts) > 1:
-                pts[-1] = goal_pt
-            polylines.append(pts)
-        for c in peaks:
-            if c == target or not d_s[c] < _REACH:
-                continue
-            nodes = _trace(pred_s, c, self.source)[::-1]
-            pts = self.centres[nodes]
-            pts[0] = 0.0
-            polylines.append(pts)
-            costs.append(float(d_s[c]))
-        if self.cfg.selection == "horizon":
-            return self._select_horizon(polylines, np.asarray(costs), field, goal_pt)
-        return self._select(polylines, np.asarray(costs), field, goal_pt)
-
-    def _scores(self, polylines, field, goal_pt):
-        """S of every candidate (module docstring), its dense resampling (n, q, 2) and the
-        arc-length sampler of the candidates."""
+    def _scores(self, candidates, field, goal_pt):
+        """S of every candidate (module docstring), its dense resampling (n, q, 2), its length,
+        and the plan's waypoints along it (n, K, 2), the last two from one interpolation."""
         cfg, q = self.cfg, self.cfg.hausdorff_samples
-        length, sample = _batch_arclength(polylines)
-        dense = sample(length[:, None] * np.linspace(0.0, 1.0, q)[None, :])  # (n, q, 2)
+        length, sample = _batch_arclength(candidates)
+        along = np.concatenate([length[:, None] * self._unit_samples,
+                                np.minimum(self._waypoint_along, length[:, None])], axis=1)
+        both = sample(along)
+        dense, every = both[:, :q], both[:, q:]
         fvals = self.grid.sample(field, dense)
         seg = np.diff(dense, axis=1)
         ang = np.arctan2(seg[..., 1], seg[..., 0])
@@ -425,12 +551,12 @@ class PriorExtractor:
         if goal_pt is not None:
             end = dense[:, -1] - goal_pt
             score = score - cfg.w_goal * np.sqrt((end ** 2).sum(axis=1))
-        return score, dense, length, sample
+        return score, dense, length, every
 
-    def _select(self, polylines, costs, field, goal_pt) -> PriorResult:
-        cfg, k, spacing = self.cfg, self.plan.waypoints, self.plan.spacing
-        n = len(polylines)
-        score, dense, length, sample = self._scores(polylines, field, goal_pt)
+    def _select(self, candidates, costs, field, goal_pt) -> PriorResult:
+        cfg = self.cfg
+        n = len(candidates)
+        score, dense, _, every = self._scores(candidates, field, goal_pt)
         hausdorff = hausdorff_matrix(dense)
 
         chosen = [int(np.argmax(score))]
@@ -444,11 +570,9 @@ class PriorExtractor:
         s = score[chosen]
         w = np.exp((s - s.max()) / cfg.temperature)
         w = w / w.sum()
-        along = np.minimum(spacing * np.arange(1, k + 1)[None, :], length[:, None])
-        priors = sample(along)[chosen]
-        return self._result(polylines, costs, n, chosen, priors, w)
+        return self._result(candidates, costs, n, chosen, every[chosen], w)
 
-    def _select_horizon(self, polylines, costs, field, goal_pt) -> PriorResult:
+    def _select_horizon(self, candidates, costs, field, goal_pt) -> PriorResult:
         """Modes told apart where they are used: on the priors, cut to the plan's horizon.
 
         Whole candidates differ by metres beyond the horizon while their first 2 m coincide,
@@ -460,31 +584,36 @@ class PriorExtractor:
         the best one's way within the horizon. With a goal ahead (x > 0), a prior that ends
         behind the robot is no mode, unless nothing else is left."""
         cfg, k, spacing = self.cfg, self.plan.waypoints, self.plan.spacing
-        n = len(polylines)
-        score, _, length, sample = self._scores(polylines, field, goal_pt)
-        along = np.minimum(spacing * np.arange(1, k + 1)[None, :], length[:, None])
-        every = sample(along)  # (n, K, 2)
+        n = len(candidates)
+        score, _, length, every = self._scores(candidates, field, goal_pt)
         usable = np.ones(n, bool)
         if goal_pt is not None and goal_pt[0] > 0:
             usable = every[:, -1, 0] >= 0.0
             if not usable.any():
                 usable[:] = True
-        hausdorff = hausdorff_matrix(np.concatenate([np.zeros((n, 1, 2)), every], axis=1))
-        ranked = [int(i) for i in np.argsort(-score) if usable[i]]
-        chosen = [ranked[0]]
+        order = np.argsort(-score)
+        ranked = order[usable[order]].tolist()
+        lengths = length.tolist()
         # another mode reaches most of the way the best one goes: a peak a metre off is a
         # wiggle of the same corridor, not a branch
-        reach = 0.75 * min(k * spacing, float(length[ranked[0]]))
-        for i in ranked[1:]:
+        reach = 0.75 * min(k * spacing, lengths[ranked[0]])
+        eligible = [ranked[0]] + [i for i in ranked[1:] if lengths[i] >= reach]
+        # only the distances between these are read below
+        with_origin = np.concatenate([np.zeros((len(eligible), 1, 2)), every[eligible]], axis=1)
+        hausdorff = hausdorff_matrix(with_origin).tolist()  # Python floats: a few compares each
+        separation = max(cfg.mode_separation, 1e-9)
+        chosen = [0]  # positions in ``eligible``
+        for i in range(1, len(eligible)):
             if len(chosen) == cfg.modes:
                 break
-            if length[i] >= reach and hausdorff[i, chosen].min() >= max(cfg.mode_separation, 1e-9):
+            if min(hausdorff[i][j] for j in chosen) >= separation:
                 chosen.append(i)
+        chosen = [eligible[i] for i in chosen]
         s = score[chosen]
         w = np.exp((s - s.max()) / cfg.mode_temperature)
-        return self._result(polylines, costs, n, chosen, every[chosen], w / w.sum())
+        return self._result(candidates, costs, n, chosen, every[chosen], w / w.sum())
 
-    def _result(self, polylines, costs, n, chosen, priors, w) -> PriorResult:
+    def _result(self, candidates, costs, n, chosen, priors, w) -> PriorResult:
         cfg = self.cfg
         pad = cfg.modes - len(chosen)
         if pad:  # a fixed M keeps batches rectangular; copies get no weight
@@ -493,38 +622,54 @@ class PriorExtractor:
             w = np.concatenate([w, np.zeros(pad)])
             chosen = chosen + [chosen[r] for r in reps]
         return PriorResult(priors.astype(np.float32), w.astype(np.float32),
-                           [polylines[c] for c in chosen], costs[chosen], n)
+                           [candidates.polyline(c) for c in chosen], costs[chosen], n)
+
+
+class _Candidates:
+    """Candidate polylines end to end: the points (N, 2) and each one's size and start."""
+
+    def __init__(self, pts: np.ndarray, sizes: np.ndarray, starts: np.ndarray):
+        self.pts, self.sizes, self.starts = pts, sizes, starts
+
+    def __len__(self) -> int:
+        return len(self.sizes)
+
+    def polyline(self, i: int) -> np.ndarray:
+        return self.pts[self.starts[i]:self.starts[i] + self.sizes[i]]
 
 
 def hausdorff_matrix(points: np.ndarray) -> np.ndarray:
     """(n, n) symmetric Hausdorff distances between n point sets (n, q, 2), from one distance
-    matrix over all their points: h[a, b] = max over a's points of the distance to b's nearest."""
+    matrix over all their points: h[a, b] = max over b's points of the distance to a's nearest,
+    symmetrised."""
     n, q = points.shape[:2]
     pd = cdist(points.reshape(n * q, 2), points.reshape(n * q, 2)).reshape(n, q, n, q)
-    h = pd.min(axis=3).max(axis=1)
+    # the nearest over axis 1, not 3: numpy reduces a long contiguous inner axis many times
+    # faster than thousands of rows of q, and pd is symmetric, so max(h, h.T) is the same
+    h = pd.min(axis=1).max(axis=2)
     return np.maximum(h, h.T)
 
 
-def _batch_arclength(polylines):
+def _batch_arclength(candidates: _Candidates):
     """Lengths of many polylines and a sampler at per-polyline arc lengths, in one np.interp.
 
     The polylines are laid end to end on one abscissa, each shifted past the previous one's end,
     so that a single interpolation serves them all.
     """
-    pts = np.concatenate(polylines)
-    sizes = np.array([len(p) for p in polylines])
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    seg = np.sqrt((np.diff(pts, axis=0) ** 2).sum(axis=1))
+    pts, sizes, starts = candidates.pts, candidates.sizes, candidates.starts
+    step = pts[1:] - pts[:-1]
+    seg = np.sqrt(step[:, 0] * step[:, 0] + step[:, 1] * step[:, 1])  # sum over axis 1, unrolled
     seg[starts[1:] - 1] = 0.0  # no segment between one polyline's end and the next one's start
     s = np.concatenate([[0.0], np.cumsum(seg)])
     local = s - np.repeat(s[starts], sizes)
     length = local[starts + sizes - 1]
-    shift = np.arange(len(polylines)) * (length.max() + 1.0)
+    shift = np.arange(len(sizes)) * (length.max() + 1.0)
     x = local + np.repeat(shift, sizes)
 
     def sample(along: np.ndarray) -> np.ndarray:
-        t = (np.clip(along, 0.0, length[:, None]) + shift[:, None]).ravel()
+        t = (np.minimum(np.maximum(along, 0.0), length[:, None]) + shift[:, None]).ravel()
         out = np.stack([np.interp(t, x, pts[:, 0]), np.interp(t, x, pts[:, 1])], axis=-1)
         return out.reshape(along.shape + (2,))
 
     return length, sample
+

@@ -287,3 +287,15 @@ def test_the_onnx_runtime_plans_in_closed_loop_what_torch_plans(monkeypatch, tmp
     row = run_job(onnx)
     assert row["plans"] == 6 and len(gaps) == 6 and min(reach) > 0.1
     assert max(gaps) < 1e-4
+
+
+def test_an_episode_gets_the_papers_500_plans_or_three_times_a_long_routes_drive():
+    from sim.pipelines.evaluate import episode_plans, plan_budget
+
+    # 500 plans at 4 Hz are 125 s: a route longer than 125 / 3 m at 1 m/s gets 3x its drive
+    assert [plan_budget(m) for m in (0.0, 10.0, 41.6, 125 / 3)] == [500] * 4 and plan_budget(41.7) == 501
+    assert plan_budget(50.0) == 600 and plan_budget(86.2) == 1035
+    assert episode_plans(None, 86.2) == 1035 and episode_plans(6, 86.2) == 6  # a set limit holds
+    assert EvalSpec(methods=("expert",)).max_plans is None
+    with pytest.raises(ValueError, match="max_plans must be a positive integer"):
+        EvalSpec(methods=("expert",), max_plans=0)

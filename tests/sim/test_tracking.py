@@ -370,3 +370,42 @@ def test_latency_compensation_is_what_keeps_a_misaligned_start_on_the_path():
     print(f"s-bend under the shift: max cross-track {worst[0.0] * 100:.0f} cm uncompensated, "
           f"{worst[SHIFT.latency_s] * 100:.1f} cm compensated")
     assert worst[SHIFT.latency_s] <= 0.1 and worst[0.0] > 3 * worst[SHIFT.latency_s]
+
+
+def sharp_corner(turn: float = 1.25, radius: float = 0.3) -> np.ndarray:
+    """3 m straight, a ``turn`` rad left turn of ``radius`` m (a relaxed indoor path's tightest
+    corners), then 4 m straight."""
+    ds = 0.005
+    lengths = (3.0, turn * radius, 4.0)
+    kappa = np.concatenate([np.zeros(int(lengths[0] / ds)), np.full(int(lengths[1] / ds), 1 / radius),
+                            np.zeros(int(lengths[2] / ds))])
+    heading = np.concatenate([[0.0], np.cumsum(kappa[:-1] * ds)])
+    step = np.column_stack([np.cos(heading), np.sin(heading)]) * ds
+    return np.vstack([[0.0, 0.0], np.cumsum(step, axis=0)])
+
+
+def test_curvature_limits_shrink_with_latency_and_keep_a_sharp_corner():
+    # At full curvature limits a base 120 ms late on slippery tyres overshot such a corner (the
+    # predictor's error grows with the heading change inside one latency; val dynamics 304, at
+    # these dynamics); the limits scaled to the latency budget keep it nearer the path.
+    dyn = Dynamics(tyre_friction=0.34, mass_scale=0.88, motor_gain=0.73, latency_s=0.12)
+    worst = {}
+    for budget in (CONFIG.latency_budget, 1.0):  # 1 s: the full limits at any latency here
+        config = dataclasses.replace(CONFIG, command_latency=dyn.latency_s, latency_budget=budget)
+        base = shifted_base(dyn)
+        run = drive(base, sharp_corner(), config=config)
+        base.close()
+        assert run.mode[-1] is Mode.ARRIVED
+        worst[budget] = float(run.cross_track.max())
+    print(f"sharp corner at {dyn.latency_s * 1e3:.0f} ms: max cross-track "
+          f"{worst[CONFIG.latency_budget] * 100:.1f} cm scaled, {worst[1.0] * 100:.1f} cm at full limits")
+    assert worst[CONFIG.latency_budget] <= 0.75 * worst[1.0]
+
+
+def test_reference_speed_scales_the_curvature_limits_beyond_the_latency_budget():
+    for latency, k in ((0.0, 1.0), (0.05, 1.0), (0.1, 0.5), (0.15, 1 / 3)):
+        speed = dataclasses.replace(CONFIG, command_latency=latency).reference_speed()
+        assert speed.max_lateral_accel == pytest.approx(k * CONFIG.speed.max_lateral_accel)
+        assert speed.yaw_rate_fraction == pytest.approx(k * CONFIG.speed.yaw_rate_fraction)
+        assert speed.cruise_speed == CONFIG.speed.cruise_speed
+        assert speed.yaw_accel_fraction == CONFIG.speed.yaw_accel_fraction
