@@ -310,12 +310,18 @@ def main(argv=None) -> int:
     for sub in subjects:
         med, p95, stage = sub.summary()
         ratio = ratios(sub, reference)
+        row = {"method": sub.method, "steps": sub.steps, "median_ms": round(med, 3),
+               "p95_ms": round(p95, 3), "ratio_to_reference": ratio,
+               "runtime": "onnx" if "onnx" in sub.label else "torch"}
         if sub.label in extra:
             extra[sub.label]["ms"][sub.steps] = (med, p95)
             extra[sub.label].setdefault("ratio", {})[sub.steps] = ratio
+            if row["runtime"] == "onnx":  # the same method on the other runtime: a row too
+                rows.append(row)
+                if sub.steps == 5:
+                    extra[sub.label]["stages"] = stage
             continue
-        rows.append({"method": sub.method, "steps": sub.steps, "median_ms": round(med, 3),
-                     "p95_ms": round(p95, 3), "ratio_to_reference": ratio})
+        rows.append(row)
         entry = info[sub.method]
         entry["ms"][sub.steps], entry["p95"][sub.steps] = med, p95
         if sub.steps == 5 or (sub.steps == steps_list[-1] and 5 not in steps_list):
@@ -369,7 +375,8 @@ def print_tables(r: dict, steps_list) -> None:
         f"N={n} median (p95) ms | N={n} ratio" for n in steps_list)
         + " | floor @ N=5 ms | measured/floor |")
     print("|" + "---|" * (5 + 2 * len(steps_list)))
-    ratio = {(row["method"], row["steps"]): row["ratio_to_reference"] for row in r["rows"]}
+    ratio = {(row["method"], row["steps"]): row["ratio_to_reference"] for row in r["rows"]
+             if row["runtime"] == "torch"}
     for name, e in info.items():
         cells = " | ".join(f"{e['ms'][n]:.2f} ({e['p95'][n]:.2f}) | {_ratio(ratio[name, n])}"
                            for n in steps_list)
@@ -381,6 +388,9 @@ def print_tables(r: dict, steps_list) -> None:
         print(f"\n{label} ({e['params']:,} parameters): " + ", ".join(
             f"N={n} {m:.2f} ms (p95 {p:.2f}), ratio {_ratio(e['ratio'][n])}"
             for n, (m, p) in e["ms"].items()))
+        if "stages" in e:
+            print(f"{label} at N=5, median per stage (ms): " + ", ".join(
+                f"{k} {v:.2f}" for k, v in e["stages"].items()))
     for name in ("stepnav", "nomad"):
         if name not in info:
             continue

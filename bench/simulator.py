@@ -62,17 +62,18 @@ def control_steps_per_s(base: SimBase, seconds: float = 10.0) -> float:
 
 
 def closed_loop(method: str, episodes: int, kinds=("indoor", "urban"), max_plans: int = 500,
-                checkpoints: str = "checkpoints") -> dict:
+                checkpoints: str = "checkpoints", runtime: str = "torch", threads: int = 1) -> dict:
     from scenarios.splits import seeds
     from sim.episode import build
     from sim.pipelines.evaluate import TASKS, Job, run_job
 
-    jobs = [Job(method, 5, "basic", kind, seed, 0, checkpoints=checkpoints, max_plans=max_plans)
+    jobs = [Job(method, 5, "basic", kind, seed, 0, checkpoints=checkpoints, max_plans=max_plans,
+                runtime=runtime, threads=threads)
             for kind in kinds for seed in seeds("test", episodes)]
     if method != "expert":  # loaded once per worker, outside the episodes: run_job keeps it
         run_job(dataclasses.replace(jobs[0], max_plans=1))
     sim_s = wall = setup = 0.0
-    outcomes, plan_ms = [], []
+    outcomes, plan_ms, policy_s = [], [], 0.0
     for job in jobs:
         t = time.perf_counter()  # the scene setup alone, timed apart (run_job builds it again)
         build(job.kind, job.seed, TASKS[job.task]).close()
@@ -84,10 +85,12 @@ def closed_loop(method: str, episodes: int, kinds=("indoor", "urban"), max_plans
         outcomes.append(rec["outcome"])
         if rec.get("plan_ms_median") is not None:
             plan_ms.append(rec["plan_ms_median"])
+            policy_s += 1e-3 * rec["plan_ms_median"] * rec["plans"]  # about the policy's share
     return {"episodes": len(jobs), "sim_seconds": sim_s, "wall_seconds": wall,
             "real_time_factor": sim_s / wall, "setup_seconds": setup,
             "loop_real_time_factor": sim_s / max(wall - setup, 1e-9), "outcomes": outcomes,
-            "plan_ms_median": statistics.median(plan_ms) if plan_ms else None}
+            "plan_ms_median": statistics.median(plan_ms) if plan_ms else None,
+            "policy_seconds": policy_s, "runtime": runtime}
 
 
 def main() -> None:
@@ -96,7 +99,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
     parser.add_argument("--closed-loop", default="", metavar="METHODS",
-                        help="also time closed-loop episodes of these methods, e.g. expert,stepnav")
+                        help="also time closed-loop episodes of these methods, e.g. "
+                             "expert,stepnav,stepnav:onnx (METHOD:RUNTIME runs a learned "
+                             "method's networks in onnxruntime)")
     parser.add_argument("--episodes", type=int, default=2, help="test seeds per kind (default: 2)")
     parser.add_argument("--kinds", default="indoor,urban",
                         help="scene kinds of the closed-loop episodes (default: indoor,urban)")
@@ -116,9 +121,12 @@ def main() -> None:
         kinds = comma_list(args.kinds, "kinds")
         for kind in kinds:
             scenarios.check_kind(kind)
-        for m in methods:
+        subjects = [tuple(m.split(":", 1)) if ":" in m else (m, "torch") for m in methods]
+        for m, runtime in subjects:
             if m != "expert":
                 registry.get(m)  # an unknown name fails here, before the timings
+            if runtime != "torch":
+                registry.check_runtime(runtime, [m])
     except ValueError as exc:
         parser.error(str(exc))
     base = SimBase()
@@ -140,10 +148,13 @@ def main() -> None:
 
         torch.set_num_threads(args.threads)
         load = os.getloadavg()[0]
-        for m in methods:
-            loops[m] = r = closed_loop(m, args.episodes, kinds, args.max_plans, args.checkpoints)
-            plan = "" if r["plan_ms_median"] is None else f", plan {r['plan_ms_median']:.1f} ms"
-            print(f"closed loop {m}: {r['real_time_factor']:.1f}x real time per worker, "
+        for (m, runtime), name in zip(subjects, methods):
+            loops[name] = r = closed_loop(m, args.episodes, kinds, args.max_plans,
+                                          args.checkpoints, runtime, args.threads)
+            plan = "" if r["plan_ms_median"] is None else (
+                f", plan {r['plan_ms_median']:.1f} ms, policy about "
+                f"{r['policy_seconds'] / r['wall_seconds']:.0%} of the wall time")
+            print(f"closed loop {name}: {r['real_time_factor']:.1f}x real time per worker, "
                   f"{r['loop_real_time_factor']:.1f}x without the scene setup "
                   f"({r['sim_seconds']:.0f} sim s in {r['wall_seconds']:.1f} s wall, of which "
                   f"setup {r['setup_seconds']:.1f} s; {r['episodes']} episodes: "

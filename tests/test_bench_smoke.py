@@ -54,8 +54,9 @@ def check_tracker(out: str) -> None:
 
 def check_policy(out: str) -> None:
     report = last_json(out)
-    assert [(r["method"], r["steps"]) for r in report["rows"]] == [("stepnav", 1)]
-    assert 0 < report["rows"][0]["median_ms"] <= report["rows"][0]["p95_ms"]
+    assert [(r["method"], r["steps"], r["runtime"]) for r in report["rows"]] == [
+        ("stepnav", 1, "torch"), ("stepnav", 1, "onnx")]  # the same plans on both runtimes
+    assert all(0 < r["median_ms"] <= r["p95_ms"] for r in report["rows"])
     stepnav = report["methods"]["stepnav"]
     assert stepnav["weights"] == "stepnav-sim.pt"  # the shipped checkpoint
     assert positive(stepnav["network_flops"]["frame encoder (1 new frame)"],
@@ -108,7 +109,7 @@ BENCHMARKS = {
     "scenes": (["--scenes", "1", "--frames", "2"], check_scenes),
     "tracker": (["--steps", "100", "--repeats", "1"], check_tracker),
     "policy": (["--methods", "stepnav", "--steps", "1", "--repeats", "2", "--warmup", "1",
-                "--threads", "1", "--checkpoints", "checkpoints", "--json"], check_policy),
+                "--threads", "1", "--checkpoints", "checkpoints", "--onnx", "--json"], check_policy),
     "offline": (["--methods", "stepnav", "--steps", "1", "--repeats", "1",
                  "--checkpoints", "checkpoints"], check_offline),
     "plan_error": (["--method", "stepnav", "--kinds", "indoor", "--splits", "train",
