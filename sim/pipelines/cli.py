@@ -225,6 +225,36 @@ def _add_pipeline(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_pipeline)
 
 
+def _paper(args: argparse.Namespace) -> int:
+    from sim.pipelines.paper import read_records, write
+
+    sources = comma_list(args.results, "results")
+    also = comma_list(args.also, "also") if args.also else ()
+    positive_count(args.steps, "steps")
+    out = writable_folder(args.out, "out")
+    records = read_records(sources)  # a folder without episodes is refused before any writing
+    more = read_records(also) if also else []
+    write(records, out, sources, args.steps, more, also)
+    print((out / "table.md").read_text())
+    print((out / "claims.md").read_text())
+    return 0
+
+
+def _add_paper(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("paper", help="the paper's main table from evaluation folders, beside "
+                                     "the paper's numbers, and its claims checked")
+    p.add_argument("--results", default="results/main",
+                   help="the stepnav eval output folder(s) of the table, comma-separated "
+                        "(default: results/main)")
+    p.add_argument("--also", default="results/steps,results/ablations",
+                   help="folders whose episodes the convergence and ablation claims read too, "
+                        "paired seed by seed; '' for none (default: results/steps,results/ablations)")
+    p.add_argument("--steps", type=int, default=5, help="refinement steps of the table (default: 5)")
+    p.add_argument("--out", default="results/paper", help="(default: results/paper)")
+    p.set_defaults(handler=_paper)
+
+
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    for add in (_add_demo, _add_scenes, _add_collect, _add_relabel, _add_eval, _add_pipeline):
+    for add in (_add_demo, _add_scenes, _add_collect, _add_relabel, _add_eval, _add_pipeline,
+                _add_paper):
         add(sub)

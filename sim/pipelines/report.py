@@ -139,25 +139,36 @@ def goals_table(summary: dict, methods, steps: int, tasks, kinds) -> str:
     return "\n".join(lines)
 
 
-def paired_table(records: list[dict], reference: str, methods, steps: int, tasks, kinds) -> str:
-    """Each method against ``reference`` on the same seeds: the episodes only the reference
-    succeeds in, those only the other one does, and the exact two-sided sign test on them.
-    Pairing removes the between-seed spread that dominates the group std."""
+def sign_test(records: list[dict], a: tuple[str, int], b: tuple[str, int], tasks, kinds,
+              outcome: str = "success") -> tuple[int, int, int, float] | None:
+    """``a`` and ``b`` (method, steps) on the seeds both ran, in ``tasks`` x ``kinds``: the
+    episodes only ``a`` ended in ``outcome``, those only ``b`` did, the pairs, and the exact
+    two-sided sign test's p on the discordant ones; None where they share no seed. Pairing
+    removes the between-seed spread that dominates the group std."""
     from scipy.stats import binomtest
 
-    won = {(r["method"], r["task"], r["kind"], r["seed"]): r["outcome"] == "success"
-           for r in records if r["steps"] == steps}
+    ended = {(r["method"], r["steps"], r["task"], r["kind"], r["seed"]): r["outcome"] == outcome
+             for r in records if r["task"] in tasks and r["kind"] in kinds}
+    pairs = [(v, ended.get((*b, t, k, seed))) for (m, n, t, k, seed), v in ended.items()
+             if (m, n) == tuple(a)]
+    pairs = [(x, y) for x, y in pairs if y is not None]
+    if not pairs:
+        return None
+    only_a = sum(x and not y for x, y in pairs)
+    only_b = sum(y and not x for x, y in pairs)
+    n = only_a + only_b
+    return only_a, only_b, len(pairs), (binomtest(only_a, n).pvalue if n else 1.0)
+
+
+def paired_table(records: list[dict], reference: str, methods, steps: int, tasks, kinds) -> str:
+    """Each method against ``reference`` on the same seeds (``sign_test`` of their successes):
+    the episodes only the reference succeeds in, those only the other one does, and p."""
 
     def cell(m, task, ks) -> str:
-        pairs = [(v, won.get((m, t, k, seed))) for (ref, t, k, seed), v in won.items()
-                 if ref == reference and t == task and k in ks]
-        pairs = [(a, b) for a, b in pairs if b is not None]
-        if not pairs:
+        test = sign_test(records, (reference, steps), (m, steps), (task,), ks)
+        if test is None:
             return "-"
-        only_ref = sum(a and not b for a, b in pairs)
-        only_other = sum(b and not a for a, b in pairs)
-        n = only_ref + only_other
-        p = binomtest(only_ref, n).pvalue if n else 1.0
+        only_ref, only_other, _, p = test
         return f"{only_ref} : {only_other} (p {p:.2g})"
 
     spans = [(k, (k,)) for k in kinds] + ([("all", tuple(kinds))] if len(kinds) > 1 else [])
