@@ -12,8 +12,9 @@ compares.
 A claim is *confirmed* where every comparison it makes goes its way at two-sided p < 0.05,
 *refuted* where one goes against it at p < 0.05, and *inconclusive* otherwise (at this sample
 size the data cannot tell). Convergence is the exception that cannot be shown by a difference:
-StepNav's side of it holds where 10 steps are not significantly better than 5. Success and collision compare by exact sign tests on the seeds both
-methods ran; snap by a Mann-Whitney test of snap per second over the successful episodes.
+StepNav's side of it holds where 10 steps are not significantly better than 5. Success and
+collision compare by exact sign tests on the seeds both methods ran; snap by a Mann-Whitney
+test of snap per second over the successful episodes.
 """
 
 from __future__ import annotations
