@@ -56,6 +56,26 @@ class HeadGraph(nn.Module):
         return self.model.sample({}, None, cond=cond)["waypoints"]
 
 
+class FlowGraph(nn.Module):
+    """``steps`` Euler steps of a velocity net in one graph (``stepnav.nets.cfm.integrate``):
+    one runtime call a plan instead of one a step."""
+
+    def __init__(self, net: nn.Module, steps: int):
+        super().__init__()
+        self.net, self.steps = net, steps
+
+    def forward(self, tau0, cond):
+        from stepnav.nets.cfm import integrate
+
+        return integrate(self.net, tau0, cond, self.steps)
+
+
+def flow_graph(net: nn.Module, steps: int, waypoints: int, cond_dim: int) -> tuple:
+    """The ``FlowGraph`` of ``net`` at ``steps``, as ``graphs`` gives its graphs."""
+    return (FlowGraph(net, steps), (torch.randn(1, waypoints, 2), torch.randn(1, cond_dim)),
+            ["tau0", "cond"], ["tau"])
+
+
 def step_network_name(model) -> str | None:
     """The attribute holding a sampler's step network: StepNav's and FlowNav's velocity net,
     NoMaD's noise net, NaviBridger's denoiser (None for ViNT)."""

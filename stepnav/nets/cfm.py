@@ -142,11 +142,14 @@ def integrate(net: VelocityNet, tau0: torch.Tensor, cond: torch.Tensor, steps: i
 
     The FiLM terms depend on t and the conditioning only, never on tau, so a ``VelocityNet``'s
     are computed for all N steps in one batch before the loop, which then runs the convolutions
-    alone (the same function; the last bits may differ from per-step calls). Other nets are
-    called as they are.
+    alone (the same function; the last bits may differ from per-step calls). A net with an
+    ``integrate`` method (the onnx runtime's, ``stepnav.runtime``) runs the loop itself; other
+    nets are called as they are.
     """
     if steps < 1:
         raise ValueError(f"steps must be >= 1, got {steps}")
+    if hasattr(net, "integrate"):  # a runtime that runs the whole loop as one graph
+        return net.integrate(tau0, cond, steps)
     tau = tau0
     dt = 1.0 / steps
     b = tau.shape[0]

@@ -48,6 +48,20 @@ def test_onnx_plans_as_torch_plans():
     np.testing.assert_allclose(single.waypoints, torch_policy.plan(obs[0], steps=5).waypoints,
                                atol=1e-4)
     assert onnx_policy.frames.hits > 0
+    assert sorted(onnx_policy.onnx.step.flows.sessions) == [1, 5]  # one graph per N, as asked
+
+
+def test_a_flow_runs_its_euler_loop_as_one_graph_with_the_step_networks_numbers():
+    from stepnav.nets.cfm import integrate
+    from stepnav.runtime import OnnxNetworks, _Step
+
+    networks = OnnxNetworks(_model(frame_mlp=True))
+    one_by_one = _Step(networks.step.session)  # the step network alone: integrate loops in Python
+    assert not hasattr(one_by_one, "integrate") and hasattr(networks.step, "integrate")
+    tau0, cond = torch.randn(3, 8, 2), torch.randn(3, networks.step.flows.cond_dim)
+    for steps in (1, 3):
+        np.testing.assert_allclose(integrate(networks.step, tau0, cond, steps).numpy(),
+                                   integrate(one_by_one, tau0, cond, steps).numpy(), atol=1e-5)
 
 
 @pytest.mark.parametrize("name", ["flownav", "nomad"])
@@ -63,6 +77,8 @@ def test_a_baselines_onnx_sampler_plans_as_its_torch_sampler(name):
         for a, b in zip(torch_policy.plan_batch(obs, steps), onnx_policy.plan_batch(obs, steps)):
             np.testing.assert_allclose(b.waypoints, a.waypoints, atol=1e-4)
             assert np.abs(a.waypoints).max() > 0.05
+    if name == "flownav":  # a flow: its Euler loop ran as one graph per N
+        assert sorted(onnx_policy.onnx.step.flows.sessions) == [2, 5]
 
 
 def test_runtimes_it_cannot_run_are_refused_by_name():
