@@ -1,6 +1,7 @@
-/* Shortest paths on the 8-connected grid graph of stepnav.planning.prior, compiled.
+/* Shortest paths on the 8-connected grid graph of stepnav.planning.prior, and the iterations of
+ * stepnav.planning.relax, compiled.
  *
- * The same results as the Python reference in prior.py, bit for bit:
+ * The same results as the Python references in prior.py and relax.py, bit for bit:
  *
  * - dijkstra() settles nodes in the order of scipy.sparse.csgraph.dijkstra (its heap pops the
  *   least distance first and, among equal distances, the larger node index), scans the
@@ -11,6 +12,8 @@
  *   bounds summed in the same order, the same queue keys (cost, ticket), the same lazy
  *   resolution by a search on the reduced graph, and numpy's pairwise summation where the
  *   reference calls ndarray.sum.
+ * - relax() is relax_plan's loop: each float64 operation of its numpy expressions, in their
+ *   order and association (built without FMA contraction, so each rounds as numpy's does).
  *
  * Arrays come in through the buffer protocol (no numpy headers: the build environment has none).
  * A grid() capsule holds the checked neighbour table and the work buffers of one graph; the GIL
@@ -821,6 +824,123 @@ done:
     return NULL;
 }
 
+/* ---- plan relaxation ----------------------------------------------------------------------- */
+
+/* relax.relax_plan's iterations as its numpy expressions compute them, operation by operation:
+ * FieldGrid.sample's bilinear weights and sums in their association order, the push where F is
+ * below the threshold, and the smoothing of every inner waypoint from the old values of all. */
+
+typedef struct {
+    const double *f, *fx, *fy;   /* the blurred field and its gradient (rows, cols); f NULL: none */
+    double x_min, y_min, dx, dy, push, threshold;
+    Py_ssize_t rows, cols;
+} Relax;
+
+/* np.minimum(np.maximum(x, lo), hi): NaN passes through both, as in numpy */
+static inline double clamp_as_numpy(double x, double lo, double hi) {
+    x = (x >= lo || isnan(x)) ? x : lo;
+    return (x <= hi || isnan(x)) ? x : hi;
+}
+
+/* np.floor(x).astype(np.int64) clamped to [0, hi], x in [0, hi + 1] or NaN: numpy casts NaN to
+ * INT64_MIN on x86 (0 on arm), which the clamp turns into 0 either way */
+static inline Py_ssize_t lower_cell(double x, Py_ssize_t hi) {
+    if (isnan(x)) return 0;
+    Py_ssize_t i = (Py_ssize_t)floor(x);
+    return i < 0 ? 0 : (i > hi ? hi : i);
+}
+
+/* FieldGrid.sample of the three layers at p, then the push: p += (push * (F < threshold)) * dF */
+static void push_waypoint(const Relax *r, double *p) {
+    double fr = clamp_as_numpy((p[0] - r->x_min) / r->dx - 0.5, 0.0, (double)(r->rows - 1));
+    double fc = clamp_as_numpy((p[1] - r->y_min) / r->dy - 0.5, 0.0, (double)(r->cols - 1));
+    Py_ssize_t r0 = lower_cell(fr, r->rows - 2), c0 = lower_cell(fc, r->cols - 2);
+    double ar = fr - (double)r0, ac = fc - (double)c0;
+    double w00 = (1.0 - ar) * (1.0 - ac), w01 = (1.0 - ar) * ac;
+    double w10 = ar * (1.0 - ac), w11 = ar * ac;
+    Py_ssize_t i = r0 * r->cols + c0, j = i + r->cols;
+#define BILINEAR(v) (((w00 * (v)[i] + w01 * (v)[i + 1]) + w10 * (v)[j]) + w11 * (v)[j + 1])
+    double step = r->push * (double)(BILINEAR(r->f) < r->threshold);
+    double gx = BILINEAR(r->fx), gy = BILINEAR(r->fy);
+#undef BILINEAR
+    /* added even where step is 0: 0 * dF may be -0 or NaN, and numpy adds it */
+    p[0] += step * gx;
+    p[1] += step * gy;
+}
+
+/* full[1:-1] += smoothing * (full[:-2] - 2.0 * full[1:-1] + full[2:]) on n points (n, 2) */
+static void smooth_waypoints(double *full, Py_ssize_t n, double smoothing) {
+    for (int d = 0; d < 2; d++) {
+        double before = full[d];  /* the old value of the previous point */
+        for (Py_ssize_t k = 1; k + 1 < n; k++) {
+            double here = full[2 * k + d];
+            full[2 * k + d] = here + smoothing * ((before - 2.0 * here) + full[2 * (k + 1) + d]);
+            before = here;
+        }
+    }
+}
+
+static void relax_run(const Relax *r, double *full, Py_ssize_t n, Py_ssize_t iterations,
+                      double smoothing) {
+    for (Py_ssize_t it = 0; it < iterations; it++) {
+        if (r->f)
+            for (Py_ssize_t k = 1; k < n; k++) push_waypoint(r, full + 2 * k);
+        smooth_waypoints(full, n, smoothing);
+    }
+}
+
+/* The grid's constants, checked: every index the sampling forms lies inside the layers. */
+static int relax_grid(Relax *r, PyObject *grid) {
+    if (!PyArg_ParseTuple(grid, "ddddnn;grid must be (x_min, y_min, dx, dy, rows, cols)",
+                          &r->x_min, &r->y_min, &r->dx, &r->dy, &r->rows, &r->cols))
+        return -1;
+    if (r->rows < 2 || r->cols < 2 || r->rows > PY_SSIZE_T_MAX / 8 / r->cols) {
+        PyErr_Format(PyExc_ValueError, "grid must have rows, cols >= 2, got %zd x %zd",
+                     r->rows, r->cols);
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *py_relax(PyObject *self, PyObject *args) {
+    PyObject *pts_obj, *layer_obj[3], *grid;
+    Py_ssize_t iterations;
+    double smoothing;
+    Relax r = {NULL, NULL, NULL, 0, 0, 0, 0, 0, 0, 0, 0};
+    if (!PyArg_ParseTuple(args, "OndOOOO!dd:relax", &pts_obj, &iterations, &smoothing,
+                          &layer_obj[0], &layer_obj[1], &layer_obj[2], &PyTuple_Type, &grid,
+                          &r.push, &r.threshold))
+        return NULL;
+    if (iterations < 0)
+        return PyErr_Format(PyExc_ValueError, "iterations must be >= 0, got %zd", iterations);
+    if (relax_grid(&r, grid) < 0) return NULL;
+    int pushing = layer_obj[0] != Py_None;
+    if ((layer_obj[1] != Py_None) != pushing || (layer_obj[2] != Py_None) != pushing) {
+        PyErr_SetString(PyExc_ValueError, "field, grad_x and grad_y must all be arrays or all None");
+        return NULL;
+    }
+    static const char *names[3] = {"field", "grad_x", "grad_y"};
+    Py_buffer pts, layer[3];
+    int held = 0, rc = -1;
+    if (get_array(pts_obj, "points", FLOAT64, -1, 1, &pts) < 0) return NULL;
+    Py_ssize_t n = pts.len / 16;
+    if (n < 1 || pts.len % 16) {
+        PyErr_SetString(PyExc_ValueError, "points must have shape (n, 2) with n >= 1");
+        goto done;
+    }
+    for (; pushing && held < 3; held++)
+        if (get_array(layer_obj[held], names[held], FLOAT64, r.rows * r.cols, 0, &layer[held]) < 0)
+            goto done;
+    if (pushing) { r.f = layer[0].buf; r.fx = layer[1].buf; r.fy = layer[2].buf; }
+    relax_run(&r, pts.buf, n, iterations, smoothing);
+    rc = 0;
+done:
+    while (held > 0) PyBuffer_Release(&layer[--held]);
+    PyBuffer_Release(&pts);
+    if (rc < 0) return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"grid", py_grid, METH_VARARGS,
      "grid(nbr) -> capsule: the checked (n, 8) int64 neighbour table and work buffers."},
@@ -836,12 +956,18 @@ static PyMethodDef methods[] = {
      "of a search from the target; nodes is int64 bytes, the paths end to end."},
     {"trace_paths", py_trace_paths, METH_VARARGS,
      "trace_paths(grid, pred, ends, root) -> (nodes, sizes): the paths root -> end by pred."},
+    {"relax", py_relax, METH_VARARGS,
+     "relax(points, iterations, smoothing, field, grad_x, grad_y, grid, push, threshold):\n"
+     "relax.relax_plan's iterations on points (n, 2) float64 in place, the robot first; field\n"
+     "and its gradient (rows, cols) float64 or all three None (smoothing only); grid is\n"
+     "(x_min, y_min, dx, dy, rows, cols)."},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "_gridpaths",
-    "Compiled shortest paths on the grid graph of stepnav.planning.prior.", -1, methods,
+    "Compiled shortest paths on the grid graph of stepnav.planning.prior, and plan relaxation.",
+    -1, methods,
     NULL, NULL, NULL, NULL,
 };
 

@@ -180,8 +180,11 @@ class FieldGrid:
         """(rows, cols) float32 Gaussian bump (peak 1, ``sigma`` metres) at ``point`` (2,),
         projected onto the border first when it lies outside the grid."""
         g = self.project_to_border(np.asarray(point, dtype=np.float64).reshape(2))
-        c = self.centres()
-        d2 = ((c - g) ** 2).sum(axis=-1)
+        # ((centres() - g) ** 2).sum(axis=-1) by axis: the same sums, a third of the time
+        # (every plan towards a goal position builds one)
+        x = self.x_min + (np.arange(self.rows, dtype=np.float64) + 0.5) * self.dx
+        y = self.y_min + (np.arange(self.cols, dtype=np.float64) + 0.5) * self.dy
+        d2 = ((x - g[0]) ** 2)[:, None] + (y - g[1]) ** 2
         return np.exp(-0.5 * d2 / sigma ** 2).astype(np.float32)
 
     def as_dict(self) -> dict:

@@ -14,6 +14,11 @@ the map (``sim.privileged.expert.relax_path``), here on the plan and the policy'
 Without a field (a model that regresses its plan, the ``-smoothed`` baselines) only the
 smoothing applies. On the val seeds of basic indoor the shipped StepNav reached 44 of 90 goals
 without the relaxation, 61 with the smoothing only and 69 with both (docs/plan-relaxation.md).
+
+The blur and the gradient stay in scipy and numpy; the iterations run in the compiled kernel
+``_gridpaths.relax`` wherever ``prior.compiled()`` (the same switch as the prior's searches),
+which repeats every float64 operation of ``relax_iterations_reference`` in its order, so both
+give the same plan to the last bit. The Python loop is the reference and the fallback.
 """
 
 from __future__ import annotations
@@ -24,6 +29,12 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from stepnav.planning.field_grid import FieldGrid
+from stepnav.planning.prior import compiled
+
+try:
+    from stepnav.planning import _gridpaths
+except ImportError:  # not built (no compiler): the Python loop serves alone
+    _gridpaths = None
 
 
 @dataclass(frozen=True)
@@ -66,19 +77,39 @@ def relax_plan(waypoints: np.ndarray, config: RelaxConfig = RelaxConfig(),
         raise ValueError(f"waypoints must have shape (K, 2), got {w.shape}")
     if not np.isfinite(w).all():
         raise ValueError("waypoints must be finite")
-    pushing = field is not None and config.push > 0
-    if pushing:
+    layers = None
+    if field is not None and config.push > 0:
         f = np.asarray(field, dtype=np.float64)
         if f.shape != grid.shape:
             raise ValueError(f"field must have shape {grid.shape} (the grid's), got {f.shape}")
         f = gaussian_filter(f, config.field_sigma) if config.field_sigma > 0 else f
-        # F, dF/dx and dF/dy (1/m) as one stack of layers: one bilinear sample an iteration
-        layers = np.stack([f, *np.gradient(f, grid.dx, grid.dy)], axis=-1)
+        layers = (f, *np.gradient(f, grid.dx, grid.dy))  # F, dF/dx and dF/dy (1/m)
     full = np.vstack([[0.0, 0.0], w])
+    relax = relax_iterations if compiled() else relax_iterations_reference
+    return relax(full, config, layers, grid)[1:].astype(np.float32)
+
+
+def relax_iterations(full: np.ndarray, config: RelaxConfig, layers: tuple | None,
+                     grid: FieldGrid) -> np.ndarray:
+    """``relax_iterations_reference`` in the compiled kernel: ``full`` relaxed in place."""
+    f, fx, fy = (None, None, None) if layers is None else (np.ascontiguousarray(a) for a in layers)
+    constants = (float(grid.x_min), float(grid.y_min), float(grid.dx), float(grid.dy),
+                 int(grid.rows), int(grid.cols))
+    _gridpaths.relax(full, int(config.iterations), float(config.smoothing), f, fx, fy, constants,
+                     float(config.push), float(config.threshold))
+    return full
+
+
+def relax_iterations_reference(full: np.ndarray, config: RelaxConfig, layers: tuple | None,
+                               grid: FieldGrid) -> np.ndarray:
+    """``config.iterations`` of push and smoothing on ``full`` (K + 1, 2) float64, the robot
+    first, in place; ``layers`` (F, dF/dx, dF/dy) on ``grid``, or None to smooth only."""
+    if layers is not None:
+        stack = np.stack(layers, axis=-1)  # one bilinear sample of the three an iteration
     for _ in range(config.iterations):
-        if pushing:
-            at = grid.sample(layers, full[1:])
+        if layers is not None:
+            at = grid.sample(stack, full[1:])
             low = at[:, 0] < config.threshold
             full[1:] += config.push * low[:, None] * at[:, 1:]
         full[1:-1] += config.smoothing * (full[:-2] - 2.0 * full[1:-1] + full[2:])
-    return full[1:].astype(np.float32)
+    return full
