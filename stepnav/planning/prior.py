@@ -557,16 +557,16 @@ class PriorExtractor:
         cfg = self.cfg
         n = len(candidates)
         score, dense, _, every = self._scores(candidates, field, goal_pt)
-        hausdorff = hausdorff_matrix(dense)
 
+        # the rows of the chosen ones only, as they are chosen: at most M of the n rows
         chosen = [int(np.argmax(score))]
-        mind = hausdorff[chosen[0]]
+        mind = hausdorff_row(dense, chosen[0])
         while len(chosen) < min(cfg.modes, n):
             nxt = int(np.argmax(mind))
             if mind[nxt] <= 0:  # only duplicates left
                 break
             chosen.append(nxt)
-            mind = np.minimum(mind, hausdorff[nxt])
+            mind = np.minimum(mind, hausdorff_row(dense, nxt))
         s = score[chosen]
         w = np.exp((s - s.max()) / cfg.temperature)
         w = w / w.sum()
@@ -648,6 +648,14 @@ def hausdorff_matrix(points: np.ndarray) -> np.ndarray:
     # faster than thousands of rows of q, and pd is symmetric, so max(h, h.T) is the same
     h = pd.min(axis=1).max(axis=2)
     return np.maximum(h, h.T)
+
+
+def hausdorff_row(points: np.ndarray, i: int) -> np.ndarray:
+    """Row ``i`` of ``hausdorff_matrix(points)`` (n,), from the distances of set i's points to
+    all the others' alone: the same distances, so the same numbers."""
+    n, q = points.shape[:2]
+    d = cdist(points[i], points.reshape(n * q, 2)).reshape(q, n, q)
+    return np.maximum(d.min(axis=0).max(axis=1), d.min(axis=2).max(axis=0))
 
 
 def _batch_arclength(candidates: _Candidates):

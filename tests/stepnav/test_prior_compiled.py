@@ -250,3 +250,15 @@ def test_bad_arguments_are_refused_by_name():
         k_shortest_paths(GRAPH, np.ones(GRAPH.n), 0, 5, 6, w_slot=w, tree=tree)
     gridpaths.dijkstra(kernel, w, 0, np.inf, dist, pred)  # and the handle still works
     assert dist[0] == 0.0 and np.isclose(dist[GRAPH.n - 1], 63 * np.hypot(0.125, 0.125))
+
+
+def test_a_hausdorff_row_is_the_matrix_row_to_the_bit():
+    from stepnav.planning.prior import hausdorff_matrix, hausdorff_row
+
+    rng = np.random.default_rng(5)
+    for n, q in ((1, 16), (7, 16), (18, 9)):
+        points = rng.normal(size=(n, q, 2))
+        points[n // 2] = points[0]  # a duplicate: a zero off the diagonal
+        full = hausdorff_matrix(points)
+        for i in range(n):
+            assert np.array_equal(hausdorff_row(points, i), full[i])
