@@ -8,8 +8,9 @@ export MUJOCO_GL ?= egl
 
 venv: $(STAMP)
 
-# One bootstrap for every target: rebuilt when the dependency list, the pins or the install line change.
-$(STAMP): pyproject.toml constraints.txt Makefile
+# One bootstrap for every target: rebuilt when the dependency list, the pins, the install line or
+# the compiled kernel's source change (pip install -e . builds the kernel in place).
+$(STAMP): pyproject.toml constraints.txt Makefile stepnav/planning/_gridpaths.c
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test,export,cluster,vjepa]'
