@@ -8,8 +8,9 @@ from (None: its own), and ``runtime`` holds the policy options applied on top of
 that differs only at inference time (the prior type, DIFP off at test time, the field source)
 therefore ships no checkpoint: an evaluation loads ``checkpoint_path(name)``, i.e.
 ``checkpoints/<checkpoint_of>-sim.pt``, through ``load_policy(name)``. Such variants keep
-a default config of their own where it is meaningful to train them too (``stepnav-nodifp``
-trained with ``difp=False``, ``stepnav-gaussian`` trained from noise); those with nothing of
+a default config of their own where it is meaningful to train them too (``stepnav-gaussian``
+trained from noise); ``stepnav-nodifp``, trained with ``difp=False``, ships its own checkpoint,
+and ``stepnav-difp-off`` is the same switch at test time on StepNav's; those with nothing of
 their own to train (``trainable=False``) are refused by ``stepnav train``.
 """
 
@@ -171,9 +172,11 @@ def _register_builtin() -> None:
                         checkpoint_of, dict(runtime or {}), trainable))
 
     variant("stepnav", "StepNav: DIFP, success field, structured prior, Reg-CFM")
+    # trained on their own: the recipe's DIFP ablation (recipes/stepnav-sim.toml, train-nodifp)
+    variant("stepnav-nodifp", "StepNav trained without DIFP (the per-frame MLP kept)", difp=False)
     # inference-time variants: run from the stepnav checkpoint
-    variant("stepnav-nodifp", "StepNav without DIFP (off at test time)", checkpoint_of="stepnav",
-            runtime={"difp": False}, difp=False)
+    variant("stepnav-difp-off", "StepNav with DIFP switched off at test time (the stepnav "
+            "checkpoint)", checkpoint_of="stepnav", runtime={"difp": False}, trainable=False)
     variant("stepnav-gaussian", "Reg-CFM from Gaussian noise", checkpoint_of="stepnav",
             runtime={"prior_kind": "gaussian"}, prior_kind="gaussian")
     variant("stepnav-peaks", "Reg-CFM from one plan through the field's peaks",

@@ -22,7 +22,7 @@ from torch import nn
 
 RUNTIMES = ("torch", "onnx")
 # the methods (checkpoints) whose networks the exported graphs hold in full
-ONNX_METHODS = ("stepnav", "flownav", "nomad")
+ONNX_METHODS = ("stepnav", "stepnav-nodifp", "flownav", "nomad")
 
 
 def check_runtime(runtime: str) -> str:

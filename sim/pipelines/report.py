@@ -17,7 +17,7 @@ METRICS = (("success", "SR", 100.0), ("spl", "SPL", 100.0), ("collision", "Coll.
 # The paper's ablation tables: which methods each compares.
 ABLATIONS = {
     "prior": ("stepnav", "stepnav-gaussian", "stepnav-peaks"),
-    "features": ("stepnav", "stepnav-nodifp"),
+    "features": ("stepnav", "stepnav-nodifp", "stepnav-difp-off"),
     "field": ("stepnav", "stepnav-regress", "stepnav-depthfield", "stepnav-depthrelax",
               "stepnav-depthsafe", "stepnav-mapfield", "stepnav-mapfield-static"),
     "refinement": ("stepnav", "stepnav-ddim", "stepnav-cfm", "stepnav-cfm-smooth",

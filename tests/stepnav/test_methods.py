@@ -34,7 +34,7 @@ def test_the_registry_holds_the_baselines_and_the_ablations():
                           "stepnav-regress", "stepnav-depthfield", "stepnav-depthrelax",
                           "stepnav-depthsafe", "stepnav-mapfield", "stepnav-mapfield-static",
                           "stepnav-ddim",
-                          "stepnav-gaussian", "stepnav-nodifp", "stepnav-cfm",
+                          "stepnav-gaussian", "stepnav-nodifp", "stepnav-difp-off", "stepnav-cfm",
                           "stepnav-cfm-smooth", "stepnav-cfm-safe"}
     assert methods.get("stepnav-regress").default_config().field_kind == "regress"
     assert methods.get("stepnav-ddim").default_config().refinement == "ddim"
@@ -95,10 +95,10 @@ def test_vint_ignores_steps_and_runtime_options_are_checked():
     assert np.allclose(np.linalg.norm(a.priors[0, -1]), 8 * 0.25, atol=1e-4)
 
 
-def test_depth_variant_needs_depth_and_the_nodifp_variant_turns_difp_off():
+def test_depth_variant_needs_depth_and_the_difp_off_variant_turns_difp_off():
     with pytest.raises(ValueError, match="depth"):
         policy("stepnav-depthfield").plan(observation(depth=False))
-    assert policy("stepnav-nodifp").model.difp.enabled is False
+    assert policy("stepnav-difp-off").model.difp.enabled is False
     with pytest.raises(ValueError, match="field_kind='regress'"):
         policy("stepnav-regress", field_source="depth")
 
@@ -221,7 +221,7 @@ def test_the_harness_loader_applies_the_variant_switches(checkpoints, tmp_path):
     assert checkpoint_path("stepnav-peaks", tmp_path) == tmp_path / "stepnav-sim.pt"
     load = lambda name: load_policy(name, checkpoints=tmp_path, device="cpu")  # noqa: E731
     assert load("stepnav-gaussian").prior_kind == "gaussian"
-    assert load("stepnav-nodifp").model.difp.enabled is False
+    assert load("stepnav-difp-off").model.difp.enabled is False
     assert load("stepnav-depthfield").field_source == "depth"
     with pytest.raises(ValueError, match="a method name, a checkpoint file, or both"):
         load_policy()
