@@ -233,7 +233,7 @@ def _paper(args: argparse.Namespace) -> int:
     positive_count(args.steps, "steps")
     out = writable_folder(args.out, "out")
     records = read_records(sources)  # a folder without episodes is refused before any writing
-    more = read_records(also) if also else []
+    more = [read_records([folder]) for folder in also]
     write(records, out, sources, args.steps, more, also)
     print((out / "table.md").read_text())
     print((out / "claims.md").read_text())
@@ -248,7 +248,8 @@ def _add_paper(sub: argparse._SubParsersAction) -> None:
                         "(default: results/main)")
     p.add_argument("--also", default="results/steps,results/ablations",
                    help="folders whose episodes the convergence and ablation claims read too, "
-                        "paired seed by seed; '' for none (default: results/steps,results/ablations)")
+                        "each paired within itself; '' for none "
+                        "(default: results/steps,results/ablations)")
     p.add_argument("--steps", type=int, default=5, help="refinement steps of the table (default: 5)")
     p.add_argument("--out", default="results/paper", help="(default: results/paper)")
     p.set_defaults(handler=_paper)

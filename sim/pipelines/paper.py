@@ -169,10 +169,20 @@ def _snap_test(records, a, b, task, kind):
     return float(np.median(ra)), float(np.median(rb)), float(mannwhitneyu(ra, rb).pvalue)
 
 
-def claims(records: list[dict], steps: int = 5, more: list[dict] = ()) -> list[dict]:
+def _paired(runs: list[list[dict]], a: tuple[str, int], b: tuple[str, int], *args, **kwargs):
+    """``sign_test`` of ``a`` against ``b`` in the first run that holds both: seeds pair within
+    one run only, since another run may hold the same method from other weights."""
+    for records in runs:
+        held = {(r["method"], r["steps"]) for r in records}
+        if tuple(a) in held and tuple(b) in held:
+            return sign_test(records, a, b, *args, **kwargs)
+    return None
+
+
+def claims(records: list[dict], steps: int = 5, more: list[list[dict]] = ()) -> list[dict]:
     """Each claim of the paper: its comparisons and the verdict. Table 1's claims read
-    ``records`` (the table's); convergence and the ablations read ``more`` too (the steps and
-    ablation runs), paired seed by seed."""
+    ``records`` (the table's); convergence and the ablations read the runs of ``more`` too
+    (the steps and ablation runs, each a list of records), paired within one run."""
     ref = ("stepnav", steps)
     cells = [(t, k) for t in PAPER_TASKS for k in PAPER_KINDS]
     baselines = [m for m in PAPER_METHODS if m != "stepnav"]
@@ -211,11 +221,11 @@ def claims(records: list[dict], steps: int = 5, more: list[dict] = ()) -> list[d
                          f"{test[0]:.3g} vs {test[1]:.3g} (p {test[2]:.2g})", "side": side})
     claim("StepNav's trajectories are the smoothest: the lowest minimum snap (Table 1)", rows)
 
-    records = list(records) + list(more)
+    runs = [list(records)] + [list(run) for run in more]
     rows = []
     for m in STEP_METHODS:
         # (m, 5) against (m, 10): "against" (fewer successes at 5) means 5 steps are not enough
-        test = sign_test(records, (m, 5), (m, 10), PAPER_TASKS, PAPER_KINDS)
+        test = _paired(runs, (m, 5), (m, 10), PAPER_TASKS, PAPER_KINDS)
         side = _side(test)
         if m == "stepnav":  # converged: 10 steps are not significantly better than 5
             side = {"against": "against", "missing": "missing"}.get(side, "for")
@@ -227,7 +237,7 @@ def claims(records: list[dict], steps: int = 5, more: list[dict] = ()) -> list[d
 
     rows = []
     for m in PAPER_ABLATIONS:
-        test = sign_test(records, ref, (m, steps), PAPER_TASKS, PAPER_KINDS)
+        test = _paired(runs, ref, (m, steps), PAPER_TASKS, PAPER_KINDS)
         if test is not None:
             rows.append({"what": f"stepnav vs {m}, successes only one reached",
                          "figure": _fmt_test(test), "side": _side(test)})
@@ -245,10 +255,10 @@ def claims_markdown(found: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def write(records: list[dict], out: Path | str, sources, steps: int = 5, more: list[dict] = (),
-          more_sources=()) -> dict:
-    """``table.md``, ``claims.md`` and ``summary.json`` of ``records`` (the table's) and ``more``
-    (the steps and ablation runs the claims read too) under ``out``."""
+def write(records: list[dict], out: Path | str, sources, steps: int = 5,
+          more: list[list[dict]] = (), more_sources=()) -> dict:
+    """``table.md``, ``claims.md`` and ``summary.json`` of ``records`` (the table's) and the runs
+    of ``more`` (the steps and ablation runs the claims read too) under ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(records)

@@ -96,3 +96,13 @@ def test_cli_refuses_a_folder_without_episodes_in_one_line(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "holds no episodes.jsonl" in proc.stderr
     assert not (tmp_path / "out" / "table.md").exists()
+
+
+def test_an_ablation_pairs_with_stepnav_of_its_own_run():
+    main = run("stepnav")  # this run's StepNav reaches every goal
+    # another run: its StepNav (other weights) fails where its ablation succeeds
+    other = [record(m, t, k, s, "success" if m == "stepnav-nodifp" else "collision")
+             for m in ("stepnav", "stepnav-nodifp") for t in PAPER_TASKS for k in PAPER_KINDS
+             for s in range(30)]
+    found = verdicts(claims(main, more=[other]))
+    assert found["Each ablation costs SR"] == "refuted"
