@@ -5,7 +5,8 @@ the per-frame encoder, the context network (with StepNav's field), the step netw
 and FlowNav's velocity net, NoMaD's noise net), loads them into
 onnxruntime sessions on the CPU, one intra-op thread per torch thread, and deletes the files;
 everything between the graphs (the frame cache, the structured prior, the sampler's loop and
-its noise, the relaxation) is the policy's own code either way. It is what the robot's
+its noise, the relaxation) is the policy's own code either way, but for a flow's Euler loop,
+which runs as one graph per number of steps. It is what the robot's
 TensorRT engines would run, measured here on the CPU. Models the exported graphs do not cover
 (a clip encoder, StepNav's regression head or DDIM refinement, ViNT's head, NaviBridger's
 CVAE prior) are refused by name.
@@ -114,8 +115,9 @@ class OnnxNetworks:
 
 class _Flows:
     """A velocity net's N-step Euler loops (``stepnav.graphs.FlowGraph``) in onnxruntime, each
-    exported the first time a plan asks for its N: 5 steps run in 0.7 ms as one graph against
-    1.6 ms as five calls of the step network, most of which was the calls' own cost."""
+    exported the first time a plan asks for its N: five calls of the step network cost more in
+    the calls themselves than in the network (StepNav's refinement at N=5: 1.57 ms as five
+    calls, 1.11 ms as one graph on a slower run, BENCHMARKS.md)."""
 
     def __init__(self, net: nn.Module, waypoints: int, cond_dim: int, options):
         self.net, self.waypoints, self.cond_dim, self.options = net, waypoints, cond_dim, options
