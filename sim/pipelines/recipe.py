@@ -289,20 +289,26 @@ class Runner:
         return argv + ["--notes", str(notes)]
 
     def card_notes(self) -> str:
+        from stepnav.checkpoint import card_commit
+
         prints = self.fingerprints()
-        rows = []
+        rows, dirty = [], False
         for s in self.recipe.stages:
             r = self.record(s)
             if r is None:
                 continue
             loss = f"{r['train_loss']:.4f} / {r['val_loss']:.4f}" if r.get("train_loss") is not None \
                 and r.get("val_loss") is not None else ""
-            rows.append(f"| {s.name} | `{s.command}` | `{r['fingerprint']}` | `{r['commit']}` | "
-                        f"{r['wall_s']:.0f} | {loss} |")
+            commit, note = card_commit(r["commit"])
+            dirty = dirty or bool(note)
+            rows.append(f"| {s.name} | `{s.command}` | `{r['fingerprint']}` | `{commit}`"
+                        f"{' (uncommitted changes)' if note else ''} | {r['wall_s']:.0f} | {loss} |")
+        words = ("\nA stage marked (uncommitted changes) ran from a working tree with changes "
+                 "beyond its commit: the commit alone does not reproduce that stage.\n" if dirty else "")
         return (f"## Recipe\n\nMade by `stepnav pipeline {self.recipe.path.name}` (recipe "
                 f"`{self.recipe.name}`, fingerprint `{_recipe_print(prints)}`), stage by stage:\n\n"
                 "| stage | command | fingerprint | commit | wall s | last train / val loss |\n"
-                "|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
+                "|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n" + words)
 
 
 def _recipe_print(prints: dict[str, str]) -> str:

@@ -171,3 +171,16 @@ def test_the_shipped_recipe_loads_and_chains_its_rounds():
     starts = [s.args.get("start", 0) for s in recipe.stages if s.command == "collect"
               and s.args.get("split") == "train"]
     assert len(set(starts)) == len(starts)  # no round reuses another's seeds
+
+
+def test_a_stage_run_from_a_dirty_tree_is_said_in_words_on_the_card(tmp_path):
+    import json
+
+    runner = Runner(load(_recipe(tmp_path)), tmp_path / "work")
+    stage = runner.recipe.stage("expert")
+    path = runner.record_path(stage)
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps({"fingerprint": "f" * 16, "commit": "abc123-dirty", "wall_s": 5.0}))
+    notes = runner.card_notes()
+    assert "| expert | `collect` | `ffffffffffffffff` | `abc123` (uncommitted changes) | 5 |" in notes
+    assert "-dirty" not in notes and "the commit alone does not reproduce that stage" in notes
