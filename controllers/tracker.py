@@ -118,6 +118,9 @@ class TrackerConfig:
 ALIGN_MIN_LENGTH = 0.2  # m
 # Slower than this (m/s) the robot counts as at rest.
 STILL_SPEED = 0.05
+# A robot turning in place gets a fresh reference where it stands once the resting one, carried
+# from plan to plan, lies this far (m) along the new path from it (Tracker._drifted).
+REST_DRIFT = 0.15
 
 
 class Mode(enum.Enum):
@@ -198,8 +201,13 @@ class Tracker:
             self.mode, self.reference, self.goal = Mode.APPROACH, None, goal
             self._approach = GoalApproach(cfg.gains, cfg.goal_tolerance, cfg.approach_radius)
             return
+        rebased = None
         if self.reference is not None and self.mode in (Mode.TRACKING, Mode.APPROACH):
-            self.reference = self.reference.rebased(path)
+            rebased = self.reference.rebased(path)
+            if self.aligning and self._drifted(rebased, here):
+                rebased = None
+        if rebased is not None:
+            self.reference = rebased
         else:
             v, _ = self.smoother.velocity
             a, _ = self.smoother.acceleration
@@ -270,6 +278,17 @@ class Tracker:
         command = self.smoother.step(*feasible, dt, *rates)
         self.in_flight.record(stamp, *command)
         return command
+
+    @staticmethod
+    def _drifted(rebased: ArcLengthReference, here: np.ndarray) -> bool:
+        """Whether a resting reference carried onto a new plan lies more than ``REST_DRIFT``
+        along it from where the robot, turning in place, stands on it.
+
+        Re-projected from plan to plan with its own heading, the resting point walks away from
+        the robot: 0.4 m in seven replans on crowd urban 274, after which the reference led the
+        robot along a line 0.45 m off its path and the point law drove across a kerb end."""
+        s, _ = rebased.path.project(here[:2])
+        return abs(rebased.point().s - s) > REST_DRIFT
 
     def _restart_at_rest(self, pose: np.ndarray) -> bool:
         """Whether the reference restarted at rest where the robot is on the path, and the

@@ -228,3 +228,30 @@ def test_a_plan_far_off_the_heading_at_speed_is_met_by_braking_and_turning_in_pl
     assert turned[:25, 0].max() <= cfg.speed.cruise_speed and turned[40, 0] < 0.2  # it brakes
     assert abs(np.angle(np.exp(1j * (pose[2] - np.pi / 2)))) < 0.15  # then heads north
     assert turned[-1, 0] > 0.5  # and drives off along the new path
+
+
+def test_replans_while_turning_in_place_restart_the_reference_where_the_robot_stands():
+    """Facing west, the robot turns in place towards plans that start where it stands, run
+    north for 1 m and turn east. Carried from plan to plan, the resting reference point was
+    re-projected with its own heading (east, from the first plan) onto the new path, 0.37 m
+    up it; the robot then drove off behind a reference that led it. Restarted where the robot
+    is, the reference stays level with it (the path's spline starts 6 cm off the robot)."""
+    north = np.column_stack([np.zeros(4), np.arange(1, 5) * 0.25])
+    east = np.column_stack([np.arange(1, 5) * 0.25, np.ones(4)])
+    route = np.vstack([north, east])
+    robot, tracker = Unicycle((0.0, 0.0, np.pi)), Tracker()
+    east_only = np.column_stack([np.arange(1, 9) * 0.25, np.zeros(8)])
+    tracker.set_plan(local(east_only, robot.pose), robot.pose, 0.0)  # turning to face east
+    worst, turned = 0.0, 0
+    for k in range(int(3.0 / DT)):
+        if k and k % 12 == 0:
+            tracker.set_plan(local(route, robot.pose), robot.pose, robot.t)
+        v, w = tracker.update(robot.pose, robot.velocity, robot.t)
+        if tracker.aligning:
+            turned += 1
+            point = tracker.reference.point()
+            worst = max(worst, float(np.hypot(point.x - robot.pose[0], point.y - robot.pose[1])))
+        robot.step(v, w)
+    assert turned > 12  # replans did arrive mid-turn
+    assert worst < 0.1
+    assert robot.pose[1] > 0.3 and tracker.mode is Mode.TRACKING  # then it drove off north
