@@ -16,7 +16,7 @@ import torch
 from torch import nn
 
 from stepnav.nets.encoders import EncoderConfig, build_encoder
-from stepnav.nets.images import to_tensor
+from stepnav.nets.images import AugmentConfig, batch_frames
 from stepnav.nets.model import drop_goals
 from stepnav.nets.normalisation import Normalisation
 from stepnav.plan import PlanSpec
@@ -39,6 +39,7 @@ class BaselineConfig:
     layers: int = 2  # transformer encoder layers (ViNT: 4 at 256-d; halved for a CPU)
     heads: int = 4
     goal_dropout: float = 0.25  # training: chance to hide the goal image, and the position
+    augment: AugmentConfig = _default(default_factory=AugmentConfig)  # training frames only
 
     def __post_init__(self):
         if self.context < 1:
@@ -71,8 +72,7 @@ class ContextEncoder(nn.Module):
         if feats is None and "features" in batch:  # a frozen encoder's, cached by the loader
             feats = batch["features"]
         if feats is None:
-            frames = torch.cat([batch["context"], batch["goal_image"][:, None]], dim=1)
-            feats = self.encoder(to_tensor(frames) if frames.dtype == torch.uint8 else frames)
+            feats = self.encoder(batch_frames(batch))
         tok = self.proj(feats)  # (B, T+1, d)
         pos = batch["has_position"].to(tok.dtype)[:, None]
         gp = self.norm.to_net(batch["goal_position"].to(tok.dtype)) * pos
@@ -110,6 +110,9 @@ class BaselineModel(nn.Module):
     def training_batch(self, batch, generator):
         if self.training and self.cfg.goal_dropout > 0:
             batch = drop_goals(batch, self.cfg.goal_dropout, generator)
+        if self.training and self.cfg.augment.active and "features" not in batch:
+            frames = batch_frames(batch, self.cfg.augment, generator)  # as StepNav's are
+            batch = {**batch, "context": frames[:, :-1], "goal_image": frames[:, -1]}
         return batch, self.norm.to_net(batch["waypoints"].float())
 
     def runtime_options(self) -> tuple[str, ...]:

@@ -86,3 +86,14 @@ def augment(frames, cfg: AugmentConfig, generator=None):
         dx = torch.randint(0, 2 * s + 1, (b,), generator=generator, device=dev)
         out = torch.stack([padded[i, ..., dy[i]:dy[i] + h, dx[i]:dx[i] + w] for i in range(b)])
     return out.clamp(0.0, 1.0)
+
+
+def batch_frames(batch, cfg: AugmentConfig | None = None, generator=None):
+    """A batch's context frames, then its goal image: (B, T+1, 3, H, W) floats in [0, 1],
+    augmented by ``cfg`` when given (training only). Every method reads its frames here, so
+    that they all see the same inputs and, in training, the same augmentation."""
+    import torch
+
+    frames = torch.cat([batch["context"], batch["goal_image"][:, None]], dim=1)
+    frames = to_tensor(frames) if frames.dtype == torch.uint8 else frames
+    return augment(frames, cfg, generator) if cfg is not None and cfg.active else frames

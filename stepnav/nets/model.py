@@ -35,7 +35,7 @@ from stepnav.nets.diffusion import Diffusion, DiffusionConfig
 from stepnav.nets.difp import DIFP
 from stepnav.nets.encoders import EncoderConfig, build_encoder
 from stepnav.nets.field import FieldDecoder, field_loss
-from stepnav.nets.images import AugmentConfig, augment, to_tensor
+from stepnav.nets.images import AugmentConfig, batch_frames
 from stepnav.nets.normalisation import Normalisation
 from stepnav.plan import PlanSpec
 from stepnav.planning.field_grid import FieldGrid
@@ -132,10 +132,7 @@ class StepNavModel(nn.Module):
         (a frozen encoder's, cached by the loader) is already encoded."""
         if "features" in batch:
             return batch["features"]
-        frames = torch.cat([batch["context"], batch["goal_image"][:, None]], dim=1)
-        frames = to_tensor(frames) if frames.dtype == torch.uint8 else frames
-        if self.training and self.cfg.augment.active:
-            frames = augment(frames, self.cfg.augment, generator)
+        frames = batch_frames(batch, self.cfg.augment if self.training else None, generator)
         return self.encoder(frames, sequence=frames.shape[1] - 1)  # the context, then the goal
 
     def condition(self, feats, batch):

@@ -184,3 +184,60 @@ def test_a_stage_run_from_a_dirty_tree_is_said_in_words_on_the_card(tmp_path):
     notes = runner.card_notes()
     assert "| expert | `collect` | `ffffffffffffffff` | `abc123` (uncommitted changes) | 5 |" in notes
     assert "-dirty" not in notes and "the commit alone does not reproduce that stage" in notes
+
+
+# StepNav's first round trains on every sample of the recipe's expert collection: 89,644
+# (docs/training.md); its later rounds cap theirs with max_samples.
+ROUND0_SAMPLES = 89_644
+COMPARED = ("vint", "nomad", "navibridger", "flownav", "stepnav-nodifp", "stepnav-gaussian",
+            "stepnav-regress", "stepnav-cfm", "stepnav-ddim")
+
+
+def _with_changes(cfg, own, base):
+    """``cfg`` with every leaf field where ``own`` differs from ``base`` set to ``own``'s."""
+    import dataclasses
+
+    changes = {}
+    for f in dataclasses.fields(own):
+        a, b = getattr(own, f.name), getattr(base, f.name)
+        if a != b:
+            changes[f.name] = (_with_changes(getattr(cfg, f.name), a, b)
+                               if dataclasses.is_dataclass(a) else a)
+    return dataclasses.replace(cfg, **changes)
+
+
+def test_the_shipped_recipe_trains_every_compared_method_from_scratch_at_stepnavs_budget():
+    from stepnav import methods
+    from stepnav.config import with_overrides
+
+    recipe = load(Path(__file__).resolve().parents[2] / "recipes" / "stepnav-sim.toml")
+    runner = Runner(recipe, "runs/x")
+    lineage, stage = [], recipe.stage("ship").args["checkpoint"][1:]
+    while stage:  # the shipped StepNav's train stages, last first
+        lineage.append(recipe.stage(stage))
+        stage = lineage[-1].args.get("init", "@")[1:]
+    first = lineage[-1]
+    budget = sum(s.args["epochs"] * s.args.get("max_samples", ROUND0_SAMPLES) for s in lineage)
+    assert budget == 389_288 and "max_samples" not in first.args
+
+    def config(s):
+        return with_overrides(methods.get(s.args.get("method", recipe.method)).default_config(),
+                              s.args.get("set", []))
+
+    shipped = {}
+    for s in recipe.stages:
+        if s.command == "ship" and str(runner.output(s)).startswith("checkpoints/"):
+            shipped[recipe.stage(s.args["checkpoint"][1:]).args.get("method", recipe.method)] = s
+    for name in COMPARED:
+        ship = shipped[name]
+        assert runner.output(ship) == Path(f"checkpoints/{name}-sim.pt")
+        train = recipe.stage(ship.args["checkpoint"][1:])
+        assert "init" not in train.args and "warm_start" not in train.args  # from scratch
+        assert train.args["epochs"] * train.args["max_samples"] == budget, name
+        for key in ("lr", "lr_schedule", "seed", "batch_size", "threads"):
+            assert train.args.get(key) == first.args.get(key), (name, key)
+        assert config(train).augment == config(first).augment, name  # the same frames
+        if name.startswith("stepnav-"):  # StepNav's config but for the ablation's one change
+            own, base = methods.get(name).default_config(), methods.get("stepnav").default_config()
+            assert own != base and config(train) == _with_changes(config(first), own, base), name
+            assert train.args.get("own_priors", 0) in (0, first.args["own_priors"]), name

@@ -1,5 +1,7 @@
 """Encoders, DIFP, the field's energy and the Reg-CFM pieces, each against its mathematics."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -290,6 +292,38 @@ def test_augmentation_draws_once_per_sample_and_never_runs_at_inference():
     model.train()
     assert not torch.equal(model.features(batch, torch.Generator().manual_seed(4)),
                            model.features(batch, torch.Generator().manual_seed(5)))
+
+
+@pytest.mark.parametrize("method", ["vint", "nomad", "navibridger", "flownav"])
+def test_baselines_train_on_frames_augmented_as_stepnavs_are(method):
+    """The comparison trains every method on the same augmented frames: a baseline's training
+    batch carries StepNav's augmentation of the same frames for the same draws, and its
+    conditioning at inference ignores the draws."""
+    from stepnav import methods
+    from stepnav.nets.encoders import EncoderConfig
+    from stepnav.nets.images import AugmentConfig, batch_frames
+    from stepnav.nets.normalisation import Normalisation
+
+    aug = AugmentConfig(brightness=0.3, saturation=0.2, noise=0.05, shift=2)
+    spec = methods.get(method)
+    cfg = dataclasses.replace(spec.default_config(), augment=aug,
+                              encoder=EncoderConfig(dim=16, image_size=16, channels=(8, 8, 8, 8)))
+    model = spec.build_model(cfg, Normalisation())
+    g = torch.Generator().manual_seed(0)
+    batch = {"context": torch.randint(0, 255, (2, 4, 16, 16, 3), dtype=torch.uint8, generator=g),
+             "goal_image": torch.randint(0, 255, (2, 16, 16, 3), dtype=torch.uint8, generator=g),
+             "waypoints": torch.zeros(2, cfg.plan.waypoints, 2),
+             "goal_position": torch.zeros(2, 2), "has_position": torch.ones(2, dtype=torch.bool),
+             "has_image": torch.ones(2, dtype=torch.bool), "speed": torch.zeros(2)}
+    model.train()
+    model.cfg = dataclasses.replace(cfg, goal_dropout=0.0)  # the draws for the frames alone
+    seen, _ = model.training_batch(batch, torch.Generator().manual_seed(7))
+    expected = batch_frames(batch, aug, torch.Generator().manual_seed(7))
+    assert torch.equal(torch.cat([seen["context"], seen["goal_image"][:, None]], 1), expected)
+    assert not torch.equal(expected, batch_frames(batch))
+    model.eval()
+    clean, _ = model.training_batch(batch, torch.Generator().manual_seed(7))
+    assert clean["context"] is batch["context"]  # never at inference
 
 
 def test_the_field_loss_can_weigh_unseen_cells_down():
