@@ -160,7 +160,8 @@ def navigator_with_policy(seconds: float, device: str, steps: int | None) -> dic
             base.set_mode(MODE_GUIDED)
             base.arm()
             probe = _Probe(base)
-            config = NavigatorConfig(latency="measured", max_plans=max(int(4 * seconds), 4))
+            config = NavigatorConfig(latency="measured", planning="thread",
+                                     max_plans=max(int(4 * seconds), 4))
             nav = Navigator(probe, _Timed(policy, probe), config)
             goal = start[:2] + 5.0 * np.array([np.cos(start[2]), np.sin(start[2])])
             t0 = time.monotonic()

@@ -120,6 +120,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--groups", type=int, default=3, help="disjoint seed groups (default: 3)")
     q.add_argument("--steps", type=int, default=5, help="refinement steps (default: 5)")
     q.add_argument("--plan-weight", type=float, default=None, help=PLAN_WEIGHT_HELP)
+    q.add_argument("--latency", choices=("fixed", "measured"), default="fixed",
+                   help="when a plan takes effect: as in process, the method's fixed latency after "
+                        "its view (or when ready, if later), or when ready, as on the robot "
+                        "(default: fixed)")
     q.add_argument("--max-plans", type=int, default=None,
                    help="planning steps per episode (default: as stepnav eval, the paper's 500 or "
                         "three times a longer route's drive, sim.pipelines.evaluate.plan_budget)")

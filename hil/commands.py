@@ -219,8 +219,9 @@ def run(args: argparse.Namespace) -> int:
         latency = (base.command_latency() if args.command_latency is None
                    else args.command_latency)
         logging.getLogger("hil.run").info("compensating %.1f ms of command latency", 1e3 * latency)
-        # On hardware a plan takes effect when it is ready, so its latency is the time it took.
-        config = NavigatorConfig(latency="measured", max_plans=args.max_plans,
+        # On hardware a plan takes effect when it is ready, so its latency is the time it took,
+        # and the policy plans beside the control loop, which keeps its 50 Hz meanwhile.
+        config = NavigatorConfig(latency="measured", planning="thread", max_plans=args.max_plans,
                                  plan_weight=args.plan_weight,
                                  tracker=TrackerConfig(command_latency=latency))
         route = [goal_in_odometry(g, start.pose, args.goal_frame) for g in goals]
@@ -273,7 +274,7 @@ def evaluate(args: argparse.Namespace) -> int:
     from hil.evaluate import comparison_path, run
     from hil.evaluate import spec as eval_spec
 
-    spec = eval_spec(methods=methods, tasks=comma_list(args.tasks, "tasks"),
+    spec = eval_spec(latency=args.latency, methods=methods, tasks=comma_list(args.tasks, "tasks"),
                      kinds=comma_list(args.kinds, "kinds"), episodes=args.episodes,
                      groups=args.groups, steps=(args.steps,), checkpoints=args.checkpoints,
                      device=args.device, max_plans=args.max_plans, plan_weight=args.plan_weight,

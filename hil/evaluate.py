@@ -4,9 +4,10 @@ A job is the in-process evaluation's (sim.pipelines.evaluate.Job, with its key).
 simulated vehicle process serves that episode's scene as it runs in process (its dynamics,
 command latency, image sensor and walkers), on the wall clock, and this process drives it as
 ``stepnav hil run`` drives a robot: the bridge over UDP loopback, the camera's MJPEG frames
-(and its depth, for a depth method), plans that take effect when they are ready
-(``latency="measured"``), and the tracker told the scene's command latency plus the link's,
-measured at the start. The expert is as privileged as in process: it plans on the scene's map,
+(and its depth, for a depth method), the policy planning in a thread beside the 50 Hz loop,
+plans that take effect when they would in process (``latency="fixed"``, the default) or when
+they are ready (``"measured"``, as on the robot), and the tracker told the scene's command
+latency plus the link's, measured at the start. The expert is as privileged as in process: it plans on the scene's map,
 from the bridge's odometry, and knows the moving agents from the vehicle's ``/agents`` stream
 (a channel of the simulated vehicle only: a real base has none).
 
@@ -26,8 +27,9 @@ from pathlib import Path
 import numpy as np
 
 from hil.camera import PartStream
-from sim.pipelines.evaluate import (EPISODES, TASKS, EvalSpec, Job, episode_plans, episode_row,
-                                    jobs_of, learned_policy, read_episodes)
+from sim.pipelines.evaluate import (DEFAULT_LATENCY_S, EPISODES, FIXED_LATENCY_S, TASKS, EvalSpec,
+                                    Job, episode_plans, episode_row, jobs_of, learned_policy,
+                                    read_episodes)
 from sim.scene import circles_ahead
 
 
@@ -40,10 +42,12 @@ def comparison_path(out: Path, against: Path) -> Path:
 VEHICLE_PARAMS = ("FS_GCS_ENABLE=1",)
 
 
-def spec(**fields) -> EvalSpec:
-    """The evaluation of ``fields`` (sim.pipelines.evaluate.EvalSpec's) as it runs over the link:
-    a plan takes effect when it is ready, as on the robot."""
-    return EvalSpec(latency="measured", **fields)
+def spec(latency: str = "fixed", **fields) -> EvalSpec:
+    """The evaluation of ``fields`` (sim.pipelines.evaluate.EvalSpec's) as it runs over the link.
+    ``latency="fixed"``: a plan takes effect when it would in process (the method's fixed
+    latency after its view), or when it is ready if that is later; ``"measured"``: when it is
+    ready, as on the robot. Either way the policy plans beside the 50 Hz loop."""
+    return EvalSpec(latency=latency, **fields)
 
 
 def vehicle_args(job: Job, depth: bool) -> list[str]:
@@ -127,7 +131,9 @@ def run_hil_job(job: Job, logs: Path | None = None) -> dict:
                 policy = ExpertPolicy(layout, pose=lambda: base.observe().pose, agents=agents)
             link_latency = base.command_latency()
             latency = layout.params.dynamics.latency_s + link_latency
-            config = NavigatorConfig(latency="measured",
+            config = NavigatorConfig(latency=job.latency, planning="thread",
+                                     fixed_latency=FIXED_LATENCY_S.get(job.method,
+                                                                       DEFAULT_LATENCY_S),
                                      max_plans=episode_plans(job.max_plans,
                                                              layout.shortest_path_length),
                                      plan_weight=job.plan_weight,

@@ -5,7 +5,11 @@ policy for a plan at the planning rate, hands plans to the tracker once their co
 has passed, and sends the tracker's command. A plan computed at robot time t from the view at
 t takes effect at t + latency, where latency is a configured constant per method (``fixed``,
 deterministic) or the wall time the policy took (``measured``). A slow method thus pays for its
-slowness in closed loop, as it would on the robot. With ``plan_weight`` below 1 each new plan is
+slowness in closed loop, as it would on the robot. In simulation the loop waits for each plan
+(``planning="inline"``: the scene waits too); a robot, or a simulator served over a link, runs
+on the wall clock, so there the policy plans in a thread of its own (``"thread"``) and the loop
+keeps commanding at its rate meanwhile; a plan then takes effect at t + latency or, if later,
+when it is ready. With ``plan_weight`` below 1 each new plan is
 averaged with the rest of the last one before the tracker gets it (``blend``).
 """
 
@@ -13,6 +17,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,6 +30,7 @@ from stepnav.planning.geometry import polyline_length, remainder, sample_arcleng
 from stepnav.robot_base import Observation, RobotBase
 
 LATENCY_MODES = ("fixed", "measured")
+PLANNING_MODES = ("inline", "thread")
 SNAP_DISTANCE = 0.5  # m: a plan passing this close to the final goal is ended on it
 # plan_weight for a learned policy's plans, chosen on val seeds (results/tuning): StepNav on
 # basic indoor reached 9, 13, 15 and 14 of 30 goals at weights 1, 0.5, 0.3 and 0.2
@@ -59,6 +65,7 @@ class NavigatorConfig:
     context: int = 4  # frames given to the policy, oldest first, at the camera's rate
     latency: str = "fixed"
     fixed_latency: float = 0.05  # s, used when latency == "fixed"
+    planning: str = "inline"  # or "thread": the policy plans beside the control loop
     goal_radius: float = 0.2
     subgoal_radius: float = 0.6
     max_plans: int = 500
@@ -72,6 +79,8 @@ class NavigatorConfig:
                 raise ValueError(f"{name} must be positive, got {value!r}")
         if self.latency not in LATENCY_MODES:
             raise ValueError(f"latency must be one of {LATENCY_MODES}, got {self.latency!r}")
+        if self.planning not in PLANNING_MODES:
+            raise ValueError(f"planning must be one of {PLANNING_MODES}, got {self.planning!r}")
         if not np.isfinite(self.fixed_latency) or self.fixed_latency < 0:
             raise ValueError(f"fixed_latency must be >= 0 s, got {self.fixed_latency!r}")
         if self.plan_weight is not None:
@@ -127,12 +136,21 @@ class Navigator:
         """
         if not route:
             raise ValueError("route must hold at least one waypoint (the goal)")
-        cfg = self.config
         self.tracker.reset()
         self._executed = None  # the last plan, world frame, from the pose it was made at
+        planner = ThreadPoolExecutor(1, thread_name_prefix="navigator-plan") \
+            if self.config.planning == "thread" else None
+        try:
+            return self._loop(route, on_tick, planner)
+        finally:
+            if planner is not None:
+                planner.shutdown(wait=True)  # at most the one plan in flight
+
+    def _loop(self, route: list[Waypoint], on_tick, planner: ThreadPoolExecutor | None) -> Trace:
+        cfg = self.config
         trace, frames = Trace(), deque(maxlen=cfg.context)
         pending: deque[tuple[float, np.ndarray, Plan, bool]] = deque()
-        target, next_plan = 0, None
+        target, next_plan, planned, in_flight = 0, None, 0, None
         while True:
             obs = self.base.observe()
             now = obs.stamp
@@ -153,10 +171,14 @@ class Navigator:
                 trace.outcome = "collision"
             elif np.linalg.norm(route[-1].position - obs.pose[:2]) < cfg.goal_radius:
                 trace.outcome = "success"
+            if in_flight is not None and in_flight.done():
+                pending.append(in_flight.result())  # its stamp may have passed: applied now
+                in_flight = None
             while pending and pending[0][0] <= now + 1e-9:
                 self._apply(pending.popleft(), trace)
-            if trace.outcome == "running" and (next_plan is None or now >= next_plan - 1e-9):
-                if len(trace.compute_ms) >= cfg.max_plans:
+            if trace.outcome == "running" and in_flight is None \
+                    and (next_plan is None or now >= next_plan - 1e-9):
+                if planned >= cfg.max_plans:
                     trace.outcome = "timeout"
                 else:
                     # A planner slower than the planning period skips slots instead of
@@ -164,9 +186,14 @@ class Navigator:
                     next_plan = (now if next_plan is None else next_plan) + self.plan_period
                     if next_plan <= now:
                         next_plan = now + self.plan_period
-                    pending.append(self._plan(obs, frames, goal, final, trace))
-                    if pending[-1][0] <= now + 1e-9:  # zero latency: in force this tick
-                        self._apply(pending.pop(), trace)
+                    planned += 1
+                    if planner is not None:
+                        in_flight = planner.submit(self._plan, obs, list(frames), goal, final,
+                                                   trace)
+                    else:
+                        pending.append(self._plan(obs, frames, goal, final, trace))
+                        if pending[-1][0] <= now + 1e-9:  # zero latency: in force this tick
+                            self._apply(pending.pop(), trace)
             if on_tick is not None:
                 on_tick(obs, trace)
             if trace.outcome != "running":

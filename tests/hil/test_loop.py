@@ -49,16 +49,17 @@ def subgoal(layout) -> np.ndarray:
     return goal
 
 
-def rehearse(base: MavlinkBase, layout, goal: np.ndarray, seconds: float, policy=None):
+def rehearse(base: MavlinkBase, layout, goal: np.ndarray, seconds: float, policy=None,
+             **config):
     """Arm, run the Navigator with ``policy`` (default: the expert) to ``goal``, stop and
-    disarm; returns the trace."""
+    disarm; returns the trace. ``config``: NavigatorConfig fields (default: as ``hil run``)."""
     if policy is None:
         policy = ExpertPolicy(layout, pose=lambda: base.observe().pose)
     base.reset()
     base.set_mode(MODE_GUIDED)
     base.arm()
-    navigator = Navigator(base, policy, NavigatorConfig(latency="measured",
-                                                        max_plans=int(4 * seconds)))
+    config = {"latency": "measured", "planning": "thread", **config}
+    navigator = Navigator(base, policy, NavigatorConfig(max_plans=int(4 * seconds), **config))
     t0 = time.monotonic()
     try:
         trace = navigator.run([Waypoint(goal)])
@@ -99,6 +100,45 @@ def test_the_navigator_drives_the_jackal_to_a_subgoal_of_an_indoor_scene(vehicle
     print(f"\nclean link: {SCENE} seed {SEED}, subgoal {np.linalg.norm(goal - start[:2]):.2f} m away, "
           f"reached in {wall:.1f} s over {path:.2f} m, final error {truth:.3f} m, "
           f"{len(trace.plans)} plans, frames published {summary['frames_published']}")
+
+
+class Slow:
+    """``policy`` taking ``seconds`` longer over each plan, as a heavier network or a busier
+    computer would."""
+
+    def __init__(self, policy, seconds: float):
+        self.policy, self.seconds = policy, seconds
+
+    def plan(self, observation):
+        time.sleep(self.seconds)
+        return self.policy.plan(observation)
+
+
+@pytest.mark.parametrize("planning", ["thread", "inline"])
+def test_a_slow_policy_plans_beside_the_loop_which_keeps_its_50_hz(vehicle, planning):
+    """With 120 ms more per plan, 4 plans a second: planning in a thread, the loop keeps
+    commanding at 50 Hz and every plan takes effect (when ready, since it is later than its
+    50 ms); planning inline (the simulation's way, where the scene waits) the loop loses half
+    a second of ticks every second, which a base on the wall clock drives through blind."""
+    layout = scenarios.generate(SCENE, SEED)
+    goal = subgoal(layout)
+    veh = vehicle("--scene", SCENE, "--seed", str(SEED))
+    with MavlinkBase(BridgeConfig(veh.connect), CameraConfig(veh.camera)) as base:
+        slow = Slow(ExpertPolicy(layout, pose=lambda: base.observe().pose), 0.12)
+        trace, wall = rehearse(base, layout, goal, seconds=20, policy=slow, latency="fixed",
+                               fixed_latency=0.05, planning=planning)
+    summary = veh.finish()
+    assert trace.outcome == "success" and not summary["collided"]
+    rate = len(trace.stamps) / wall
+    if planning == "inline":
+        assert rate < 40.0
+        return
+    assert abs(rate - 50.0) < 3.0
+    gaps = np.diff(trace.stamps)
+    assert np.percentile(gaps, 99) < 0.06  # no tick waits the 120 ms of a plan
+    assert np.median(trace.compute_ms) > 120.0
+    # every plan made took effect but the one in flight at the end
+    assert len(trace.compute_ms) - 1 <= len(trace.plans) + len(trace.rejected)
 
 
 def test_the_navigator_reaches_the_subgoal_with_20_percent_loss_each_way(vehicle, proxy):
