@@ -22,7 +22,7 @@ import numpy as np
 
 from controllers.skid_steer import JACKAL
 from hil import frames, link
-from hil.camera import CameraConfig, DepthSource, FrameSource
+from hil.camera import CameraConfig, DepthSource, FrameSource, LosslessFrameSource, open_camera
 from hil.link import mavlink as M
 from stepnav.robot_base import Observation
 
@@ -152,7 +152,7 @@ class MavlinkBase:
                                f"within {config.connect_timeout} s" + self._signing_hint())
             self._request_rates()
             if camera is not None:
-                self._camera = FrameSource(camera)
+                self._camera = open_camera(camera)
                 if camera.depth is not None:
                     self._depth = DepthSource(camera.depth, camera.width, camera.height,
                                               camera.latency, camera.open_timeout)
@@ -359,7 +359,7 @@ class MavlinkBase:
             return list(self._events)
 
     @property
-    def camera(self) -> FrameSource | None:
+    def camera(self) -> FrameSource | LosslessFrameSource | None:
         return self._camera
 
     def close(self) -> None:

@@ -16,7 +16,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 BOUNDARY = b"stepnavframe"
 # the server's streams, each at its own path (any other path is the colour camera)
-CHANNELS = ("color", "depth", "agents")
+CHANNELS = ("color", "lossless", "depth", "agents")
 
 
 class MjpegServer:
@@ -25,7 +25,9 @@ class MjpegServer:
     ``/stream.mjpg`` (any path but ``/depth`` and ``/agents``) is the colour camera as JPEG
     parts: what IP cameras deliver, and OpenCV's FFmpeg backend opens it by URL. ``/depth`` is
     the depth image aligned to it (the same camera, size and instant) as 16-bit PNG parts in
-    millimetres, what RGB-D drivers publish; ``DepthSource`` reads it. ``/agents`` is the
+    millimetres, what RGB-D drivers publish; ``DepthSource`` reads it. ``/lossless`` is the
+    colour camera as PNG parts, the frames exactly as rendered, for a rehearsal that must see
+    what the simulation in process sees (``LosslessFrameSource`` reads it). ``/agents`` is the
     simulator's privileged one, its moving agents as JSON parts, for the expert of ``hil
     eval``. Each part carries an ``X-Timestamp`` header, the capture time (``time.time()``).
     """
@@ -41,12 +43,17 @@ class MjpegServer:
         self.host, self.port = self._sock.getsockname()[:2]
         self._cond = threading.Condition()
         self._parts: dict[str, tuple[bytes | None, int]] = {c: (None, 0) for c in CHANNELS}
+        self._readers = {c: 0 for c in CHANNELS}
         self._closed = False
         threading.Thread(target=self._accept, name="mjpeg-accept", daemon=True).start()
 
     @property
     def url(self) -> str:
         return f"http://{self.host}:{self.port}/stream.mjpg"
+
+    @property
+    def lossless_url(self) -> str:
+        return f"http://{self.host}:{self.port}/lossless"
 
     @property
     def depth_url(self) -> str:
@@ -63,6 +70,10 @@ class MjpegServer:
             log.warning("JPEG encoding failed; frame dropped")
             return
         self._put("color", b"image/jpeg", jpeg.tobytes(), stamp)
+        if self._readers["lossless"]:  # PNG costs more than JPEG: only for a reader of it
+            ok, png = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+            if ok:
+                self._put("lossless", b"image/png", png.tobytes(), stamp)
 
     def publish_depth(self, depth: np.ndarray, stamp: float) -> None:
         """``depth`` in metres (H x W); sent in whole millimetres, 1 mm to 65.535 m."""
@@ -97,6 +108,7 @@ class MjpegServer:
             threading.Thread(target=self._serve, args=(conn,), name="mjpeg-client", daemon=True).start()
 
     def _serve(self, conn: socket.socket) -> None:
+        reading, channel = False, "color"
         try:
             conn.settimeout(5.0)
             request = b""
@@ -108,6 +120,9 @@ class MjpegServer:
             path = request.split(b" ", 2)[1] if request.count(b" ") >= 2 else b"/"
             name = path.split(b"?")[0].strip(b"/").decode("latin-1")
             channel = name if name in CHANNELS else "color"
+            with self._cond:
+                self._readers[channel] += 1
+            reading = True
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             conn.sendall(b"HTTP/1.0 200 OK\r\nCache-Control: no-cache\r\nConnection: close\r\n"
                          b"Content-Type: multipart/x-mixed-replace; boundary=" + BOUNDARY + b"\r\n\r\n")
@@ -126,6 +141,9 @@ class MjpegServer:
         except OSError:
             pass  # the client went away
         finally:
+            if reading:
+                with self._cond:
+                    self._readers[channel] -= 1
             conn.close()
 
     def close(self) -> None:
@@ -244,6 +262,53 @@ class DepthSource(PartStream):
         return mm.astype(np.float32) / 1000.0
 
 
+class LosslessFrameSource(PartStream):
+    """``MjpegServer``'s ``/lossless`` stream read as ``FrameSource`` reads a camera: the newest
+    frame as H x W x 3 uint8 RGB at the configured size, stamped with its arrival minus the
+    configured latency."""
+
+    what = "lossless camera"
+
+    def __init__(self, config: "CameraConfig"):
+        self.config = config
+        self._arrivals: list[float] = []
+        super().__init__(config.source, config.latency, config.open_timeout)
+
+    def decode(self, data: bytes, headers: dict[bytes, bytes]) -> np.ndarray | None:
+        bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+        if bgr is None:
+            return None
+        self._arrivals = [*self._arrivals[-63:], time.monotonic()]
+        return _to_input(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), self.config)
+
+    def rate(self) -> float:
+        return _rate(list(self._arrivals))
+
+
+def open_camera(config: "CameraConfig"):
+    """The frame source for ``config``: a simulated vehicle's ``/lossless`` URL is read as PNG
+    parts (``LosslessFrameSource``), anything else by OpenCV (``FrameSource``)."""
+    import urllib.parse
+
+    if config.source.startswith("http") \
+            and urllib.parse.urlsplit(config.source).path.rstrip("/").endswith("/lossless"):
+        return LosslessFrameSource(config)
+    return FrameSource(config)
+
+
+def _to_input(rgb: np.ndarray, c: "CameraConfig") -> np.ndarray:
+    """A camera frame at the policy's input size (``CameraConfig.width`` x ``height``)."""
+    if c.width and c.height and rgb.shape[:2] != (c.height, c.width):
+        rgb = cv2.resize(rgb, (c.width, c.height), interpolation=cv2.INTER_AREA)
+    return rgb
+
+
+def _rate(arrivals: list[float]) -> float:
+    """Frames per second over ``arrivals`` (nan with fewer than two)."""
+    a = arrivals
+    return (len(a) - 1) / (a[-1] - a[0]) if len(a) > 1 and a[-1] > a[0] else float("nan")
+
+
 @dataclass(frozen=True)
 class CameraConfig:
     """How the bridge reads its camera.
@@ -312,9 +377,7 @@ class FrameSource:
             if not ok:
                 time.sleep(0.01)  # a dropped stream: keep the last frame, its age tells the rest
                 continue
-            rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-            if c.width and c.height and rgb.shape[:2] != (c.height, c.width):
-                rgb = cv2.resize(rgb, (c.width, c.height), interpolation=cv2.INTER_AREA)
+            rgb = _to_input(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), c)
             with self._lock:
                 self._frame, self._stamp = rgb, now - c.latency
                 self.count += 1
@@ -337,8 +400,7 @@ class FrameSource:
     def rate(self) -> float:
         """Frames per second over the recent arrivals (nan with fewer than two)."""
         with self._lock:
-            a = list(self._arrivals)
-        return (len(a) - 1) / (a[-1] - a[0]) if len(a) > 1 and a[-1] > a[0] else float("nan")
+            return _rate(list(self._arrivals))
 
     def close(self) -> None:
         """Stop reading; a read blocked on a silent source finishes (and releases) on its own."""

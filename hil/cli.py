@@ -49,6 +49,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--camera-port", type=int, default=8554,
                    help="MJPEG-over-HTTP camera port on the same host; 0 picks a free one, -1 none (default: 8554)")
     q.add_argument("--camera-hz", type=float, default=None, help="camera rate (default: the simulator's, 4 Hz)")
+    q.add_argument("--camera-quality", type=int, default=90,
+                   help="JPEG quality of the MJPEG stream (1-100; default: 90); /lossless serves "
+                        "the same frames as PNG")
     q.add_argument("--key", default=None, help="signing key file: with it, unsigned packets are rejected")
     q.add_argument("--unsigned", action="store_true",
                    help="listen without a key on an address other than loopback (refused by default)")
@@ -120,6 +123,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--groups", type=int, default=3, help="disjoint seed groups (default: 3)")
     q.add_argument("--steps", type=int, default=5, help="refinement steps (default: 5)")
     q.add_argument("--plan-weight", type=float, default=None, help=PLAN_WEIGHT_HELP)
+    q.add_argument("--camera-jpeg", type=int, default=None, metavar="QUALITY",
+                   help="read the vehicle's MJPEG stream at this JPEG quality, as from a real "
+                        "camera (default: its /lossless PNG stream, the frames as rendered, as in "
+                        "process; compare with stepnav eval --camera-jpeg QUALITY)")
     q.add_argument("--latency", choices=("fixed", "measured"), default="fixed",
                    help="when a plan takes effect: as in process, the method's fixed latency after "
                         "its view (or when ready, if later), or when ready, as on the robot "

@@ -89,7 +89,8 @@ def sim_vehicle(args: argparse.Namespace) -> int:
     camera_port = None if args.camera_port == -1 else args.camera_port  # -1: no camera
     summary = serve(args.listen, camera_port, config, key, world=args.world, pose=args.pose,
                     camera_hz=args.camera_hz, should_stop=lambda: bool(stopping), scene=args.scene,
-                    seed=args.seed, randomization=args.randomization, depth=args.depth)
+                    seed=args.seed, randomization=args.randomization, depth=args.depth,
+                    camera_quality=args.camera_quality)
     print(json.dumps({"summary": summary}), flush=True)
     return 0
 
@@ -254,9 +255,10 @@ def run(args: argparse.Namespace) -> int:
 
 def evaluate(args: argparse.Namespace) -> int:
     """``stepnav eval``'s episodes over MAVLink, each against its own simulated vehicle."""
-    from stepnav.arguments import comma_list, positive_count, writable_folder
+    from stepnav.arguments import comma_list, jpeg_quality, positive_count, writable_folder
 
     methods = comma_list(args.methods, "methods")
+    jpeg_quality(args.camera_jpeg, "camera-jpeg")
     for m in methods:
         if m != "expert":
             reads_depth(m, "--methods")  # the vehicle serves depth to a method that reads it
@@ -278,7 +280,7 @@ def evaluate(args: argparse.Namespace) -> int:
                      kinds=comma_list(args.kinds, "kinds"), episodes=args.episodes,
                      groups=args.groups, steps=(args.steps,), checkpoints=args.checkpoints,
                      device=args.device, max_plans=args.max_plans, plan_weight=args.plan_weight,
-                     split=args.split, threads=args.threads)
+                     split=args.split, threads=args.threads, camera_jpeg=args.camera_jpeg)
     run(spec, out, against=against, progress=not args.no_progress)
     print((out / "table.md").read_text())
     if against is not None:

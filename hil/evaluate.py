@@ -3,8 +3,9 @@
 A job is the in-process evaluation's (sim.pipelines.evaluate.Job, with its key). For each, a
 simulated vehicle process serves that episode's scene as it runs in process (its dynamics,
 command latency, image sensor and walkers), on the wall clock, and this process drives it as
-``stepnav hil run`` drives a robot: the bridge over UDP loopback, the camera's MJPEG frames
-(and its depth, for a depth method), the policy planning in a thread beside the 50 Hz loop,
+``stepnav hil run`` drives a robot: the bridge over UDP loopback, the camera's frames over the
+side channel (as rendered, PNG, or through the MJPEG stream's JPEG with ``camera_jpeg``; and
+the depth, for a depth method), the policy planning in a thread beside the 50 Hz loop,
 plans that take effect when they would in process (``latency="fixed"``, the default) or when
 they are ready (``"measured"``, as on the robot), and the tracker told the scene's command
 latency plus the link's, measured at the start. The expert is as privileged as in process: it plans on the scene's map,
@@ -54,6 +55,8 @@ def vehicle_args(job: Job, depth: bool) -> list[str]:
     # the episode's clock starts when the navigator arms, as it starts at 0 in process
     args = ["--scene", job.kind, "--seed", str(job.seed), "--randomization", TASKS[job.task],
             "--start-on-arm"]
+    if job.camera_jpeg is not None:
+        args += ["--camera-quality", str(job.camera_jpeg)]
     for p in VEHICLE_PARAMS:
         args += ["--param", p]
     return args + (["--depth"] if depth else [])
@@ -119,7 +122,9 @@ def run_hil_job(job: Job, logs: Path | None = None) -> dict:
     logs = Path(logs) if logs is not None else Path(tempfile.gettempdir())
     log = logs / f"vehicle-{job.kind}-{job.seed}.log"
     with SimVehicleProcess(*vehicle_args(job, depth), log=log) as veh:
-        camera = CameraConfig(veh.camera, depth=veh.depth)
+        # the frames as rendered, as in process, or through the JPEG a real camera stream has
+        camera = CameraConfig(veh.lossless if job.camera_jpeg is None else veh.camera,
+                              depth=veh.depth)
         with MavlinkBase(BridgeConfig(veh.connect), camera) as base:
             start = base.reset()
             if not np.allclose(start.pose, layout.start.as_tuple(), atol=1e-3):

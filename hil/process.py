@@ -46,6 +46,7 @@ class SimVehicleProcess:
         self.info = json.loads(line)
         self.port = int(self.info["mavlink"].rsplit(":", 1)[1])
         self.camera: str | None = self.info["camera"]
+        self.lossless: str | None = self.info.get("lossless")  # the same frames as PNG
         self.depth: str | None = self.info.get("depth")
         self.agents: str | None = self.info.get("agents")  # a scene's moving agents (privileged)
 

@@ -627,20 +627,23 @@ _FTP_OPEN_FILE_RO, _FTP_NAK, _FTP_UNKNOWN_COMMAND, _FTP_FILE_NOT_FOUND = 4, 129,
 def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: bytes | None,
           world: str = "default", pose=None, camera_hz: float | None = None,
           should_stop=lambda: False, announce=print, scene: str | None = None, seed: int = 0,
-          randomization: str = "basic", depth: bool = False) -> dict:
+          randomization: str = "basic", depth: bool = False, camera_quality: int = 90) -> dict:
     """Build the simulator and serve it until ``should_stop()``; returns the counters.
 
     ``scene`` ("indoor" or "urban") serves the procedural scene of ``seed`` under
     ``randomization``, with its moving agents, command latency and image sensor, from the
     scene's start pose unless ``pose`` is given; otherwise ``world`` picks
     robots/jackal/scene.xml or an empty arena, from the origin.
-    ``depth`` renders the camera's depth too and serves it beside the colour frames.
+    ``depth`` renders the camera's depth too and serves it beside the colour frames;
+    ``camera_quality`` is the MJPEG stream's JPEG quality.
     """
     from hil.addresses import bind_error, check_listen, check_port
+    from stepnav.arguments import jpeg_quality
 
     host, port = check_listen(listen)
     if camera_port is not None:
         check_port(camera_port, "--camera-port", allow_zero=True)
+    jpeg_quality(camera_quality, "camera-quality")
     if scene is not None:
         from scenarios import check_kind, check_seed
         from scenarios.randomize import distribution
@@ -662,7 +665,7 @@ def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: byte
     server = None
     if camera_port is not None:
         try:
-            server = MjpegServer(host, camera_port)
+            server = MjpegServer(host, camera_port, quality=camera_quality)
         except OSError as exc:
             peers.sock.close()
             raise bind_error(exc, "--camera-port", host, camera_port) from None
@@ -698,6 +701,7 @@ def serve(listen: str, camera_port: int | None, config: VehicleConfig, key: byte
                       agents=episode.agents if scene is not None else None)
     announce(json.dumps({"mavlink": f"udpin:{vehicle.peers.address[0]}:{vehicle.peers.address[1]}",
                          "camera": server.url if server else None,
+                         "lossless": server.lossless_url if server else None,
                          "depth": server.depth_url if server and depth else None,
                          "agents": server.agents_url if server and scene is not None else None,
                          "signing": key is not None,

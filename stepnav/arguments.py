@@ -91,3 +91,11 @@ def positive_count(value: int, what: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ValueError(f"--{what} must be a whole number >= 1, got {value!r}")
     return value
+
+
+def jpeg_quality(value: int | None, what: str) -> int | None:
+    """``value`` if None or a JPEG quality in [1, 100]; else ValueError naming ``what``."""
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                              or not 1 <= value <= 100):
+        raise ValueError(f"--{what} must be a JPEG quality in [1, 100], got {value!r}")
+    return value

@@ -9,8 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from stepnav.arguments import (PLAN_WEIGHT_HELP, add_backend_args, comma_list, positive_count,
-                               writable_folder)
+from stepnav.arguments import (PLAN_WEIGHT_HELP, add_backend_args, comma_list, jpeg_quality,
+                               positive_count, writable_folder)
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -152,6 +152,7 @@ def _eval(args: argparse.Namespace) -> int:
 
     steps = comma_list(args.steps, "steps", int)
     positive_count(args.episodes, "episodes")
+    jpeg_quality(args.camera_jpeg, "camera-jpeg")
     writable_folder(args.out, "out")
     spec = EvalSpec(methods=comma_list(args.methods, "methods"), tasks=comma_list(args.tasks, "tasks"),
                     kinds=comma_list(args.kinds, "kinds"), episodes=args.episodes, groups=args.groups,

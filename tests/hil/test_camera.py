@@ -127,3 +127,37 @@ def test_depth_parts_round_to_millimetres_and_the_reader_keeps_the_newest():
         server.close()
     with pytest.raises(ValueError, match="depth must be an http:// URL of a depth stream"):
         DepthSource("rtsp://127.0.0.1/x")
+
+
+@pytest.mark.wallclock
+def test_the_lossless_stream_delivers_each_frame_as_published_and_costs_nothing_unread():
+    from hil.camera import LosslessFrameSource, open_camera
+
+    server = MjpegServer(quality=50)
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 256, (96, 96, 3), dtype=np.uint8) for _ in range(3)]
+    try:
+        server.publish(frames[0], time.time())
+        assert server._parts["lossless"][1] == 0  # no reader: no PNG encoded
+        source = open_camera(CameraConfig(server.lossless_url))
+        assert isinstance(source, LosslessFrameSource)
+        assert isinstance(open_camera(CameraConfig(server.url)), FrameSource)
+        deadline = time.monotonic() + 5
+        while server._readers["lossless"] == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        for frame in frames:  # noise, which JPEG at 50 would blur beyond recognition
+            server.publish(frame, time.time())
+            deadline = time.monotonic() + 5
+            while not np.array_equal(source.latest()[0], frame) and time.monotonic() < deadline:
+                time.sleep(0.01)
+            got = source.latest()[0]
+            assert got.dtype == np.uint8 and np.array_equal(got, frame)
+        assert np.isfinite(source.latest()[1])
+        source.close()  # the server notices on its next send
+        deadline = time.monotonic() + 5
+        while server._readers["lossless"] and time.monotonic() < deadline:
+            server.publish(frames[0], time.time())
+            time.sleep(0.05)
+        assert server._readers["lossless"] == 0
+    finally:
+        server.close()

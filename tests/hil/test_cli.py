@@ -133,6 +133,12 @@ def test_sim_vehicle_refuses_a_bad_scene_request(cli):
     assert r.returncode == 2 and "randomization must be one of" in r.stderr
     r = cli(*base, "--seed", "-1", timeout=60)
     assert r.returncode == 2 and "seed must be a non-negative integer" in r.stderr
+    r = cli(*base, "--camera-quality", "0", timeout=60)
+    assert r.returncode == 2 and "--camera-quality must be a JPEG quality in [1, 100], got 0" \
+        in r.stderr and r.stderr.count("\n") == 1
+    r = cli("hil", "eval", "--camera-jpeg", "101", "--out", "runs/never", timeout=60)
+    assert r.returncode == 2 and "--camera-jpeg must be a JPEG quality in [1, 100], got 101" \
+        in r.stderr and r.stderr.count("\n") == 1
 
 
 def test_link_arguments_are_refused_in_one_line_before_anything_connects(cli, tmp_path):
