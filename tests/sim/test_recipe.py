@@ -190,7 +190,8 @@ def test_a_stage_run_from_a_dirty_tree_is_said_in_words_on_the_card(tmp_path):
 # (docs/training.md); its later rounds cap theirs with max_samples.
 ROUND0_SAMPLES = 89_644
 COMPARED = ("vint", "nomad", "navibridger", "flownav", "stepnav-nodifp", "stepnav-gaussian",
-            "stepnav-regress", "stepnav-cfm", "stepnav-ddim")
+            "stepnav-regress", "stepnav-cfm", "stepnav-cfm-smooth", "stepnav-cfm-safe",
+            "stepnav-ddim")
 
 
 def _with_changes(cfg, own, base):
@@ -231,6 +232,7 @@ def test_the_shipped_recipe_trains_every_compared_method_from_scratch_at_stepnav
     for name in COMPARED:
         ship = shipped[name]
         assert runner.output(ship) == Path(f"checkpoints/{name}-sim.pt")
+        assert ship.args["dtype"] == "float16"  # the 60 MB of checkpoints
         train = recipe.stage(ship.args["checkpoint"][1:])
         assert "init" not in train.args and "warm_start" not in train.args  # from scratch
         assert train.args["epochs"] * train.args["max_samples"] == budget, name
