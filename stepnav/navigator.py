@@ -151,6 +151,7 @@ class Navigator:
         trace, frames = Trace(), deque(maxlen=cfg.context)
         pending: deque[tuple[float, np.ndarray, Plan, bool]] = deque()
         target, next_plan, planned, in_flight = 0, None, 0, None
+        planned_view = None  # the stamp of the newest frame the last plan saw
         while True:
             obs = self.base.observe()
             now = obs.stamp
@@ -176,8 +177,13 @@ class Navigator:
                 in_flight = None
             while pending and pending[0][0] <= now + 1e-9:
                 self._apply(pending.popleft(), trace)
-            if trace.outcome == "running" and in_flight is None \
-                    and (next_plan is None or now >= next_plan - 1e-9):
+            due = next_plan is None or now >= next_plan - 1e-9
+            if due and planner is not None and frames and frames[-1][0] == planned_view \
+                    and now < next_plan + self.plan_period:
+                # On the wall clock a slot's frame arrives just after the slot: wait for it (at
+                # most a period), as in simulation each plan sees the view of its instant.
+                due = False
+            if trace.outcome == "running" and in_flight is None and due:
                 if planned >= cfg.max_plans:
                     trace.outcome = "timeout"
                 else:
@@ -187,6 +193,7 @@ class Navigator:
                     if next_plan <= now:
                         next_plan = now + self.plan_period
                     planned += 1
+                    planned_view = frames[-1][0] if frames else None
                     if planner is not None:
                         in_flight = planner.submit(self._plan, obs, list(frames), goal, final,
                                                    trace)

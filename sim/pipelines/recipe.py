@@ -15,7 +15,8 @@ from it, ``checkpoints = "@ship1"`` drives with it, ``checkpoint = "@train2"`` s
 
 Each stage has a fingerprint: a hash of its command and arguments, of the fingerprints of the
 stages it names, and for ``train`` of every collection into its dataset so far. A finished
-stage leaves a record (``stages/STAGE.json``: fingerprint, command line, commit, wall time);
+stage leaves a record (``stages/STAGE.json``: fingerprint, command line, the commit of the code
+it ran, asked of its own interpreter in the runner's folder, and wall time);
 a rerun skips a stage whose record matches, and reruns a stage that was cut off (no record),
 which resumes by itself: collection skips the episodes it logged, training continues from its
 checkpoint. So a recipe spans as many working sessions as it needs. A stage whose arguments
@@ -232,9 +233,14 @@ class Runner:
             done.append(self._run_stage(stage, fingerprint, status))
         return done
 
-    def _run_stage(self, stage: Stage, fingerprint: str, status: str) -> dict:
-        from stepnav.checkpoint import git_commit
+    def code_commit(self) -> str:
+        """The commit of the code a stage runs: its interpreter's ``stepnav`` in this folder,
+        which need not be the runner's own (a checkout beside the installed one)."""
+        probe = subprocess.run([self.python, "-c", "from stepnav.checkpoint import git_commit; "
+                                "print(git_commit())"], capture_output=True, text=True, timeout=60)
+        return probe.stdout.strip() if probe.returncode == 0 and probe.stdout.strip() else "unknown"
 
+    def _run_stage(self, stage: Stage, fingerprint: str, status: str) -> dict:
         out = self.output(stage)
         if status == "stale":  # a train or ship stage whose arguments changed: start afresh
             for path in (out, out.with_suffix(".md"), self.record_path(stage)):
@@ -243,11 +249,12 @@ class Runner:
         if stage.command == "ship":
             argv = self._with_card_notes(stage, argv)
         started_path = self._started_path(stage)
+        commit = self.code_commit()
         if status == "resume":  # keep what the first try counted before it began
             started = json.loads(started_path.read_text())
         else:
             started = {"fingerprint": fingerprint, "command": shlex.join(argv),
-                       "logged_before": self._logged(stage)}
+                       "logged_before": self._logged(stage), "commit": commit}
             write_text(started_path, json.dumps(started, indent=1) + "\n")
         t0 = time.monotonic()
         result = subprocess.run(argv)
@@ -255,9 +262,12 @@ class Runner:
             raise RecipeError(f"recipe: stage {stage.name!r} failed (exit {result.returncode}): "
                               f"{shlex.join(argv)}")
         record = {"stage": stage.name, "command": stage.command, "fingerprint": fingerprint,
-                  "argv": shlex.join(argv[1:]), "output": str(out), "commit": git_commit(),
+                  "argv": shlex.join(argv[1:]), "output": str(out), "commit": commit,
                   "wall_s": round(time.monotonic() - t0, 1),
                   "resumed": status == "resume",
+                  # a stage resumed from other code ran partly on the code it started with
+                  **({"started_at_commit": started["commit"]}
+                     if started.get("commit", commit) != commit else {}),
                   **self._summary(stage, out, started.get("logged_before", 0))}
         write_text(self.record_path(stage), json.dumps(record, indent=1) + "\n")
         self._started_path(stage).unlink(missing_ok=True)
@@ -301,8 +311,15 @@ class Runner:
                 and r.get("val_loss") is not None else ""
             commit, note = card_commit(r["commit"])
             dirty = dirty or bool(note)
+            earlier = ""
+            if r.get("started_at_commit"):
+                first, first_note = card_commit(r["started_at_commit"])
+                dirty = dirty or bool(first_note)
+                earlier = (f", started at `{first}`"
+                           f"{' (uncommitted changes)' if first_note else ''}")
             rows.append(f"| {s.name} | `{s.command}` | `{r['fingerprint']}` | `{commit}`"
-                        f"{' (uncommitted changes)' if note else ''} | {r['wall_s']:.0f} | {loss} |")
+                        f"{' (uncommitted changes)' if note else ''}{earlier} | {r['wall_s']:.0f} | "
+                        f"{loss} |")
         words = ("\nA stage marked (uncommitted changes) ran from a working tree with changes "
                  "beyond its commit: the commit alone does not reproduce that stage.\n" if dirty else "")
         return (f"## Recipe\n\nMade by `stepnav pipeline {self.recipe.path.name}` (recipe "

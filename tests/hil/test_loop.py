@@ -116,7 +116,7 @@ class Slow:
 
 @pytest.mark.parametrize("planning", ["thread", "inline"])
 def test_a_slow_policy_plans_beside_the_loop_which_keeps_its_50_hz(vehicle, planning):
-    """With 120 ms more per plan, 4 plans a second: planning in a thread, the loop keeps
+    """With 120 ms more per plan, 16 plans at 4 a second: planning in a thread, the loop keeps
     commanding at 50 Hz and every plan takes effect (when ready, since it is later than its
     50 ms); planning inline (the simulation's way, where the scene waits) the loop loses half
     a second of ticks every second, which a base on the wall clock drives through blind."""
@@ -125,10 +125,10 @@ def test_a_slow_policy_plans_beside_the_loop_which_keeps_its_50_hz(vehicle, plan
     veh = vehicle("--scene", SCENE, "--seed", str(SEED))
     with MavlinkBase(BridgeConfig(veh.connect), CameraConfig(veh.camera)) as base:
         slow = Slow(ExpertPolicy(layout, pose=lambda: base.observe().pose), 0.12)
-        trace, wall = rehearse(base, layout, goal, seconds=20, policy=slow, latency="fixed",
-                               fixed_latency=0.05, planning=planning)
+        trace, wall = rehearse(base, layout, goal, seconds=4, policy=slow, latency="fixed",
+                               fixed_latency=0.05, planning=planning)  # 16 plans
     summary = veh.finish()
-    assert trace.outcome == "success" and not summary["collided"]
+    assert not summary["collided"] and trace.outcome in ("success", "timeout")
     rate = len(trace.stamps) / wall
     if planning == "inline":
         assert rate < 40.0

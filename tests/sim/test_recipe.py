@@ -243,3 +243,26 @@ def test_the_shipped_recipe_trains_every_compared_method_from_scratch_at_stepnav
             own, base = methods.get(name).default_config(), methods.get("stepnav").default_config()
             assert own != base and config(train) == _with_changes(config(first), own, base), name
             assert train.args.get("own_priors", 0) in (0, first.args["own_priors"]), name
+
+
+def test_a_stage_records_the_commit_of_the_code_it_ran_not_the_runners(tmp_path, monkeypatch):
+    """The stages run ``python -m stepnav.cli`` in the runner's folder, which may hold a
+    checkout other than the one the runner was imported from: the record names the stages'
+    code, and a stage resumed on other code says where it started."""
+    import json
+
+    here = Runner(load(_recipe(tmp_path)), tmp_path / "work")
+    from stepnav.checkpoint import git_commit
+
+    assert here.code_commit() == git_commit()
+    other = tmp_path / "checkout"
+    (other / "stepnav").mkdir(parents=True)
+    (other / "stepnav" / "__init__.py").write_text("")
+    (other / "stepnav" / "checkpoint.py").write_text("def git_commit():\n    return 'f00d' * 10\n")
+    monkeypatch.chdir(other)
+    assert Runner(load(_recipe(tmp_path)), tmp_path / "work").code_commit() == "f00d" * 10
+    record = here.record_path(here.recipe.stage("expert"))
+    record.parent.mkdir(parents=True)
+    record.write_text(json.dumps({"fingerprint": "f" * 16, "commit": "abc123", "wall_s": 5.0,
+                                  "started_at_commit": "def456-dirty"}))
+    assert "| `abc123`, started at `def456` (uncommitted changes) | 5 |" in here.card_notes()
