@@ -294,13 +294,19 @@ def _remove_orphaned_tmp(out: Path) -> None:
 
 
 def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs: a zombie does not (a worker killed with its parent waits
+    as one until whoever inherits it reaps it, which in a container may be never)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:  # someone else's process
         return True
-    return True
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return True  # no /proc to ask: it answered the signal, so it exists
+    return state not in ("Z", "X")
 
 
 def _spacing(folder: Path) -> float | None:

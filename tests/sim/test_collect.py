@@ -3,7 +3,9 @@ and the loader reading them back."""
 
 import hashlib
 import json
+import os
 import pickle
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -319,3 +321,29 @@ def test_a_collection_killed_at_its_first_trajectory_resumes_to_exact_bookkeepin
     assert info["metric_waypoint_spacing"] == pytest.approx(spacing, abs=1e-4)
     split = (out / "data_splits" / "sim" / "train" / "traj_names.txt").read_text().split()
     assert split == folders
+
+
+def test_a_zombie_worker_counts_as_gone_so_its_half_written_folder_is_removed(tmp_path):
+    """A worker SIGKILLed with its parent is a zombie until someone reaps it: its temporary
+    folder is an orphan all the same."""
+    import subprocess
+    import sys
+    import time
+
+    from sim.pipelines.collect import _alive, _remove_orphaned_tmp
+
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:  # exited, not yet waited for: a zombie
+        state = Path(f"/proc/{child.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        if state == "Z":
+            break
+        time.sleep(0.01)
+    assert state == "Z" and not _alive(child.pid)
+    orphan = tmp_path / f".indoor_000008.tmp-{child.pid}"
+    mine = tmp_path / f".indoor_000009.tmp-{os.getpid()}"
+    orphan.mkdir()
+    mine.mkdir()
+    _remove_orphaned_tmp(tmp_path)
+    assert not orphan.exists() and mine.exists() and _alive(os.getpid())
+    child.wait()
