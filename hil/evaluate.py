@@ -8,9 +8,9 @@ side channel (as rendered, PNG, or through the MJPEG stream's JPEG with ``camera
 the depth, for a depth method), the policy planning in a thread beside the 50 Hz loop,
 plans that take effect when they would in process (``latency="fixed"``, the default) or when
 they are ready (``"measured"``, as on the robot), and the tracker told the scene's command
-latency plus the link's, measured at the start. The expert is as privileged as in process: it plans on the scene's map,
-from the bridge's odometry, and knows the moving agents from the vehicle's ``/agents`` stream
-(a channel of the simulated vehicle only: a real base has none).
+latency plus the link's, measured at the start. The expert is as privileged as in process: it
+plans on the scene's map, from the bridge's odometry, and knows the moving agents from the
+vehicle's ``/agents`` stream (a channel of the simulated vehicle only: a real base has none).
 
 The records are the in-process ones (``sim.pipelines.evaluate.run_job``): the metrics from the
 odometry the bridge drove on, resampled to the control rate; the collision is the vehicle's
