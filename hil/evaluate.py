@@ -28,9 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from hil.camera import PartStream
-from sim.pipelines.evaluate import (DEFAULT_LATENCY_S, EPISODES, FIXED_LATENCY_S, TASKS, EvalSpec,
-                                    Job, episode_plans, episode_row, jobs_of, learned_policy,
-                                    read_episodes)
+from sim.pipelines.evaluate import (EPISODES, TASKS, EvalSpec, Job, episode_plans, episode_row,
+                                    fixed_latency, jobs_of, learned_policy, read_episodes)
 from sim.scene import circles_ahead
 
 
@@ -137,8 +136,7 @@ def run_hil_job(job: Job, logs: Path | None = None) -> dict:
             link_latency = base.command_latency()
             latency = layout.params.dynamics.latency_s + link_latency
             config = NavigatorConfig(latency=job.latency, planning="thread",
-                                     fixed_latency=FIXED_LATENCY_S.get(job.method,
-                                                                       DEFAULT_LATENCY_S),
+                                     fixed_latency=fixed_latency(job.method),
                                      max_plans=episode_plans(job.max_plans,
                                                              layout.shortest_path_length),
                                      plan_weight=job.plan_weight,

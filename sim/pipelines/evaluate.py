@@ -38,6 +38,12 @@ ROUTE_TIME_FACTOR = 3.0
 DEFAULT_LATENCY_S = 0.05
 
 
+def fixed_latency(method: str) -> float:
+    """Seconds from a ``method``'s view to its plan taking effect under ``latency="fixed"``: the
+    one home of that figure, in process and over MAVLink (``hil eval``) alike."""
+    return FIXED_LATENCY_S.get(method, DEFAULT_LATENCY_S)
+
+
 @dataclass(frozen=True)
 class EvalSpec:
     methods: tuple[str, ...] = ("stepnav", "flownav")
@@ -185,7 +191,7 @@ def run_job(job: Job) -> dict:
     cfg = NavigatorConfig(latency=job.latency,
                           max_plans=episode_plans(job.max_plans, episode.layout.shortest_path_length),
                           tracker=tracker_config(episode.layout),
-                          fixed_latency=FIXED_LATENCY_S.get(job.method, DEFAULT_LATENCY_S),
+                          fixed_latency=fixed_latency(job.method),
                           plan_weight=job.plan_weight)
     recorder = None
     if job.rerun:
