@@ -68,6 +68,16 @@ def load(path: Path | str, method: str | None = None, config: dict | None = None
     return ck
 
 
+def refuse_unfinished(ck: dict, path, use: str) -> None:
+    """A checkpoint written part way through an epoch (to resume from) holds weights no epoch
+    ended with: ``use`` (shipping, a fine-tuning start) needs the run finished first."""
+    step = int(ck.get("epoch_step", 0))
+    if step:
+        raise ValueError(f"checkpoint {str(path)!r} stopped {step} steps into epoch "
+                         f"{int(ck.get('epoch', 0)) + 1}: resume its training (stepnav train "
+                         f"with the same --out) before {use}")
+
+
 def card_path(path) -> str:
     """A path as a model card shows it: relative to the working directory where it lies under
     it, else its last two parts; a card never names the training machine's folders."""
@@ -109,6 +119,7 @@ def ship(src: Path | str, dst: Path | str, notes: str = "", dtype: str = "float3
     if dtype not in SHIP_DTYPES:
         raise ValueError(f"dtype must be one of {SHIP_DTYPES}, got {dtype!r}")
     ck = load(src)
+    refuse_unfinished(ck, src, "shipping it")
     shipped = {k: v for k, v in ck.items() if k != "optimizer"}
     shipped.pop("format", None)
     cast = getattr(torch, dtype)

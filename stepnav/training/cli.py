@@ -42,7 +42,7 @@ def _train(args: argparse.Namespace) -> int:
                       workers=args.workers, threads=args.threads, max_samples=args.max_samples,
                       device=args.device, lr_schedule=args.lr_schedule, init=args.init or "",
                       warm_start=args.warm_start or "", own_priors=args.own_priors,
-                      freeze_encoder=args.freeze_encoder)
+                      freeze_encoder=args.freeze_encoder, checkpoint_s=args.checkpoint_every)
     summary = train(args.method, Path(args.data), Path(args.out), cfg, model_config=model_config,
                     resume=not args.no_resume,
                     progress=not args.no_progress,
@@ -96,6 +96,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
                    help="metres between frames, one per dataset when mixing several; default: "
                         "dataset.json's, else the public data config's (recon, scand, "
                         "go_stanford, sacson)")
+    p.add_argument("--checkpoint-every", type=float, default=600.0, metavar="SECONDS",
+                   help="training seconds between checkpoints inside an epoch, which a killed "
+                        "run resumes from (default: 600; 0: after every step)")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if --out exists")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=_train)

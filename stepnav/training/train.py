@@ -12,6 +12,7 @@ and writes the checkpoint.
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import time
@@ -51,6 +52,10 @@ class TrainConfig:
     # the first step (its features cached by the loader): an epoch then costs the heads alone,
     # about a third of a full step, but frames are not augmented
     freeze_encoder: bool = False
+    # Training seconds between checkpoints inside an epoch (0: after every step), so that a run
+    # killed part way through a long epoch resumes at its last step, with the weights an
+    # uninterrupted run would reach (the batches and the step generator's draws restored)
+    checkpoint_s: float = 600.0
 
     def __post_init__(self):
         for name in ("epochs", "batch_size"):
@@ -64,6 +69,9 @@ class TrainConfig:
             raise ValueError(f"own_priors must be a share in [0, 1], got {self.own_priors!r}")
         if self.freeze_encoder and not (self.init or self.warm_start):
             raise ValueError("freeze_encoder keeps a trained encoder: give --init or --warm-start")
+        if not self.checkpoint_s >= 0:
+            raise ValueError(f"checkpoint_s (--checkpoint-every) must be seconds >= 0, "
+                             f"got {self.checkpoint_s!r}")
         if self.init and self.warm_start:
             raise ValueError("init and warm_start are exclusive: init continues a run of the same "
                              "method and config, warm_start starts another from its weights")
@@ -122,6 +130,21 @@ def _run_record(ck: dict, path) -> dict:
     """What a model card says of an earlier run this one starts from."""
     return {k: ck.get(k) for k in ("data", "data_fingerprint", "git_commit", "history")} \
         | {"checkpoint": str(path)}
+
+
+class _Batches(torch.utils.data.Sampler):
+    """The batches ``DataLoader(batch_size=, sampler=, drop_last=)`` would draw from ``sampler``,
+    from batch ``skip`` on: a resumed epoch loads none of the batches it had already taken."""
+
+    def __init__(self, sampler, batch_size: int, drop_last: bool):
+        self.batches = torch.utils.data.BatchSampler(sampler, batch_size, drop_last)
+        self.skip = 0
+
+    def __len__(self) -> int:
+        return len(self.batches) - self.skip
+
+    def __iter__(self):
+        return itertools.islice(iter(self.batches), self.skip, None)
 
 
 def evaluate(model, loader, device, seed: int, world=distributed.World()) -> float:
@@ -200,17 +223,21 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
         norm = from_dict(Normalisation, state["normalisation"])
         start_epoch, history = int(state["epoch"]), list(state["history"])
         lineage = list(state.get("lineage", []))
-        log(f"resuming {out} after epoch {start_epoch}")
+        within = int(state.get("epoch_step", 0))
+        log(f"resuming {out} after epoch {start_epoch}"
+            + (f" and {within} steps of epoch {start_epoch + 1}" if within else ""))
     elif cfg.init:
         # Fine-tuning keeps the initial model's normalisation: its outputs mean what they meant.
         initial = checkpoint.load(cfg.init, method=method, config=to_dict(model_cfg),
                                   config_cls=type(model_cfg))
+        checkpoint.refuse_unfinished(initial, cfg.init, "starting another run from it")
         norm = from_dict(Normalisation, initial["normalisation"])
         # The runs this one continues, oldest first, for the model card.
         lineage = [*initial.get("lineage", []), _run_record(initial, cfg.init)]
         log(f"starting from {cfg.init} (epoch {initial.get('epoch')} of its run)")
     elif cfg.warm_start:
         initial = checkpoint.load(cfg.warm_start)
+        checkpoint.refuse_unfinished(initial, cfg.warm_start, "starting another run from it")
         norm = from_dict(Normalisation, initial["normalisation"])  # the copied heads' units
         lineage = [*initial.get("lineage", []), _run_record(initial, cfg.warm_start)
                    | {"method": initial.get("method"), "start": "warm start"}]
@@ -254,28 +281,51 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
     # that its j-th batch is its share of the global batch j of a single process.
     sampler = DistributedSampler(train_ds, num_replicas=world.size, rank=world.rank,
                                  shuffle=True, seed=cfg.seed * 1000, drop_last=True)
-    train_loader = DataLoader(train_ds, batch_size=rank_batch, sampler=sampler,
-                              num_workers=cfg.workers, persistent_workers=cfg.workers > 0,
-                              drop_last=len(train_ds) > cfg.batch_size)
+    batches = _Batches(sampler, rank_batch, drop_last=len(train_ds) > cfg.batch_size)
+    steps_per_epoch = len(batches)
+    train_loader = DataLoader(train_ds, batch_sampler=batches, num_workers=cfg.workers,
+                              persistent_workers=cfg.workers > 0)
     # Validation: disjoint shares without the padding DistributedSampler would add.
     val_share = Subset(val_ds, range(world.rank, len(val_ds), world.size))
     val_loader = DataLoader(val_share, batch_size=rank_batch, num_workers=cfg.workers) \
         if len(val_ds) else None
     commit = checkpoint.git_commit()
     step_gen = torch.Generator(device=device)
-    t_start = time.perf_counter()
+    # the training time of the run so far, interruptions left out
+    before = history[-1]["wall_s"] if history else 0.0
+    t_start = time.perf_counter() - float(state.get("wall_s", before) if state else before)
+    # Inside an epoch only in one process: ranks draw from generators of their own, which a
+    # checkpoint written by rank 0 alone does not hold
+    within_epoch = world.size == 1
+
+    def save(epochs_done: int, within: dict | None = None) -> None:
+        if not world.main:  # the ranks hold the same weights: one writes them
+            return
+        checkpoint.save(out, {
+            "method": method, "config": to_dict(model_cfg), "normalisation": to_dict(norm),
+            "data_fingerprint": fingerprint, "git_commit": commit, "data": str(data_dir),
+            "model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epochs_done,
+            "history": history, "lineage": lineage, "train_config": to_dict(cfg),
+            "dataset": train_ds.name, "field_labels": train_ds.label_source(),
+            "threads": threads, "world_size": world.size,
+            "wall_s": time.perf_counter() - t_start, **(within or {})})
+
     for epoch in range(start_epoch, cfg.epochs):
         # per-epoch seeds: a resumed run draws what an uninterrupted one would have
         sampler.set_epoch(epoch)
         step_gen.manual_seed(_rank_seed(cfg.seed * 1000 + epoch + 1, world))
+        batches.skip, losses = 0, []
+        if state is not None and epoch == start_epoch and state.get("epoch_step"):
+            # inside an epoch: its batches from where it stopped, the generator as it was then
+            batches.skip, losses = int(state["epoch_step"]), list(state["epoch_losses"])
+            step_gen.set_state(state["step_generator"])
         model.train()
-        losses = []
         bar = tqdm(train_loader, desc=f"{method} epoch {epoch + 1}/{cfg.epochs}",
                    disable=not progress, leave=False)
-        for i, batch in enumerate(bar):
+        saved = time.perf_counter()
+        for i, batch in enumerate(bar, start=batches.skip):
             for group in opt.param_groups:
-                group["lr"] = cfg.lr_at(epoch * len(train_loader) + i,
-                                        cfg.epochs * len(train_loader))
+                group["lr"] = cfg.lr_at(epoch * steps_per_epoch + i, cfg.epochs * steps_per_epoch)
             batch = _to_device(batch, device)
             out_loss = loss_fn(batch, step_gen)
             opt.zero_grad(set_to_none=True)
@@ -284,21 +334,18 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
             opt.step()
             losses.append(float(out_loss["loss"].detach()))
             bar.set_postfix(loss=f"{losses[-1]:.4f}")
+            if within_epoch and i + 1 < steps_per_epoch \
+                    and time.perf_counter() - saved >= cfg.checkpoint_s:
+                save(epoch, {"epoch_step": i + 1, "epoch_losses": losses,
+                             "step_generator": step_gen.get_state()})
+                saved = time.perf_counter()
         val = evaluate(model, val_loader, device, cfg.seed, world) if val_loader else float("nan")
         # every rank takes as many steps, so the mean over ranks is the global batches' mean
         total, steps = distributed.sum_all([float(np.sum(losses)), len(losses)], world, device)
         history.append({"epoch": epoch + 1, "train_loss": total / max(steps, 1),
                         "val_loss": val, "wall_s": time.perf_counter() - t_start})
         log(f"epoch {epoch + 1}: train {history[-1]['train_loss']:.4f}  val {val:.4f}")
-        if world.main:  # the ranks hold the same weights: one writes them
-            checkpoint.save(out, {
-                "method": method, "config": to_dict(model_cfg), "normalisation": to_dict(norm),
-                "data_fingerprint": fingerprint, "git_commit": commit, "data": str(data_dir),
-                "model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1,
-                "history": history, "lineage": lineage, "train_config": to_dict(cfg),
-                "dataset": train_ds.name, "field_labels": train_ds.label_source(),
-                "threads": threads,
-                "world_size": world.size})
+        save(epoch + 1)
     return {"out": str(out), "history": history, "threads": threads,
             "train_samples": len(train_ds), "val_samples": len(val_ds),
             "skipped": len(train_ds.skipped) + len(val_ds.skipped),

@@ -365,3 +365,73 @@ def test_a_checkpoint_from_before_a_new_config_field_still_fine_tunes(trained, t
         train("stepnav", root, tmp_path / "other.pt", cfg, model_config=other, progress=False,
               log=lambda *_: None)
 
+
+
+_KILLABLE_RUN = """
+import sys, time
+sys.path[:0] = {paths!r}
+from stepnav import checkpoint
+from stepnav.training.train import TrainConfig, train
+from test_train import TINY
+save = checkpoint.save
+def slow_save(path, payload):  # a window to be killed in after each checkpoint
+    save(path, payload)
+    time.sleep(0.3)
+checkpoint.save = slow_save
+train("stepnav", {root!r}, {out!r}, TrainConfig(epochs=2, batch_size=32, lr=3e-3, threads=1,
+      checkpoint_s=0.0), model_config=TINY, progress=False, log=lambda *_: None)
+"""
+
+
+def test_a_run_killed_inside_an_epoch_resumes_to_the_weights_of_an_unbroken_run(trained, tmp_path):
+    """SIGKILL a training process two steps into its second epoch; the resumed run loads none of
+    the batches it had taken and ends on the very weights and losses of a run never stopped.
+    The half-way checkpoint cannot be shipped nor fine-tuned from."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from stepnav import checkpoint
+
+    root = trained[0]
+    cfg = TrainConfig(epochs=2, batch_size=32, lr=3e-3, threads=1, checkpoint_s=0.0)
+    whole = train("stepnav", root, tmp_path / "whole.pt", cfg, model_config=TINY, progress=False,
+                  log=lambda *_: None)
+    out = tmp_path / "killed.pt"
+    here = str(Path(__file__).parent)
+    script = _KILLABLE_RUN.format(paths=[here, str(Path(here).parents[1])], root=str(root),
+                                  out=str(out))
+    child = subprocess.Popen([sys.executable, "-c", script], env=os.environ | {
+        "OMP_NUM_THREADS": "1"})
+    deadline, seen = time.monotonic() + 120, None
+    while time.monotonic() < deadline and child.poll() is None:
+        if out.exists():
+            seen = torch.load(out, weights_only=True)
+            if seen["epoch"] == 1 and seen.get("epoch_step") == 2:
+                child.send_signal(signal.SIGKILL)
+                break
+        time.sleep(0.02)
+    assert child.wait(30) == -signal.SIGKILL, "the run ended before it could be killed"
+    ck = torch.load(out, weights_only=True)
+    assert ck["epoch"] == 1 and ck["epoch_step"] in (2, 3) and len(ck["epoch_losses"]) == \
+        ck["epoch_step"] and [h["train_loss"] for h in ck["history"]] == \
+        [whole["history"][0]["train_loss"]]
+    with pytest.raises(ValueError, match=r"stopped [23] steps into epoch 2: resume its training"):
+        checkpoint.ship(out, tmp_path / "shipped.pt")
+    with pytest.raises(ValueError, match="steps into epoch 2"):
+        train("stepnav", root, tmp_path / "tuned.pt", dataclasses.replace(cfg, init=str(out)),
+              model_config=TINY, progress=False, log=lambda *_: None)
+    logs = []
+    resumed = train("stepnav", root, out, cfg, model_config=TINY, progress=False, log=logs.append)
+    assert any(f"and {ck['epoch_step']} steps of epoch 2" in line for line in logs)
+    key = ("epoch", "train_loss", "val_loss")
+    assert [[h[k] for k in key] for h in resumed["history"]] == \
+        [[h[k] for k in key] for h in whole["history"]]
+    a, b = torch.load(out, weights_only=True), torch.load(tmp_path / "whole.pt", weights_only=True)
+    assert "epoch_step" not in a and a["epoch"] == 2
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in b["model"])
+    with pytest.raises(ValueError, match=r"checkpoint_s \(--checkpoint-every\) must be seconds"):
+        TrainConfig(checkpoint_s=-1.0)
