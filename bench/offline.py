@@ -56,18 +56,24 @@ def _policy(name, checkpoint, device, seed):
     return methods.untrained_policy(name, device=device, seed=seed), "untrained"
 
 
-def _observations(ds, count):
+def _observations(ds, count, every: int = 1):
+    """``count`` samples of ``ds``, every ``every``-th from the first: (observation, expert
+    waypoints, occupancy, label, seen cells, seen blocked islands or None)."""
     from stepnav.plan import PolicyObservation
+    from stepnav.training.islands import blocked_islands
 
     out = []
-    for i in range(min(count, len(ds))):
+    for i in range(0, len(ds), every)[:count]:
         s = ds[i]
+        occ = ds.occupancy(i)
+        seen = np.asarray(s["visible"]).astype(bool)
         ob = PolicyObservation(np.asarray(s["context"]), goal_image=np.asarray(s["goal_image"]),
                                goal_position=np.asarray(s["goal_position"], np.float64),
                                speed=float(s["speed"]), field=np.asarray(s["clearance"]))
-        out.append((ob, np.asarray(s["waypoints"]), ds.occupancy(i),
-                    np.asarray(s["field_label"])[0].astype(bool),
-                    np.asarray(s["visible"]).astype(bool)))
+        islands = None if occ is None else \
+            blocked_islands(ds.label(i)[0], occ, ds.cfg.grid) & seen
+        out.append((ob, np.asarray(s["waypoints"]), occ,
+                    np.asarray(s["field_label"])[0].astype(bool), seen, islands))
     return out
 
 
@@ -117,10 +123,10 @@ def evaluate(name, policy, samples, steps_list, repeats):
         row["note"] = "no data" if samples is None else "needs depth, the data has none"
     else:
         # Quality at every step count: refinement is where the methods differ.
-        ious, seen_ious, spreads, two_modes = [], [], [], []
+        ious, seen_ious, spreads, two_modes, island_blocked = [], [], [], [], []
         for n in steps_list:
             ade, coll = [], []
-            for ob, expert, occ, label, seen in samples:
+            for ob, expert, occ, label, seen, islands in samples:
                 plan = policy.plan(ob, steps=n)
                 wp = plan.waypoints
                 ade.append(float(np.linalg.norm(wp - expert, axis=1).mean()))
@@ -131,6 +137,9 @@ def evaluate(name, policy, samples, steps_list, repeats):
                     if iou is not None:
                         ious.append(iou)
                         seen_ious.append(field_iou(np.asarray(plan.field), label, cells=seen))
+                        if islands is not None and islands.any():
+                            island_blocked.append(float(np.mean(np.asarray(plan.field)[islands]
+                                                                < 0.5)))
                     diversity = prior_diversity(np.asarray(plan.priors), np.asarray(plan.weights))
                     if diversity is not None:
                         spreads.append(diversity[0])
@@ -141,6 +150,9 @@ def evaluate(name, policy, samples, steps_list, repeats):
         row["collision"] = row[f"collision_{steps_list[-1]}"]
         row["field_iou"] = float(np.mean(ious)) if ious else None
         row["field_iou_seen"] = float(np.mean(seen_ious)) if seen_ious else None
+        # the share of the blocked islands in view (agents, mostly) that the field holds blocked
+        row["islands_blocked"] = float(np.mean(island_blocked)) if island_blocked else None
+        row["island_samples"] = len(island_blocked)
         row["prior_spread_m"] = float(np.mean(spreads)) if spreads else None
         row["two_modes"] = float(np.mean(two_modes)) if two_modes else None
         row["samples"] = len(samples)
@@ -166,6 +178,8 @@ def main(argv=None) -> int:
     ap.add_argument("--checkpoints", default=None, help="folder of <base>-sim.pt checkpoints")
     ap.add_argument("--checkpoint", action="append", default=[], metavar="NAME=PATH")
     ap.add_argument("--max-samples", type=int, default=64)
+    ap.add_argument("--every", type=int, default=1, metavar="K",
+                    help="take every K-th sample of the split (default: 1, the first ones)")
     ap.add_argument("--steps", default="1,2,5,10")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--threads", type=int, default=1)
@@ -179,6 +193,8 @@ def main(argv=None) -> int:
     from stepnav.training.data import TrajectoryDataset
     from stepnav.training.train import data_config_for
 
+    if args.every < 1:
+        ap.error(f"--every must be a positive integer, got {args.every}")
     try:
         names = method_names(args.methods)
         steps_list = list(comma_list(args.steps, "steps", int))
@@ -204,7 +220,7 @@ def main(argv=None) -> int:
             dcfg = dataclasses.replace(data_config_for(policy.cfg), visibility=True)
             if dcfg not in datasets:
                 ds = TrajectoryDataset(args.data, args.split, dcfg)
-                datasets[dcfg] = _observations(ds, args.max_samples)
+                datasets[dcfg] = _observations(ds, args.max_samples, args.every)
             samples = datasets[dcfg]
         row = evaluate(name, policy, samples, steps_list, args.repeats)
         row["checkpoint"] = source
@@ -213,16 +229,18 @@ def main(argv=None) -> int:
     fmt = lambda v, f: "n/a" if v is None else f.format(v)
     print(f"Machine: {describe()}; torch threads {args.threads}; device {args.device}; "
           f"data {args.data or 'none'} ({args.split}); median of {args.repeats}\n")
-    print("| method | checkpoint | params | field IoU | IoU seen | prior spread (m) | two modes | "
+    print("| method | checkpoint | params | field IoU | IoU seen | islands blocked | "
+          "prior spread (m) | two modes | "
           + " | ".join(
         f"ADE @ N={n} (m) | coll. @ N={n}" for n in steps_list) + " | " +
         " | ".join(f"ms @ N={n}" for n in steps_list) + " |")
-    print("|" + "---|" * (7 + 3 * len(steps_list)))
+    print("|" + "---|" * (8 + 3 * len(steps_list)))
     for r in rows:
         quality = " | ".join(f"{fmt(r.get(f'ade_{n}'), '{:.3f}')} | "
                              f"{fmt(r.get(f'collision_{n}'), '{:.1%}')}" for n in steps_list)
         print(f"| {r['method']} | {Path(r['checkpoint']).name} | {r['params']:,} | "
               f"{fmt(r.get('field_iou'), '{:.3f}')} | {fmt(r.get('field_iou_seen'), '{:.3f}')} | "
+              f"{fmt(r.get('islands_blocked'), '{:.0%}')} | "
               f"{fmt(r.get('prior_spread_m'), '{:.2f}')} | {fmt(r.get('two_modes'), '{:.0%}')} | "
               f"{quality} | "
               + " | ".join(f"{r[f'ms_{n}']:.1f}" for n in steps_list) + " |")

@@ -24,6 +24,7 @@ Two ablations are switches of this one model rather than copies of it:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field as _default
 
 import torch
@@ -64,6 +65,9 @@ class StepNavConfig:
     # below 1 the field is not pushed to recall what the camera could not have shown, yet
     # still guesses on past corners where plans go
     field_unseen_weight: float = 1.0
+    # BCE weight of the label's blocked islands (stepnav.training.islands: the moving agents'
+    # discs, mostly) against 1 for every other cell (1: none singled out, the shipped models)
+    field_island_weight: float = 1.0
     # the field's label: "free" (reachable free space, the shipped models) or "success" (the
     # goal's success field, stepnav.planning.success_field, with ``success``'s bounds)
     field_target: str = "free"
@@ -82,6 +86,9 @@ class StepNavConfig:
     def __post_init__(self):
         if not 0.0 <= self.field_unseen_weight <= 1.0:
             raise ValueError(f"field_unseen_weight must be in [0, 1], got {self.field_unseen_weight!r}")
+        if not (math.isfinite(self.field_island_weight) and self.field_island_weight >= 1.0):
+            raise ValueError(f"field_island_weight must be a number >= 1, got "
+                             f"{self.field_island_weight!r}")
         if self.field_target not in FIELD_TARGETS:
             raise ValueError(f"field_target must be one of {FIELD_TARGETS}, got {self.field_target!r}")
         if self.field_kind not in ("learned", "regress"):
@@ -173,6 +180,9 @@ class StepNavModel(nn.Module):
             if cfg.field_unseen_weight < 1.0 and "visible" in batch:
                 seen = batch["visible"].to(logits.dtype)
                 weight = seen + cfg.field_unseen_weight * (1 - seen)
+            if cfg.field_island_weight != 1.0 and "islands" in batch:
+                more = 1 + (cfg.field_island_weight - 1) * batch["islands"].to(logits.dtype)
+                weight = more if weight is None else weight * more
             l_field = field_loss(logits, batch["field_label"][:, 0].to(logits.dtype), cfg.field_mu,
                                  cfg.field_nu, weight)
         else:

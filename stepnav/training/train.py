@@ -88,6 +88,7 @@ def data_config_for(cfg) -> DataConfig:
     return DataConfig(grid=cfg.grid, plan=cfg.plan, prior=cfg.prior, context=cfg.context,
                       image_size=cfg.encoder.image_size, goal_sigma=cfg.goal_sigma,
                       visibility=getattr(cfg, "field_unseen_weight", 1.0) < 1.0,
+                      islands=getattr(cfg, "field_island_weight", 1.0) != 1.0,
                       field_target=getattr(cfg, "field_target", "free"),
                       success=getattr(cfg, "success", SuccessFieldConfig()))
 

@@ -65,3 +65,27 @@ def test_quality_is_reported_at_every_step_count(tmp_path, capsys):
     assert row["ade_1"] > 0 and row["ade_2"] > 0 and row["ade_m"] == row["ade_2"]
     assert 0.0 <= row["field_iou"] <= 1.0 and 0.0 <= row["field_iou_seen"] <= 1.0
     assert row["prior_spread_m"] >= 0.0 and 0.0 <= row["two_modes"] <= 1.0
+
+
+def test_the_islands_in_view_are_scored_on_the_field(tmp_path, capsys):
+    """A walker's disc 2 m ahead, in every label: the map field (the label, smoothed) holds
+    nearly all of it blocked; samples spread over the split with --every."""
+    names = write_dataset(tmp_path, n_traj=3, frames=12, test_names=1)
+    g = FieldGrid()
+    c = g.centres()
+    walker = np.hypot(c[..., 0] - 2.0, c[..., 1]) < 0.6
+    labels = np.zeros((12, 2) + g.shape, np.uint8)
+    labels[:, 0] = ~walker
+    grid = np.array([g.x_min, g.x_max, g.y_min, g.y_max, g.rows, g.cols], np.float64)
+    test = (tmp_path / "data_splits" / "fixture" / "test" / "traj_names.txt").read_text().split()
+    for name in test:
+        np.savez(tmp_path / name / "sidecar.npz", field_labels=labels, grid=grid,
+                 goal_poses=np.zeros((12, 3)), scene_seed=np.int64(1),
+                 occupancy=np.zeros((12,) + g.shape, np.uint8))
+    assert offline.main(["--data", str(tmp_path), "--methods", "stepnav-mapfield",
+                         "--max-samples", "2", "--every", "2", "--steps", "1",
+                         "--repeats", "1"]) == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["rows"][0]
+    assert row["island_samples"] == 2 and row["islands_blocked"] > 0.6
+    with pytest.raises(SystemExit):
+        offline.main(["--data", str(tmp_path), "--every", "0"])

@@ -111,6 +111,29 @@ def test_visible_cells_come_from_the_context_poses_and_the_occupancy(tmp_path):
     assert TrajectoryDataset(tmp_path, "train", CFG)[3]["visible"].all()
 
 
+def test_islands_come_with_the_option_from_the_label_and_the_occupancy(tmp_path):
+    """With ``islands`` each sample carries the blocked islands of its free-space label: a
+    walker's disc in the open, not the margin of the static wall."""
+    from stepnav.training.islands import blocked_islands
+
+    names = write_dataset(tmp_path, n_traj=2, frames=10, test_names=1)
+    g = FieldGrid()
+    c = g.centres()
+    occ = np.zeros((10,) + g.shape, np.uint8)
+    occ[:, (np.abs(c[..., 0] - 5.0) < 0.2)] = 1  # a wall across, 5 m ahead
+    labels = np.zeros((10, 2) + g.shape, np.uint8)
+    labels[:, 0] = (c[..., 0] < 4.4)
+    walker = np.hypot(c[..., 0] - 2.0, c[..., 1] - 0.5) < 0.6
+    labels[:, 0][:, walker] = 0
+    grid = np.array([g.x_min, g.x_max, g.y_min, g.y_max, g.rows, g.cols], np.float64)
+    np.savez(tmp_path / names[0] / "sidecar.npz", field_labels=labels, grid=grid,
+             goal_poses=np.zeros((10, 3)), scene_seed=np.int64(7), occupancy=occ)
+    sample = TrajectoryDataset(tmp_path, "train", DataConfig(image_size=32, islands=True))[3]
+    assert sample["islands"].dtype == np.uint8 and (sample["islands"] > 0).sum() == walker.sum()
+    assert ((sample["islands"] > 0) == blocked_islands(labels[3, 0], occ[3], g)).all()
+    assert "islands" not in TrajectoryDataset(tmp_path, "train", CFG)[3]
+
+
 def test_missing_inputs_are_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="data directory"):
         TrajectoryDataset(tmp_path / "nope")
