@@ -1,14 +1,17 @@
 """Offline comparison of methods on a dataset split: ADE, waypoint collisions, plan latency.
 
     python -m bench.offline --data DIR [--split test] [--methods stepnav,vint,...]
-        [--checkpoints DIR | --checkpoint NAME=PATH ...] [--max-samples 64]
+        [--checkpoints DIR | --checkpoint NAME=PATH ...] [--max-samples 64] [--every 1]
         [--steps 1,2,5,10] [--repeats 5] [--threads 1] [--device cpu]
 
 For each method: ADE (mean distance in metres between the plan's K waypoints and the expert's,
 at the method's default number of steps, over the split's first ``--max-samples`` samples);
 the waypoint collision fraction (waypoints in an occupied cell of the sidecar's ground-truth
 occupancy at that frame; n/a without occupancy); and the median latency of one plan, batch 1,
-at each step count. A method's checkpoint is ``--checkpoint NAME=PATH``, else the one it runs
+at each step count. A learned field is scored by its IoU with the label, on every cell and
+on those the context sees, and by the share of the label's blocked islands in view and in the
+way (``stepnav.training.islands``: the agents' discs, mostly) that it holds blocked (F < 0.5).
+A method's checkpoint is ``--checkpoint NAME=PATH``, else the one it runs
 from under ``--checkpoints`` (``checkpoints/<base>-sim.pt``), else it runs untrained (the
 table says so), which is what a smoke test uses. Without ``--data`` only latencies are
 measured, on a synthetic observation. Methods that need a depth image (stepnav-depthfield)
@@ -27,10 +30,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy import ndimage
 
 from bench.machine import describe
 from stepnav.planning.prior import hausdorff_matrix
 from stepnav.arguments import comma_list, method_names
+
+ISLAND_REACH_CELLS = 3  # an island this close to the label's cells (0.375 m) is in the way
 
 
 def _synthetic(field_shape: tuple[int, int], seed: int = 0, size: int = 96):
@@ -70,10 +76,12 @@ def _observations(ds, count, every: int = 1):
         ob = PolicyObservation(np.asarray(s["context"]), goal_image=np.asarray(s["goal_image"]),
                                goal_position=np.asarray(s["goal_position"], np.float64),
                                speed=float(s["speed"]), field=np.asarray(s["clearance"]))
-        islands = None if occ is None else \
-            blocked_islands(ds.label(i)[0], occ, ds.cfg.grid) & seen
-        out.append((ob, np.asarray(s["waypoints"]), occ,
-                    np.asarray(s["field_label"])[0].astype(bool), seen, islands))
+        label = np.asarray(s["field_label"])[0].astype(bool)
+        # the islands in view in the way: beside the label's cells (a success field's label is 0
+        # off the goal's corridors, where any field holds an island blocked at no merit)
+        islands = None if occ is None else blocked_islands(ds.label(i)[0], occ, ds.cfg.grid) \
+            & seen & ndimage.binary_dilation(label, iterations=ISLAND_REACH_CELLS)
+        out.append((ob, np.asarray(s["waypoints"]), occ, label, seen, islands))
     return out
 
 
@@ -150,7 +158,8 @@ def evaluate(name, policy, samples, steps_list, repeats):
         row["collision"] = row[f"collision_{steps_list[-1]}"]
         row["field_iou"] = float(np.mean(ious)) if ious else None
         row["field_iou_seen"] = float(np.mean(seen_ious)) if seen_ious else None
-        # the share of the blocked islands in view (agents, mostly) that the field holds blocked
+        # the share of the blocked islands in view and in the way (agents, mostly) that the
+        # field holds blocked
         row["islands_blocked"] = float(np.mean(island_blocked)) if island_blocked else None
         row["island_samples"] = len(island_blocked)
         row["prior_spread_m"] = float(np.mean(spreads)) if spreads else None
