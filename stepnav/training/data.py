@@ -67,8 +67,8 @@ signed distance (the barrier's clearance under "distance",
 ``stepnav.planning.prior.label_distance``); ``prior`` (M, K, 2) m and
 ``prior_weights`` (M,); ``visible`` (H, W) uint8, the cells the context frames see (all ones
 unless ``DataConfig.visibility``); with ``DataConfig.islands``, ``islands`` (H, W) uint8, the
-label's blocked islands (``stepnav.training.islands``). Everything is in metres: normalisation happens only inside the model
-(``stepnav.nets.normalisation``).
+label's blocked islands (``stepnav.training.islands``). Everything is in metres: normalisation
+happens only inside the model (``stepnav.nets.normalisation``).
 
 Bad trajectories (no folder, no or unreadable ``traj_data.pkl``, poses and frames of different
 lengths, NaN poses, a missing or corrupt JPEG, a sidecar of the wrong shape) are skipped with a

@@ -70,7 +70,7 @@ def test_quality_is_reported_at_every_step_count(tmp_path, capsys):
 def test_the_islands_in_view_are_scored_on_the_field(tmp_path, capsys):
     """A walker's disc 2 m ahead, in every label: the map field (the label, smoothed) holds
     nearly all of it blocked; samples spread over the split with --every."""
-    names = write_dataset(tmp_path, n_traj=3, frames=12, test_names=1)
+    write_dataset(tmp_path, n_traj=3, frames=12, test_names=1)
     g = FieldGrid()
     c = g.centres()
     walker = np.hypot(c[..., 0] - 2.0, c[..., 1]) < 0.6
