@@ -70,13 +70,18 @@ def augment(frames, cfg: AugmentConfig, generator=None):
         u = torch.rand(b, generator=generator, device=dev) * 2 - 1
         return (1 + spread * u).view(b, 1, 1, 1, 1)
 
-    out = frames * factor(cfg.brightness)
-    mean = out.mean(dim=(2, 3, 4), keepdim=True)
-    out = mean + (out - mean) * factor(cfg.contrast)
-    grey = out.mean(dim=2, keepdim=True)
-    out = grey + (out - grey) * factor(cfg.saturation)
+    a, c, k = factor(cfg.brightness), factor(cfg.contrast), factor(cfg.saturation)
+    # Brightness a, contrast c about the frame's mean m and saturation k about the pixel's grey
+    # level g, one after the other, are one affine map of the frame and its grey level:
+    #   g' + k (a (m + c (x - m)) - g'), g' = a (m + c (g - m)),
+    #   = a c k x + a c (1 - k) g + a (1 - c) m
+    # (the same numbers but for rounding, in three passes over the batch instead of nine)
+    mean = frames.mean(dim=(2, 3, 4), keepdim=True)
+    grey = frames.mean(dim=2, keepdim=True)
+    out = torch.addcmul(a * (1 - c) * mean, grey, a * c * (1 - k)).expand_as(frames) \
+        .addcmul(frames, a * c * k)
     if cfg.noise:
-        out = out + cfg.noise * torch.randn(out.shape, generator=generator, device=dev)
+        out.add_(torch.randn(out.shape, generator=generator, device=dev), alpha=cfg.noise)
     if cfg.shift:
         s = cfg.shift
         h, w = out.shape[-2:]
@@ -85,7 +90,7 @@ def augment(frames, cfg: AugmentConfig, generator=None):
         dy = torch.randint(0, 2 * s + 1, (b,), generator=generator, device=dev)
         dx = torch.randint(0, 2 * s + 1, (b,), generator=generator, device=dev)
         out = torch.stack([padded[i, ..., dy[i]:dy[i] + h, dx[i]:dx[i] + w] for i in range(b)])
-    return out.clamp(0.0, 1.0)
+    return out.clamp_(0.0, 1.0)
 
 
 def batch_frames(batch, cfg: AugmentConfig | None = None, generator=None):

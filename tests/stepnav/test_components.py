@@ -294,6 +294,42 @@ def test_augmentation_draws_once_per_sample_and_never_runs_at_inference():
                            model.features(batch, torch.Generator().manual_seed(5)))
 
 
+def test_augmentation_is_its_definition_applied_step_by_step():
+    """Brightness, then contrast about the frame's mean, then saturation about the grey level,
+    then noise and the shift, each on the last one's output, for the same draws: the fused
+    affine map gives the same frames but for rounding."""
+    import torch.nn.functional as F
+
+    from stepnav.nets.images import AugmentConfig, augment
+
+    def step_by_step(frames, cfg, generator):
+        b = frames.shape[0]
+
+        def factor(spread):
+            return (1 + spread * (torch.rand(b, generator=generator) * 2 - 1)).view(b, 1, 1, 1, 1)
+
+        out = frames * factor(cfg.brightness)
+        mean = out.mean(dim=(2, 3, 4), keepdim=True)
+        out = mean + (out - mean) * factor(cfg.contrast)
+        grey = out.mean(dim=2, keepdim=True)
+        out = grey + (out - grey) * factor(cfg.saturation)
+        out = out + cfg.noise * torch.randn(out.shape, generator=generator)
+        s, (h, w) = cfg.shift, out.shape[-2:]
+        padded = F.pad(out.flatten(0, 1), (s,) * 4, mode="replicate").view(
+            *out.shape[:3], h + 2 * s, w + 2 * s)
+        dy = torch.randint(0, 2 * s + 1, (b,), generator=generator)
+        dx = torch.randint(0, 2 * s + 1, (b,), generator=generator)
+        out = torch.stack([padded[i, ..., dy[i]:dy[i] + h, dx[i]:dx[i] + w] for i in range(b)])
+        return out.clamp(0.0, 1.0)
+
+    cfg = AugmentConfig(brightness=0.2, contrast=0.3, saturation=0.4, noise=0.02, shift=3)
+    frames = torch.rand(6, 5, 3, 24, 24, generator=torch.Generator().manual_seed(0))
+    want = step_by_step(frames, cfg, torch.Generator().manual_seed(1))
+    got = augment(frames, cfg, torch.Generator().manual_seed(1))
+    assert got.shape == frames.shape and float((got - want).abs().max()) < 1e-6
+    assert float((got - frames).abs().mean()) > 0.01
+
+
 @pytest.mark.parametrize("method", ["vint", "nomad", "navibridger", "flownav"])
 def test_baselines_train_on_frames_augmented_as_stepnavs_are(method):
     """The comparison trains every method on the same augmented frames: a baseline's training
