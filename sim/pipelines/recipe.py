@@ -12,6 +12,9 @@ every stage its paths under the work folder (``runs/NAME`` unless told otherwise
 
 An argument ``"@STAGE"`` stands for that earlier stage's output: ``init = "@train"`` fine-tunes
 from it, ``checkpoints = "@ship1"`` drives with it, ``checkpoint = "@train2"`` ships it.
+Lists of ``--set`` assignments that several stages share are named once in a ``[sets]`` table;
+a stage's ``sets = ["model", "augment"]`` puts those lists, in order, before its own ``set``
+(the stage's arguments, and so its fingerprint, are the expanded ones).
 
 Each stage has a fingerprint: a hash of its command and arguments, of the fingerprints of the
 stages it names, and for ``train`` of every collection into its dataset so far. A finished
@@ -86,6 +89,11 @@ def load(path: Path | str) -> Recipe:
     for key in ("name", "method"):
         if not isinstance(raw.get(key), str) or not raw[key]:
             raise RecipeError(f"recipe: {path.name} needs a string {key!r}")
+    named = raw.get("sets", {})
+    if not isinstance(named, dict) or not all(
+            isinstance(v, list) and v and all(isinstance(x, str) for x in v) for v in named.values()):
+        raise RecipeError(f"recipe: [sets] of {path.name} must name lists of FIELD=VALUE strings, "
+                          f"got {named!r}")
     stages, seen = [], set()
     for i, entry in enumerate(raw.get("stages", [])):
         name, command = entry.get("name"), entry.get("command")
@@ -100,6 +108,7 @@ def load(path: Path | str) -> Recipe:
         args = entry.get("args", {})
         if not isinstance(args, dict):
             raise RecipeError(f"{where} ({name}): args must be a table, got {args!r}")
+        args = _expand_sets(dict(args), named, f"{where} ({name})")
         for key, value in args.items():
             if key in RESERVED[command]:
                 raise RecipeError(f"{where} ({name}): {key!r} is set by the runner, not the "
@@ -118,6 +127,24 @@ def load(path: Path | str) -> Recipe:
     if not stages:
         raise RecipeError(f"recipe: {path.name} has no [[stages]]")
     return Recipe(raw["name"], raw["method"], tuple(stages), path)
+
+
+def _expand_sets(args: dict, named: dict, where: str) -> dict:
+    """``args`` with ``sets`` (names of the recipe's [sets] lists) expanded in order in front
+    of its own ``set``."""
+    if "sets" not in args:
+        return args
+    names = args.pop("sets")
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise RecipeError(f"{where}: sets must be a list of names of [sets], got {names!r}")
+    unknown = [n for n in names if n not in named]
+    if unknown:
+        raise RecipeError(f"{where}: sets names {unknown[0]!r}, which [sets] does not define "
+                          f"({', '.join(named) or 'none'})")
+    own = args.get("set", [])
+    args["set"] = [item for n in names for item in named[n]] + (own if isinstance(own, list)
+                                                                  else [own])
+    return args
 
 
 class Runner:

@@ -141,6 +141,10 @@ def test_a_stage_killed_midway_resumes_where_it_stopped(tmp_path):
     ('name = "x"\nmethod = "stepnav"\n[[stages]]\nname = "a"\ncommand = "train"\n'
      'args = { set = [] }\n', "or a list of them"),
     ('name = "x"\nmethod = "stepnav"\n', "has no [[stages]]"),
+    ('name = "x"\nmethod = "stepnav"\n[sets]\nm = "a=1"\n[[stages]]\nname = "a"\ncommand = "train"\n',
+     "[sets] of bad.toml must name lists of FIELD=VALUE strings"),
+    ('name = "x"\nmethod = "stepnav"\n[sets]\nm = ["a=1"]\n[[stages]]\nname = "a"\n'
+     'command = "train"\nargs = { sets = ["n"] }\n', "sets names 'n', which [sets] does not define"),
     ('name = "x"\nmethod = ', "is not valid TOML"),
     ('method = "stepnav"\n[[stages]]\nname = "a"\ncommand = "train"\n', "needs a string 'name'"),
 ])
@@ -152,6 +156,22 @@ def test_a_bad_recipe_is_refused_with_the_reason(tmp_path, body, reason):
     result = _pipeline(path, "--workdir", tmp_path / "work")
     assert result.returncode == 2 and reason in result.stderr
     assert result.stderr.count("\n") == 1 and not (tmp_path / "work").exists()
+
+
+def test_named_set_lists_come_in_order_before_a_stages_own(tmp_path):
+    path = tmp_path / "sets.toml"
+    path.write_text('name = "x"\nmethod = "stepnav"\n[sets]\nmodel = ["frame_mlp=true", "difp=false"]\n'
+                    'aug = ["augment.shift=3"]\n[[stages]]\nname = "a"\ncommand = "train"\n'
+                    'args = { epochs = 1, sets = ["model", "aug"], set = ["cond_dim=16"] }\n'
+                    '[[stages]]\nname = "b"\ncommand = "train"\nargs = { epochs = 1, set = '
+                    '["frame_mlp=true", "difp=false", "augment.shift=3", "cond_dim=16"] }\n')
+    recipe = load(path)
+    a, b = recipe.stage("a"), recipe.stage("b")
+    assert a.args == b.args and "sets" not in a.args
+    runner = Runner(recipe, tmp_path / "work")
+    argv = runner.argv(a)
+    assert [v for k, v in zip(argv, argv[1:]) if k == "--set"] == [
+        "frame_mlp=true", "difp=false", "augment.shift=3", "cond_dim=16"]
 
 
 def test_a_missing_recipe_or_stage_is_one_line_before_anything_runs(tmp_path):
