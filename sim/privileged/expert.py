@@ -37,6 +37,8 @@ offset fades out, so that the plan ends on the goal.
 
 from __future__ import annotations
 
+import math
+from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,6 +115,19 @@ def relax_path(layout: SceneLayout, cfg: ExpertConfig = ExpertConfig()) -> np.nd
         keep[inside] = ok[iy[inside], ix[inside]]
         pts[1:-1][keep] = candidate[keep]
     return pts
+
+
+def _interp(x: float, xp: list[float], fp: list[float]) -> float:
+    """``np.interp(x, xp, fp)`` for one finite ``x``, in its arithmetic (the slope of the
+    bracketing interval times the distance from its left end, plus its left value)."""
+    j = bisect_right(xp, x) - 1
+    if j < 0:
+        return fp[0]
+    if j >= len(xp) - 1:
+        return fp[-1]
+    if xp[j] == x:
+        return fp[j]
+    return (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j]) * (x - xp[j]) + fp[j]
 
 
 def _sample(layer: np.ndarray, grid, xy: np.ndarray) -> np.ndarray:
@@ -283,19 +298,21 @@ class ExpertPolicy:
         d[:len(fixed)] = fixed
         if len(fixed) == len(s):
             return d
-        want = np.concatenate([target[:1], target])
-        value, h = float(fixed[-1]), 0.02
-        x, i = float(s[len(fixed) - 1]), len(fixed)
-        while i < len(s):
-            if s[i] - x <= 1e-9:
+        # Scalar arithmetic on Python floats: the numbers np.interp, np.sign and np.clip give
+        # on scalars, without their per-call overhead in a loop of a few hundred steps a plan
+        stations, want = s.tolist(), np.concatenate([target[:1], target]).tolist()
+        value, h, slope = float(fixed[-1]), 0.02, float(slope)
+        x, i = stations[len(fixed) - 1], len(fixed)
+        top, bend = cfg.plan_slope, cfg.plan_curvature
+        while i < len(stations):
+            if stations[i] - x <= 1e-9:
                 d[i] = value
                 i += 1
                 continue
-            step = min(h, s[i] - x)
-            gap = float(np.interp(x + step, s, want)) - value
-            aim = np.sign(gap) * min(cfg.plan_slope, np.sqrt(2 * cfg.plan_curvature * abs(gap)))
-            slope += float(np.clip(aim - slope, -cfg.plan_curvature * step,
-                                   cfg.plan_curvature * step))
+            step = min(h, stations[i] - x)
+            gap = _interp(x + step, stations, want) - value
+            aim = ((gap > 0) - (gap < 0)) * min(top, math.sqrt(2 * bend * abs(gap)))
+            slope += min(max(aim - slope, -bend * step), bend * step)
             value += slope * step
             x += step
         return d

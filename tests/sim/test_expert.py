@@ -168,3 +168,17 @@ def test_a_held_robot_steps_aside_whatever_stands_beyond_a_wall(layout):
     far = np.vstack([walker, [*(here + 6.0 * side * normal[0]), 0.3]])
     expert.agents = lambda dt: far
     np.testing.assert_allclose(expert._aside(base[0], normal[0], here), point)
+
+
+def test_the_scalar_interpolation_is_numpys():
+    """The expert's offset profile interpolates on Python floats; the numbers are np.interp's,
+    at and between stations, outside them, and on repeated stations."""
+    from sim.privileged.expert import _interp
+
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        xp = np.sort(rng.uniform(0, 5, rng.integers(2, 12)))
+        xp[-1] = xp[-2] if rng.random() < 0.3 else xp[-1]
+        fp = rng.normal(size=len(xp))
+        for x in (float(rng.uniform(-0.5, 5.5)), float(rng.choice(xp))):
+            assert _interp(x, xp.tolist(), fp.tolist()) == float(np.interp(x, xp, fp))
