@@ -129,6 +129,15 @@ def load(path: Path | str) -> Recipe:
     return Recipe(raw["name"], raw["method"], tuple(stages), path)
 
 
+def started_here(started: dict, stage: Stage, out: Path, commit: str) -> dict:
+    """What a resumed stage's first try left, ``started``, with the commit it starts from: a
+    ``train`` or ``ship`` stage cut off before it wrote its output kept nothing, so this run
+    starts it afresh on ``commit``; otherwise it goes on from the first try's."""
+    if stage.command in ("train", "ship") and not Path(out).exists():
+        return started | {"commit": commit}
+    return started
+
+
 def _expand_sets(args: dict, named: dict, where: str) -> dict:
     """``args`` with ``sets`` (names of the recipe's [sets] lists) expanded in order in front
     of its own ``set``."""
@@ -278,7 +287,8 @@ class Runner:
         started_path = self._started_path(stage)
         commit = self.code_commit()
         if status == "resume":  # keep what the first try counted before it began
-            started = json.loads(started_path.read_text())
+            started = started_here(json.loads(started_path.read_text()), stage, out, commit)
+            write_text(started_path, json.dumps(started, indent=1) + "\n")
         else:
             started = {"fingerprint": fingerprint, "command": shlex.join(argv),
                        "logged_before": self._logged(stage), "commit": commit}

@@ -286,3 +286,14 @@ def test_a_stage_records_the_commit_of_the_code_it_ran_not_the_runners(tmp_path,
     record.write_text(json.dumps({"fingerprint": "f" * 16, "commit": "abc123", "wall_s": 5.0,
                                   "started_at_commit": "def456-dirty"}))
     assert "| `abc123`, started at `def456` (uncommitted changes) | 5 |" in here.card_notes()
+
+
+def test_a_stage_cut_off_before_its_output_starts_again_on_the_code_that_resumes_it(tmp_path):
+    from sim.pipelines.recipe import Stage, started_here
+
+    first = {"fingerprint": "f" * 16, "logged_before": 3, "commit": "old"}
+    train, collect = Stage("t", "train"), Stage("c", "collect")
+    assert started_here(first, train, tmp_path / "t.pt", "new") == first | {"commit": "new"}
+    (tmp_path / "t.pt").write_bytes(b"a checkpoint")
+    assert started_here(first, train, tmp_path / "t.pt", "new") == first  # went on from it
+    assert started_here(first, collect, tmp_path / "data", "new") == first
