@@ -10,7 +10,7 @@ the waypoint collision fraction (waypoints in an occupied cell of the sidecar's 
 occupancy at that frame; n/a without occupancy); and the median latency of one plan, batch 1,
 at each step count. A learned field is scored by its IoU with the label, on every cell and
 on those the context sees, and by the share of the label's blocked islands in view and in the
-way (``stepnav.training.islands``: the agents' discs, mostly) that it holds blocked (F < 0.5).
+way (``stepnav.planning.islands``: the agents' discs, mostly) that it holds blocked (F < 0.5).
 A method's checkpoint is ``--checkpoint NAME=PATH``, else the one it runs
 from under ``--checkpoints`` (``checkpoints/<base>-sim.pt``), else it runs untrained (the
 table says so), which is what a smoke test uses. Without ``--data`` only latencies are
@@ -66,7 +66,7 @@ def _observations(ds, count, every: int = 1):
     """``count`` samples of ``ds``, every ``every``-th from the first: (observation, expert
     waypoints, occupancy, label, seen cells, seen blocked islands or None)."""
     from stepnav.plan import PolicyObservation
-    from stepnav.training.islands import blocked_islands
+    from stepnav.planning.islands import blocked_islands
 
     out = []
     for i in range(0, len(ds), every)[:count]:

@@ -65,7 +65,7 @@ class StepNavConfig:
     # below 1 the field is not pushed to recall what the camera could not have shown, yet
     # still guesses on past corners where plans go
     field_unseen_weight: float = 1.0
-    # BCE weight of the label's blocked islands (stepnav.training.islands: the moving agents'
+    # BCE weight of the label's blocked islands (stepnav.planning.islands: the moving agents'
     # discs, mostly) against 1 for every other cell (1: none singled out, the shipped models)
     field_island_weight: float = 1.0
     # the field's label: "free" (reachable free space, the shipped models) or "success" (the

@@ -67,7 +67,7 @@ signed distance (the barrier's clearance under "distance",
 ``stepnav.planning.prior.label_distance``); ``prior`` (M, K, 2) m and
 ``prior_weights`` (M,); ``visible`` (H, W) uint8, the cells the context frames see (all ones
 unless ``DataConfig.visibility``); with ``DataConfig.islands``, ``islands`` (H, W) uint8, the
-label's blocked islands (``stepnav.training.islands``). Everything is in metres: normalisation
+label's blocked islands (``stepnav.planning.islands``). Everything is in metres: normalisation
 happens only inside the model (``stepnav.nets.normalisation``).
 
 Bad trajectories (no folder, no or unreadable ``traj_data.pkl``, poses and frames of different
@@ -89,8 +89,8 @@ import numpy as np
 from stepnav.nets.images import resize_frames
 from stepnav.plan import GOAL_RANGE_M, PlanSpec
 from stepnav.planning.field_grid import FieldGrid, visible_cells
-from stepnav.training.islands import blocked_islands
 from stepnav.planning.geometry import resample_arclength, to_robot_frame
+from stepnav.planning.islands import blocked_islands
 from stepnav.planning.prior import PriorConfig, PriorExtractor, label_distance, label_field
 from stepnav.planning.success_field import FIELD_TARGETS, SuccessField, SuccessFieldConfig
 
@@ -121,7 +121,7 @@ class DataConfig:
     seed: int = 0  # the goal-frame draw
     visibility: bool = False  # compute ``visible``, the cells the context frames see
     fov_deg: float = 90.0  # the camera's horizontal field of view, for ``visible``
-    islands: bool = False  # compute ``islands``, the label's blocked islands (training.islands)
+    islands: bool = False  # compute ``islands``, the label's blocked islands (planning.islands)
     # what ``field_label`` channel 0 holds: "free", the reachable free space (the shipped
     # models'), or "success", the goal-conditioned success field of
     # ``stepnav.planning.success_field`` (the barrier's signed distance stays the free space's)
@@ -484,7 +484,7 @@ class TrajectoryDataset:
 
     def islands(self, i: int, free: np.ndarray) -> np.ndarray:
         """(H, W) uint8: the blocked islands of sample ``i``'s free-space label ``free``
-        (``stepnav.training.islands``); none without an occupancy in the sidecar."""
+        (``stepnav.planning.islands``); none without an occupancy in the sidecar."""
         occ = self.occupancy(i)
         if occ is None:
             return np.zeros(self.cfg.grid.shape, np.uint8)

@@ -114,7 +114,7 @@ def test_visible_cells_come_from_the_context_poses_and_the_occupancy(tmp_path):
 def test_islands_come_with_the_option_from_the_label_and_the_occupancy(tmp_path):
     """With ``islands`` each sample carries the blocked islands of its free-space label: a
     walker's disc in the open, not the margin of the static wall."""
-    from stepnav.training.islands import blocked_islands
+    from stepnav.planning.islands import blocked_islands
 
     names = write_dataset(tmp_path, n_traj=2, frames=10, test_names=1)
     g = FieldGrid()

@@ -7,7 +7,7 @@ import torch
 from stepnav.nets.field import field_loss
 from stepnav.nets.model import StepNavConfig
 from stepnav.planning.field_grid import FieldGrid
-from stepnav.training.islands import blocked_islands
+from stepnav.planning.islands import blocked_islands
 
 GRID = FieldGrid()
 
@@ -47,6 +47,13 @@ def test_a_blocked_region_cut_by_the_grids_edge_or_too_large_is_not_an_island():
     assert not blocked_islands(free & ~pond, occ, GRID).any()
     car = _disc((3.0, 0.0), 1.9)  # 11.3 m^2
     assert blocked_islands(free & ~car, occ, GRID).sum() == car.sum()
+
+
+def test_the_labels_margin_is_the_robots_radius_the_labels_are_inflated_by():
+    from scenarios.occupancy import ROBOT_RADIUS
+    from stepnav.planning.islands import LABEL_MARGIN_M
+
+    assert LABEL_MARGIN_M == ROBOT_RADIUS
 
 
 def test_islands_refuse_labels_off_the_grid():

@@ -21,10 +21,12 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from scenarios.occupancy import ROBOT_RADIUS
 from stepnav.planning.field_grid import FieldGrid
 
 _EIGHT = np.ones((3, 3), bool)
+# The labels' inflation: the robot's radius and turning margin (scenarios.occupancy.ROBOT_RADIUS,
+# which this room may not import; tests/stepnav/test_islands.py holds the two equal)
+LABEL_MARGIN_M = 0.37
 RING_FREE_SHARE = 0.5  # of an island's one-cell border that must be free label
 MAX_ISLAND_M2 = 16.0  # a car's discs grown by the robot's radius cover about 12 m^2
 
@@ -39,7 +41,7 @@ def blocked_islands(free: np.ndarray, occupancy: np.ndarray,
         raise ValueError(f"free and occupancy must have the grid's shape {grid.shape}, got "
                          f"{free.shape} and {occ.shape}")
     clear = np.ones(grid.shape, bool) if not occ.any() else \
-        ndimage.distance_transform_edt(~occ, sampling=(grid.dx, grid.dy)) > ROBOT_RADIUS + grid.dx
+        ndimage.distance_transform_edt(~occ, sampling=(grid.dx, grid.dy)) > LABEL_MARGIN_M + grid.dx
     candidate = ~free & clear
     comp, n = ndimage.label(candidate, structure=_EIGHT)
     if n == 0:
