@@ -35,6 +35,9 @@ class Method:
     checkpoint_of: str | None = None  # the method whose checkpoint this one runs from
     runtime: dict = field(default_factory=dict, hash=False)  # policy options on top of it
     trainable: bool = True  # False: nothing to train that `checkpoint_of` does not already
+    # the refinement steps its paper runs it at (None: its variants take their base's; a
+    # method with no steps to take, a regression, has none)
+    published_steps: int | None = None
 
     @property
     def base(self) -> str:
@@ -63,6 +66,15 @@ def get(name: str) -> Method:
     if name not in _REGISTRY:
         raise ValueError(f"method must be one of {sorted(_REGISTRY)}, got {name!r}")
     return _REGISTRY[name]
+
+
+def published_steps(name: str) -> int | None:
+    """The refinement steps ``name``'s paper runs it at, or its base method's; None for a
+    method without refinement steps (ViNT's regression)."""
+    method = get(name)
+    if method.published_steps is None and method.checkpoint_of:
+        return published_steps(method.checkpoint_of)
+    return method.published_steps
 
 
 def names() -> list[str]:
@@ -168,8 +180,9 @@ def _register_builtin() -> None:
                 top["cfm"] = dataclasses.replace(cfg.cfm, **cfm)
             return dataclasses.replace(cfg, **top)
 
+        # StepNav's paper runs it and its ablations at 5 steps
         register(Method(name, StepNavConfig, default, StepNavModel, StepNavPolicy, description,
-                        checkpoint_of, dict(runtime or {}), trainable))
+                        checkpoint_of, dict(runtime or {}), trainable, published_steps=5))
 
     variant("stepnav", "StepNav: DIFP, success field, structured prior, Reg-CFM")
     # trained on their own: the recipe's DIFP ablation (recipes/stepnav-sim.toml, train-nodifp)
@@ -211,13 +224,17 @@ def _register_builtin() -> None:
     variant("stepnav-cfm-smooth", "CFM with the smoothness term only", cfm_kappa=0.0)
     variant("stepnav-cfm-safe", "CFM with the safety barrier only", cfm_rho=0.0)
 
-    for name, cls, model, text in (
-            ("vint", ViNTConfig, ViNTModel, "ViNT-style deterministic transformer regression"),
-            ("nomad", NoMaDConfig, NoMaDModel, "NoMaD-style DDPM, cosine schedule, DDIM sampling"),
+    # published steps: NoMaD's 10 DDIM steps, NaviBridger's 10 Heun steps, FlowNav's 2 Euler
+    # steps of its paper (its code defaults to 10); ViNT regresses
+    for name, cls, model, text, steps in (
+            ("vint", ViNTConfig, ViNTModel, "ViNT-style deterministic transformer regression",
+             None),
+            ("nomad", NoMaDConfig, NoMaDModel, "NoMaD-style DDPM, cosine schedule, DDIM sampling",
+             10),
             ("navibridger", NaviBridgerConfig, NaviBridgerModel,
-             "NaviBridger-style diffusion bridge from a CVAE or angle-class prior"),
-            ("flownav", FlowNavConfig, FlowNavModel, "FlowNav-style CFM from Gaussian noise")):
-        register(Method(name, cls, cls, model, BaselinePolicy, text))
+             "NaviBridger-style diffusion bridge from a CVAE or angle-class prior", 10),
+            ("flownav", FlowNavConfig, FlowNavModel, "FlowNav-style CFM from Gaussian noise", 2)):
+        register(Method(name, cls, cls, model, BaselinePolicy, text, published_steps=steps))
         # the same smoothing as StepNav's plan relaxation, for a comparison on equal terms
         register(Method(f"{name}-smoothed", cls, cls, model, BaselinePolicy,
                         f"{name} with each plan smoothed as StepNav's are (stepnav.planning.relax)",

@@ -13,6 +13,25 @@ from stepnav.arguments import (PLAN_WEIGHT_HELP, add_backend_args, comma_list, j
                                positive_count, writable_folder)
 
 
+def eval_steps(text: str) -> tuple:
+    """--steps: positive step counts and/or ``published`` (each method's paper's count)."""
+    from sim.pipelines.evaluate import PUBLISHED
+
+    def step(item: str):
+        if item == PUBLISHED:
+            return item
+        n = int(item)
+        if n < 1:
+            raise ValueError(item)
+        return n
+
+    try:
+        return comma_list(text, "steps", step)
+    except ValueError:
+        raise ValueError(f"--steps must list positive integers or {PUBLISHED!r} separated by "
+                         f"commas, got {text!r}") from None
+
+
 def _demo(args: argparse.Namespace) -> int:
     from sim.pipelines.demo import run_demo
 
@@ -150,7 +169,7 @@ def _add_relabel(sub: argparse._SubParsersAction) -> None:
 def _eval(args: argparse.Namespace) -> int:
     from sim.pipelines.evaluate import EvalSpec, run
 
-    steps = comma_list(args.steps, "steps", int)
+    steps = eval_steps(args.steps)
     positive_count(args.episodes, "episodes")
     jpeg_quality(args.camera_jpeg, "camera-jpeg")
     writable_folder(args.out, "out")
@@ -176,7 +195,9 @@ def _add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default="test",
                    help="test, or val to tune a setting on other seeds (default: test)")
     p.add_argument("--groups", type=int, default=3, help="disjoint seed groups (default: 3)")
-    p.add_argument("--steps", default="5", help="refinement steps, e.g. 1,2,3,5,10 (default: 5)")
+    p.add_argument("--steps", default="5", help="refinement steps, e.g. 1,2,3,5,10; 'published': "
+                   "each method's paper's count (StepNav 5, NoMaD 10, NaviBridger 10, FlowNav 2) "
+                   "(default: 5)")
     p.add_argument("--latency", default="fixed", help="fixed or measured (default: fixed)")
     p.add_argument("--plan-weight", type=float, default=None,
                    help=PLAN_WEIGHT_HELP + "; the expert's plans always run as they come")

@@ -38,6 +38,10 @@ ROUTE_TIME_FACTOR = 3.0
 DEFAULT_LATENCY_S = 0.05
 
 
+# in EvalSpec.steps (``--steps 5,published``): each method at its paper's step count
+PUBLISHED = "published"
+
+
 def fixed_latency(method: str) -> float:
     """Seconds from a ``method``'s view to its plan taking effect under ``latency="fixed"``: the
     one home of that figure, in process and over MAVLink (``hil eval``) alike."""
@@ -81,8 +85,10 @@ class EvalSpec:
                 continue
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if any(isinstance(s, bool) or not isinstance(s, int) or s < 1 for s in self.steps):
-            raise ValueError(f"steps must be positive integers, got {self.steps!r}")
+        if any(s != PUBLISHED and (isinstance(s, bool) or not isinstance(s, int) or s < 1)
+               for s in self.steps):
+            raise ValueError(f"steps must be positive integers or {PUBLISHED!r}, got "
+                             f"{self.steps!r}")
         if self.latency not in ("fixed", "measured"):
             raise ValueError(f"latency must be fixed or measured, got {self.latency!r}")
         if self.split not in ("val", "test"):
@@ -127,6 +133,19 @@ class Job:
                 f"{jpeg}{runtime}")
 
 
+def steps_of(method: str, steps) -> list[int]:
+    """The step counts ``method`` runs at: ``steps``, with ``PUBLISHED`` its paper's count
+    (``stepnav.methods.published_steps``); a method without one (the expert, a regression)
+    takes the first number given, or 5. Each count once, in order."""
+    from stepnav import methods
+
+    numbers = [s for s in steps if s != PUBLISHED]
+    own = None if method == "expert" else methods.published_steps(method)
+    out = [(own if own is not None else (numbers[0] if numbers else 5)) if s == PUBLISHED
+           else s for s in steps]
+    return list(dict.fromkeys(out))
+
+
 def jobs_of(spec: EvalSpec) -> list[Job]:
     from scenarios.splits import seeds
 
@@ -134,7 +153,7 @@ def jobs_of(spec: EvalSpec) -> list[Job]:
     return [Job(m, s, task, kind, seed, i % spec.groups, spec.latency, spec.checkpoints,
                 spec.device, spec.max_plans, plan_weight(spec.plan_weight, exact_plans(m)),
                 threads=spec.threads, camera_jpeg=spec.camera_jpeg, runtime=spec.runtime)
-            for m in spec.methods for s in spec.steps for task in spec.tasks
+            for m in spec.methods for s in steps_of(m, spec.steps) for task in spec.tasks
             for kind in spec.kinds for i, seed in enumerate(chosen)]
 
 

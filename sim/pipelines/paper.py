@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.pipelines.evaluate import PUBLISHED
 from sim.pipelines.report import STEP_METHODS, sign_test, summarise
 from stepnav import atomic
 
@@ -125,17 +126,21 @@ def _rate(cell: dict, outcome: str) -> str:
     return f"{100 * k / n:.0f} [{100 * lo:.0f}, {100 * hi:.0f}]"
 
 
-def table(records: list[dict], steps: int = 5) -> str:
-    """The paper's Table 1 from ``records`` at ``steps``, the paper's numbers in brackets."""
+def table(records: list[dict], steps: int | str = 5) -> str:
+    """The paper's Table 1 from ``records`` at ``steps`` (or, at ``PUBLISHED``, each method at
+    its paper's count), the paper's numbers in brackets."""
+    from sim.pipelines.evaluate import steps_of
+
     summary = summarise(records)
     head = ["task", "method"] + [f"{k} {m}" for k in PAPER_KINDS
                                  for m in ("SR %", "SPL", "Coll. %", "MS")]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for task in PAPER_TASKS:
         for m in PAPER_METHODS:
-            row = [task, m]
+            n = steps_of(m, (steps,))[0]
+            row = [task, m if steps != PUBLISHED else f"{m} (N={n})"]
             for k in PAPER_KINDS:
-                c = _cell(summary, m, steps, task, k)
+                c = _cell(summary, m, n, task, k)
                 paper = PAPER_TABLE1[task, m, k]
                 if c is None:
                     row += [f"- ({paper[0][0]:g})", f"- ({paper[1][0]:g})",
@@ -274,7 +279,10 @@ def write(records: list[dict], out: Path | str, sources, steps: int = 5,
                       "collision: mean ± std over the seed groups, then pooled % [Wilson 95%]; "
                       "the paper's number in brackets. MS: this stack's snap integral (its "
                       "scale is not the paper's), the paper's beside.\n\n" + table(records, steps)
-                      + "\n")
+                      + "\n\n## Each method at its paper's step count\n\n" + "The same cells, "
+                      "each method at the steps its paper runs it at (`stepnav.methods."
+                      "published_steps`; a cell is - where the run holds no such episodes).\n\n"
+                      + table(records, PUBLISHED) + "\n")
     atomic.write_text(out / "claims.md", "# The paper's claims\n\n" + claims_header + " p < 0.05 "
                       "decides (sim/pipelines/paper.py).\n\n" + claims_markdown(found) + "\n")
     payload = {"sources": [str(s) for s in sources], "also": [str(s) for s in more_sources],

@@ -329,3 +329,22 @@ def test_the_expert_drives_the_same_without_rendering_a_frame():
     assert all(not o.image.any() for o in black if o.image_stamp > 0)
     assert all(o.image.any() for o in seen)
     assert len({o.image_stamp for o in black}) > 30  # 4 Hz frames over 40 plans
+
+
+def test_published_steps_run_each_method_at_its_papers_count():
+    from sim.pipelines.cli import eval_steps
+    from sim.pipelines.evaluate import PUBLISHED, steps_of
+
+    spec = EvalSpec(methods=("stepnav", "nomad", "flownav", "navibridger", "vint", "expert"),
+                    tasks=("basic",), kinds=("indoor",), episodes=1, groups=1,
+                    steps=(5, PUBLISHED))
+    runs = {(j.method, j.steps) for j in jobs_of(spec)}
+    assert runs == {("stepnav", 5), ("nomad", 5), ("nomad", 10), ("flownav", 5), ("flownav", 2),
+                    ("navibridger", 5), ("navibridger", 10), ("vint", 5), ("expert", 5)}
+    assert steps_of("flownav-smoothed", (PUBLISHED,)) == [2]  # a variant takes its base's
+    assert steps_of("vint", (PUBLISHED,)) == [5]
+    assert eval_steps("2, published") == (2, PUBLISHED)
+    with pytest.raises(ValueError, match="--steps must list positive integers or 'published'"):
+        eval_steps("0,5")
+    with pytest.raises(ValueError, match="steps must be positive integers or 'published'"):
+        EvalSpec(steps=("fast",))

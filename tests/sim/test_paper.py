@@ -89,6 +89,25 @@ def test_table_has_the_papers_layout_numbers_and_intervals(tmp_path):
     assert payload["claims"][0]["verdict"] == "confirmed"
 
 
+def test_the_table_at_published_steps_takes_each_methods_own_count(tmp_path):
+    """NoMaD at 10, NaviBridger at 10, FlowNav at 2, StepNav at 5 (ViNT regresses: at the
+    first count); where a run lacks a method's count its cells are -."""
+    from sim.pipelines.evaluate import PUBLISHED
+
+    records = run("stepnav", seeds=6, steps=(2, 5, 10))
+    records = [r for r in records if not (r["method"] == "flownav" and r["steps"] == 2
+                                          and r["outcome"] == "collision")]
+    lines = table(records, PUBLISHED).splitlines()
+    row = {line.split(" | ")[1]: line for line in lines if line.startswith("| basic |")}
+    assert set(row) == {"vint (N=5)", "nomad (N=10)", "navibridger (N=10)", "flownav (N=2)",
+                        "stepnav (N=5)"}
+    assert row["flownav (N=2)"].count("100 ± 0") == 2  # only its 3 goals a cell are left
+    assert "- (" in table([r for r in records if r["steps"] != 10], PUBLISHED).split(
+        "nomad (N=10)")[1].splitlines()[0]
+    write(records, tmp_path, ["synthetic"])
+    assert "## Each method at its paper's step count" in (tmp_path / "table.md").read_text()
+
+
 def test_cli_refuses_a_folder_without_episodes_in_one_line(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "stepnav.cli", "paper", "--results",
                            str(tmp_path / "nothing"), "--also", "", "--out", str(tmp_path / "out")],
