@@ -354,8 +354,10 @@ class Runner:
                 dirty = dirty or bool(first_note)
                 earlier = (f", started at `{first}`"
                            f"{' (uncommitted changes)' if first_note else ''}")
+            # a resumed stage's runner timed its last run only: the tries before it died with it
+            wall = f"{r['wall_s']:.0f}" + (" (its last run)" if r.get("resumed") else "")
             rows.append(f"| {s.name} | `{s.command}` | `{r['fingerprint']}` | `{commit}`"
-                        f"{' (uncommitted changes)' if note else ''}{earlier} | {r['wall_s']:.0f} | "
+                        f"{' (uncommitted changes)' if note else ''}{earlier} | {wall} | "
                         f"{loss} |")
         words = ("\nA stage marked (uncommitted changes) ran from a working tree with changes "
                  "beyond its commit: the commit alone does not reproduce that stage.\n" if dirty else "")

@@ -284,8 +284,9 @@ def test_a_stage_records_the_commit_of_the_code_it_ran_not_the_runners(tmp_path,
     record = here.record_path(here.recipe.stage("expert"))
     record.parent.mkdir(parents=True)
     record.write_text(json.dumps({"fingerprint": "f" * 16, "commit": "abc123", "wall_s": 5.0,
-                                  "started_at_commit": "def456-dirty"}))
-    assert "| `abc123`, started at `def456` (uncommitted changes) | 5 |" in here.card_notes()
+                                  "started_at_commit": "def456-dirty", "resumed": True}))
+    assert "| `abc123`, started at `def456` (uncommitted changes) | 5 (its last run) |" in \
+        here.card_notes()
 
 
 def test_a_stage_cut_off_before_its_output_starts_again_on_the_code_that_resumes_it(tmp_path):
