@@ -66,9 +66,6 @@ class SimBase:
         self._clear_contacts = b""
         self.camera = Camera(m, self.world.name(worlds.CAMERA), config.camera)
         self._frame_period = 1.0 / config.camera.rate_hz
-        # False for a driver that never looks (the privileged expert in evaluation): frames keep
-        # their stamps and schedule, their images are black, and nothing is rendered
-        self.render_frames = True
         self.reset()
 
     @property
@@ -117,14 +114,9 @@ class SimBase:
 
     def _render(self) -> None:
         # Frames fall on a fixed schedule (k / rate), so the camera rate does not drift.
-        self._frame = self.camera.render(self.world.data) if self.render_frames \
-            else self._black()
+        self._frame = self.camera.render(self.world.data)
         self._frame_stamp = float(self.world.data.time)
         self._next_frame += self._frame_period
-
-    def _black(self) -> dict[str, np.ndarray]:
-        c = self.config.camera
-        return {"rgb": np.zeros((c.height, c.width, 3), np.uint8)}
 
     def step(self) -> None:
         """One control period."""

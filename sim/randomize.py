@@ -138,8 +138,8 @@ class PerturbedBase:
 
     def observe(self) -> Observation:
         obs = self.base.observe()
-        if self.image_filter is None or not getattr(self.base, "render_frames", True):
-            return obs  # black frames of a camera nobody looks through: no sensor model
+        if self.image_filter is None:
+            return obs
         if self._frame is None or self._frame[0] != obs.image_stamp:
             self._frame = (obs.image_stamp, self.image_filter(obs.image, self._rng))
         return replace(obs, image=self._frame[1])

@@ -207,8 +207,6 @@ def run_job(job: Job) -> dict:
         through_jpeg(episode.base, job.camera_jpeg)
     if policy is None:
         policy = ExpertPolicy(episode.layout, pose=episode.sim.pose, agents=episode.agents.circles)
-        # it plans on the map and never reads a frame; a recording shows them
-        episode.sim.render_frames = bool(job.rerun)
     cfg = NavigatorConfig(latency=job.latency,
                           max_plans=episode_plans(job.max_plans, episode.layout.shortest_path_length),
                           tracker=tracker_config(episode.layout),

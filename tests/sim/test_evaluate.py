@@ -301,36 +301,6 @@ def test_an_episode_gets_the_papers_500_plans_or_three_times_a_long_routes_drive
         EvalSpec(methods=("expert",), max_plans=0)
 
 
-def test_the_expert_drives_the_same_without_rendering_a_frame():
-    """The privileged expert never looks through the camera: evaluation stops rendering for it
-    (black frames, on the same schedule, no sensor model), and its drive is the same to the
-    bit; a recording keeps the frames."""
-    from sim.episode import build
-    from sim.pipelines.evaluate import TASKS
-    from sim.privileged.expert import ExpertPolicy
-    from sim.randomize import tracker_config
-    from stepnav.navigator import Navigator, NavigatorConfig
-
-    def drive(render: bool):
-        episode = build("urban", 3, TASKS["basic"])
-        episode.sim.render_frames = render
-        policy = ExpertPolicy(episode.layout, pose=episode.sim.pose, agents=episode.agents.circles)
-        frames = []
-        trace = Navigator(episode.base, policy, NavigatorConfig(
-            max_plans=40, tracker=tracker_config(episode.layout))).run(
-            episode.route, on_tick=lambda obs, _: frames.append(obs))
-        episode.close()
-        return trace, frames
-
-    (on, seen), (off, black) = drive(True), drive(False)
-    assert on.outcome == off.outcome and np.array_equal(on.positions, off.positions)
-    assert [o.image_stamp for o in seen] == [o.image_stamp for o in black]
-    # (the frame of the episode's build, at t = 0, was rendered before the switch)
-    assert all(not o.image.any() for o in black if o.image_stamp > 0)
-    assert all(o.image.any() for o in seen)
-    assert len({o.image_stamp for o in black}) > 30  # 4 Hz frames over 40 plans
-
-
 def test_published_steps_run_each_method_at_its_papers_count():
     from sim.pipelines.cli import eval_steps
     from sim.pipelines.evaluate import PUBLISHED, steps_of
