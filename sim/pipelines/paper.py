@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.pipelines.evaluate import PUBLISHED
+from sim.pipelines.evaluate import PUBLISHED, steps_of
 from sim.pipelines.report import STEP_METHODS, sign_test, summarise
 from stepnav import atomic
 
@@ -129,8 +129,6 @@ def _rate(cell: dict, outcome: str) -> str:
 def table(records: list[dict], steps: int | str = 5) -> str:
     """The paper's Table 1 from ``records`` at ``steps`` (or, at ``PUBLISHED``, each method at
     its paper's count), the paper's numbers in brackets."""
-    from sim.pipelines.evaluate import steps_of
-
     summary = summarise(records)
     head = ["task", "method"] + [f"{k} {m}" for k in PAPER_KINDS
                                  for m in ("SR %", "SPL", "Coll. %", "MS")]

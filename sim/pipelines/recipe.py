@@ -287,8 +287,10 @@ class Runner:
         started_path = self._started_path(stage)
         commit = self.code_commit()
         if status == "resume":  # keep what the first try counted before it began
-            started = started_here(json.loads(started_path.read_text()), stage, out, commit)
-            write_text(started_path, json.dumps(started, indent=1) + "\n")
+            first = json.loads(started_path.read_text())
+            started = started_here(first, stage, out, commit)
+            if started != first:
+                write_text(started_path, json.dumps(started, indent=1) + "\n")
         else:
             started = {"fingerprint": fingerprint, "command": shlex.join(argv),
                        "logged_before": self._logged(stage), "commit": commit}

@@ -47,12 +47,12 @@ def blocked_islands(free: np.ndarray, occupancy: np.ndarray,
     if n == 0:
         return np.zeros(grid.shape, bool)
     index = np.arange(1, n + 1)
-    size = ndimage.sum(np.ones(grid.shape), comp, index)
+    size = np.bincount(comp.ravel(), minlength=n + 1)[1:]
     ring = ndimage.binary_dilation(candidate, _EIGHT) & ~candidate
     # each border cell counts for the component it touches (the largest label among several)
-    owner = ndimage.maximum_filter(comp, footprint=_EIGHT) * ring
-    border = ndimage.sum(np.ones(grid.shape), owner, index)
-    border_free = ndimage.sum(free & ring, owner, index)
+    owner = (ndimage.maximum_filter(comp, footprint=_EIGHT) * ring).ravel()
+    border = np.bincount(owner, minlength=n + 1)[1:]
+    border_free = np.bincount(owner, weights=(free & ring).ravel(), minlength=n + 1)[1:]
     edge = np.concatenate([comp[0], comp[-1], comp[:, 0], comp[:, -1]])
     keep = (size * grid.dx * grid.dy <= MAX_ISLAND_M2) & (border_free >= RING_FREE_SHARE * border) \
         & ~np.isin(index, edge)
