@@ -9,7 +9,9 @@ The graphs are split where the policy's own seams are, batch 1 and static shapes
 * ``context``: ``features`` (1, T+1, D) (the T context frames oldest first, then the goal
   image; a missing goal image is a black frame), ``has_image``, ``has_position`` (1,) as 0/1
   floats, ``goal_position`` (1, 2) m in the robot frame, ``speed`` (1,) m/s and, for StepNav,
-  ``goal_heatmap`` (1, H, W) (``FieldGrid.heatmap``, zeros without a goal position) ->
+  ``goal_heatmap`` (1, H, W) (``FieldGrid.heatmap``, zeros without a goal position) and, for
+  a model whose field lifts the current frame (``field_lift``), ``current_frame`` (1, S, S, 3)
+  as the encoder's ``frame`` ->
   ``cond`` (1, C) and, for StepNav, ``field`` (1, H, W) in [0, 1] (or ``regressed`` (1, K, 2)
   in network units for the regression variant).
 * ``velocity``: ``tau`` (1, K, 2) network units, ``t`` (1,), ``cond`` (1, C) -> ``velocity``

@@ -27,9 +27,12 @@ class StepNavContextGraph(nn.Module):
         super().__init__()
         self.model = model
 
-    def forward(self, features, has_image, has_position, goal_position, speed, goal_heatmap):
+    def forward(self, features, has_image, has_position, goal_position, speed, goal_heatmap,
+                current_frame=None):
         batch = {"has_image": has_image, "has_position": has_position,
                  "goal_position": goal_position, "speed": speed, "goal_heatmap": goal_heatmap}
+        if current_frame is not None:  # the field's ground lift: the frame as the encoder's
+            batch["current_frame"] = current_frame.permute(0, 3, 1, 2).div(255.0)
         cond, _ = self.model.condition(features, batch)
         if self.model.cfg.field_kind == "learned":
             return cond, torch.sigmoid(self.model.field_logits(cond, batch))
@@ -103,8 +106,10 @@ def graphs(model) -> dict:
     if hasattr(model, "field_logits"):
         heat = torch.as_tensor(cfg.grid.heatmap([3.0, 0.5], cfg.goal_sigma))[None]
         second = "field" if cfg.field_kind == "learned" else "regressed"
-        out["context"] = (StepNavContextGraph(model), ctx + (heat,), names + ["goal_heatmap"],
-                          ["cond", second])
+        ctx, names = ctx + (heat,), names + ["goal_heatmap"]
+        if getattr(model, "ground", None) is not None:
+            ctx, names = ctx + (torch.randint(0, 256, (1, s, s, 3)).float(),), names + ["current_frame"]
+        out["context"] = (StepNavContextGraph(model), ctx, names, ["cond", second])
         cond_dim = cfg.cond_dim
     else:
         out["context"] = (BaselineContextGraph(model), ctx, names, ["cond"])

@@ -29,7 +29,7 @@ import torch
 
 from stepnav.frame_cache import FrameEncoder
 from stepnav.nets.cfm import integrate
-from stepnav.nets.images import resize_frames
+from stepnav.nets.images import resize_frames, to_tensor
 from stepnav.nets.model import StepNavConfig, StepNavModel
 from stepnav.plan import Plan, PolicyObservation
 from stepnav.planning.depth_field import DepthFieldConfig, depth_field
@@ -89,6 +89,9 @@ def observation_batch(observations: Sequence[PolicyObservation], cfg: StepNavCon
              "speed": t(speed, np.float32)}
     if images:
         batch["context"], batch["goal_image"] = t(ctx), t(goal_img)
+    if getattr(cfg, "field_lift", False):  # the field reads the current frame (stepnav.nets.ground)
+        batch["current_frame"] = to_tensor(
+            np.stack([resize_frames(ob.context[-1], size) for ob in observations]), device)
     return batch
 
 

@@ -106,6 +106,8 @@ class OnnxNetworks:
                       "speed": row(batch["speed"], j)}
             if self.stepnav:
                 inputs["goal_heatmap"] = row(batch["goal_heatmap"], j)
+            if "current_frame" in batch:  # (B, 3, H, W) in [0, 1] -> the graph's HWC 0-255
+                inputs["current_frame"] = row(batch["current_frame"].permute(0, 2, 3, 1) * 255.0, j)
             out = self.sessions["context"].run(None, inputs)
             conds.append(out[0])
             fields.extend(out[1:])

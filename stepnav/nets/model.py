@@ -37,6 +37,7 @@ from stepnav.nets.difp import DIFP
 from stepnav.nets.encoders import EncoderConfig, build_encoder
 from stepnav.nets.field import FieldDecoder, field_loss
 from stepnav.nets.images import AugmentConfig, batch_frames
+from stepnav.nets.ground import GroundLift
 from stepnav.nets.normalisation import Normalisation
 from stepnav.plan import PlanSpec
 from stepnav.planning.field_grid import FieldGrid
@@ -71,6 +72,11 @@ class StepNavConfig:
     # the field's label: "free" (reachable free space, the shipped models) or "success" (the
     # goal's success field, stepnav.planning.success_field, with ``success``'s bounds)
     field_target: str = "free"
+    # The current frame lifted onto the grid through the ground plane
+    # (stepnav.nets.ground.GroundLift), its head's output added to the field's logits: where
+    # things stand is read at their cells' pixels, not only through the fused vector. Off: the
+    # shipped models.
+    field_lift: bool = False
     success: SuccessFieldConfig = _default(default_factory=SuccessFieldConfig)
     prior: PriorConfig = _default(default_factory=PriorConfig)
     prior_kind: str = "structured"  # or "gaussian": Reg-CFM from N(0, I) in network units
@@ -115,6 +121,9 @@ class StepNavModel(nn.Module):
         fused = cfg.context * d + d + (d + 1) + 32 + 1
         self.fuse = nn.Sequential(nn.Linear(fused, 2 * cfg.cond_dim), nn.SiLU(),
                                   nn.Linear(2 * cfg.cond_dim, cfg.cond_dim))
+        if cfg.field_lift and cfg.field_kind != "learned":
+            raise ValueError("field_lift corrects a learned field: it needs field_kind='learned'")
+        self.ground = (GroundLift(cfg.grid, cfg.encoder.image_size) if cfg.field_lift else None)
         if cfg.field_kind == "learned":
             self.field = FieldDecoder(cfg.cond_dim, cfg.grid.shape)
         else:
@@ -137,10 +146,21 @@ class StepNavModel(nn.Module):
         """Encoder over context and goal image in one pass -> (B, T+1, D); in training the
         frames are augmented first (``StepNavConfig.augment``). A batch with ``features``
         (a frozen encoder's, cached by the loader) is already encoded."""
+        return self._encoded(batch, generator)[0]
+
+    def _encoded(self, batch, generator=None) -> tuple[torch.Tensor, dict]:
+        """(features, batch), the batch with ``current_frame`` (B, 3, H, W) added, the
+        current frame as the encoder saw it, when the field lifts it."""
         if "features" in batch:
-            return batch["features"]
+            if self.ground is not None:
+                raise ValueError("field_lift reads the current frame, and a frozen encoder's "
+                                 "cached features hold no frames: train it without "
+                                 "--freeze-encoder")
+            return batch["features"], batch
         frames = batch_frames(batch, self.cfg.augment if self.training else None, generator)
-        return self.encoder(frames, sequence=frames.shape[1] - 1)  # the context, then the goal
+        if self.ground is not None:
+            batch = dict(batch, current_frame=frames[:, self.cfg.context - 1])
+        return self.encoder(frames, sequence=frames.shape[1] - 1), batch  # context, then goal
 
     def condition(self, feats, batch):
         """DIFP on the context features (then the per-frame MLP), then fusion with goal and
@@ -158,7 +178,10 @@ class StepNavModel(nn.Module):
 
     def field_logits(self, cond, batch):
         heat = batch["goal_heatmap"].to(cond.dtype) * batch["has_position"].to(cond.dtype)[:, None, None]
-        return self.field(cond, heat)
+        logits = self.field(cond, heat)
+        if self.ground is not None:
+            logits = logits + self.ground(batch["current_frame"].to(cond.dtype))
+        return logits
 
     def regressed(self, cond) -> torch.Tensor:
         """(B, K, 2) network units, the regression head's plan (field_kind="regress")."""
@@ -169,7 +192,7 @@ class StepNavModel(nn.Module):
         cfg = self.cfg
         if self.training and cfg.goal_dropout > 0:
             batch = drop_goals(batch, cfg.goal_dropout, generator)
-        feats = self.features(batch, generator)
+        feats, batch = self._encoded(batch, generator)
         cond, _ = self.condition(feats, batch)
         tau1 = self.norm.to_net(batch["waypoints"].to(cond.dtype))
         b = tau1.shape[0]

@@ -73,6 +73,31 @@ def back_project(depth: np.ndarray, cfg: DepthFieldConfig = DepthFieldConfig()) 
     return pts
 
 
+def project_ground(points: np.ndarray, width: int, height: int,
+                   cfg: DepthFieldConfig = DepthFieldConfig()) -> tuple[np.ndarray, np.ndarray]:
+    """(..., 2) ground points x, y in the robot frame -> (..., 2) their image positions, as
+    ``torch.nn.functional.grid_sample`` reads them (x right, y down, -1 and 1 at the image's
+    outer edges), and (...) whether each is in front of the camera and inside the image.
+
+    The inverse of ``back_project`` for points on the floor (z = 0): the same pinhole, pitch
+    and mounting."""
+    p = np.asarray(points, dtype=np.float64)
+    d = np.stack([p[..., 0] - cfg.camera_x, p[..., 1], np.full(p.shape[:-1], -cfg.camera_z)], -1)
+    pitch = np.radians(cfg.pitch_deg)
+    fwd = np.array([np.cos(pitch), 0.0, -np.sin(pitch)])
+    right = np.array([0.0, -1.0, 0.0])
+    down = np.array([-np.sin(pitch), 0.0, -np.cos(pitch)])
+    depth = d @ fwd
+    ahead = depth > 1e-3
+    z = np.where(ahead, depth, 1.0)
+    fx = (width / 2) / np.tan(np.radians(cfg.fov_deg) / 2)  # square pixels, as back_project
+    u = fx * (d @ right) / z / (width / 2)
+    v = fx * (d @ down) / z / (height / 2)
+    uv = np.stack([u, v], axis=-1)
+    inside = ahead & (np.abs(u) <= 1) & (np.abs(v) <= 1)
+    return np.where(inside[..., None], uv, 0.0), inside
+
+
 def _check_depth(depth) -> np.ndarray:
     d = np.asarray(depth)
     if d.ndim != 2 or min(d.shape) < 2:

@@ -33,9 +33,11 @@ def _observations(n=3):
 
 
 def test_onnx_plans_as_torch_plans():
-    """The recipe's model (DIFP before the per-frame MLP), in both runtimes."""
-    torch_policy = StepNavPolicy(_model(frame_mlp=True), device="cpu")
-    onnx_policy = StepNavPolicy(_model(frame_mlp=True), device="cpu", runtime="onnx")
+    """The recipe's model (DIFP before the per-frame MLP), with the field's ground lift (the
+    context graph's one more input), in both runtimes."""
+    torch_policy = StepNavPolicy(_model(frame_mlp=True, field_lift=True), device="cpu")
+    onnx_policy = StepNavPolicy(_model(frame_mlp=True, field_lift=True), device="cpu",
+                                runtime="onnx")
     obs = _observations()
     for steps in (1, 5):
         for a, b in zip(torch_policy.plan_batch(obs, steps), onnx_policy.plan_batch(obs, steps)):
