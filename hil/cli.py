@@ -121,7 +121,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--episodes", type=int, default=10, help="seeds per cell (default: 10)")
     q.add_argument("--split", default="test", help="test or val (default: test)")
     q.add_argument("--groups", type=int, default=3, help="disjoint seed groups (default: 3)")
-    q.add_argument("--steps", type=int, default=5, help="refinement steps (default: 5)")
+    q.add_argument("--steps", default="5", help="refinement steps, as stepnav eval's: e.g. 5,10 "
+                   "or 'published', each method's paper's count (default: 5)")
     q.add_argument("--plan-weight", type=float, default=None, help=PLAN_WEIGHT_HELP)
     q.add_argument("--camera-jpeg", type=int, default=None, metavar="QUALITY",
                    help="read the vehicle's MJPEG stream at this JPEG quality, as from a real "

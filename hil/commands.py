@@ -255,6 +255,7 @@ def run(args: argparse.Namespace) -> int:
 
 def evaluate(args: argparse.Namespace) -> int:
     """``stepnav eval``'s episodes over MAVLink, each against its own simulated vehicle."""
+    from sim.pipelines.cli import eval_steps
     from stepnav.arguments import comma_list, jpeg_quality, positive_count, writable_folder
 
     methods = comma_list(args.methods, "methods")
@@ -263,6 +264,7 @@ def evaluate(args: argparse.Namespace) -> int:
         if m != "expert":
             reads_depth(m, "--methods")  # the vehicle serves depth to a method that reads it
     positive_count(args.episodes, "episodes")
+    steps = eval_steps(args.steps)  # a bad list is refused before any vehicle starts
     if args.max_plans is not None:
         positive_count(args.max_plans, "max-plans")
     against = None
@@ -278,7 +280,7 @@ def evaluate(args: argparse.Namespace) -> int:
 
     spec = eval_spec(latency=args.latency, methods=methods, tasks=comma_list(args.tasks, "tasks"),
                      kinds=comma_list(args.kinds, "kinds"), episodes=args.episodes,
-                     groups=args.groups, steps=(args.steps,), checkpoints=args.checkpoints,
+                     groups=args.groups, steps=steps, checkpoints=args.checkpoints,
                      device=args.device, max_plans=args.max_plans, plan_weight=args.plan_weight,
                      split=args.split, threads=args.threads, camera_jpeg=args.camera_jpeg)
     run(spec, out, against=against, progress=not args.no_progress)

@@ -32,7 +32,7 @@ def test_an_episode_over_mavlink_drives_the_in_process_one(cli, tmp_path):
     out = tmp_path / "hil"
     r = cli("hil", "eval", "--methods", "expert", "--kinds", "indoor", "--episodes", "1", "--groups", "1",
             "--max-plans", str(PLANS), "--against", str(in_process), "--out", str(out), "--no-progress",
-            timeout=240)
+            "--steps", "published", timeout=240)  # the expert's: the reference's 5
     assert r.returncode == 0, r.stderr[-3000:]
     (rec,) = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
     assert rec["key"] == ref["key"] and rec["seed"] == ref["seed"] == job.seed
@@ -79,6 +79,7 @@ def test_eval_refuses_a_map_method_or_a_missing_comparison_before_any_vehicle_st
              (["--methods", "nosuch"], "nosuch"),
              (["--against", str(tmp_path / "none")], "holds no episodes.jsonl"),
              (["--episodes", "0"], "--episodes must be a whole number >= 1, got 0"),
+             (["--steps", "5,x"], "--steps must list positive integers or 'published'"),
              (["--tasks", "weather"], "tasks must be among"),
              (["--out", str(tmp_path / "file.txt" / "x")], "--out")]
     (tmp_path / "file.txt").write_text("x")
