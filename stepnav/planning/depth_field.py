@@ -55,6 +55,13 @@ class DepthFieldConfig:
             raise ValueError(f"DepthFieldConfig.clearance must be >= 0, got {self.clearance}")
 
 
+def _camera_axes(cfg: DepthFieldConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The camera's view direction, image right and image down in the robot frame."""
+    p = np.radians(cfg.pitch_deg)
+    return (np.array([np.cos(p), 0.0, -np.sin(p)]), np.array([0.0, -1.0, 0.0]),
+            np.array([-np.sin(p), 0.0, -np.cos(p)]))
+
+
 def back_project(depth: np.ndarray, cfg: DepthFieldConfig = DepthFieldConfig()) -> np.ndarray:
     """(H, W) metres along the optical axis -> (H, W, 3) points in the robot frame (NaN where
     there is no usable return)."""
@@ -63,10 +70,7 @@ def back_project(depth: np.ndarray, cfg: DepthFieldConfig = DepthFieldConfig()) 
     fx = (w / 2) / np.tan(np.radians(cfg.fov_deg) / 2)
     u = (np.arange(w) + 0.5 - w / 2) / fx  # right, per metre of depth
     v = (np.arange(h) + 0.5 - h / 2) / fx  # down
-    p = np.radians(cfg.pitch_deg)
-    fwd = np.array([np.cos(p), 0.0, -np.sin(p)])
-    right = np.array([0.0, -1.0, 0.0])
-    down = np.array([-np.sin(p), 0.0, -np.cos(p)])
+    fwd, right, down = _camera_axes(cfg)
     ray = fwd + u[None, :, None] * right + v[:, None, None] * down  # (H, W, 3)
     good = np.isfinite(d) & (d > 0) & (d < cfg.max_range)
     pts = np.array([cfg.camera_x, 0.0, cfg.camera_z]) + np.where(good, d, np.nan)[..., None] * ray
@@ -83,10 +87,7 @@ def project_ground(points: np.ndarray, width: int, height: int,
     and mounting."""
     p = np.asarray(points, dtype=np.float64)
     d = np.stack([p[..., 0] - cfg.camera_x, p[..., 1], np.full(p.shape[:-1], -cfg.camera_z)], -1)
-    pitch = np.radians(cfg.pitch_deg)
-    fwd = np.array([np.cos(pitch), 0.0, -np.sin(pitch)])
-    right = np.array([0.0, -1.0, 0.0])
-    down = np.array([-np.sin(pitch), 0.0, -np.cos(pitch)])
+    fwd, right, down = _camera_axes(cfg)
     depth = d @ fwd
     ahead = depth > 1e-3
     z = np.where(ahead, depth, 1.0)
