@@ -4,7 +4,10 @@ The paper's field y is the probability that a demonstration reaching the goal pa
 cell. From one demonstration and the map we label, on the FieldGrid at the robot's pose:
 
 * every cell the demonstration itself crossed on its way to the goal (``demo``, the expert's
-  path; it succeeded through those), and
+  path; it succeeded through those) or, with ``demo_free_only``, those of them the frame's
+  free space holds: a walker's disc at the frame's time is then never a success cell, though
+  the drive went through it after the walker had moved on (agents yield to a robot in their
+  way, so at plan time the one ahead stays there), and
 * every cell of the reachable free space (inflated by the robot's radius, the moving agents
   left out: ``free``) that lies on a drive to the goal at most ``slack`` longer than the
   shortest, plus ``margin`` metres: ``d_robot(c) + d_goal(c) <= (1 + slack) D + margin``, with
@@ -36,8 +39,14 @@ FIELD_TARGETS = ("free", "success")
 class SuccessFieldConfig:
     slack: float = 0.1  # a drive up to 10% longer than the shortest still succeeds
     margin: float = 0.4  # m added to that bound, so that short drives keep a usable width
+    # the demonstration's cells only where the frame's free space holds them (False: all of
+    # them, the label every model of the recipe so far has learned)
+    demo_free_only: bool = False
 
     def __post_init__(self):
+        if not isinstance(self.demo_free_only, bool):
+            raise ValueError(f"SuccessFieldConfig.demo_free_only must be True or False, got "
+                             f"{self.demo_free_only!r}")
         if not (self.slack >= 0 and self.margin >= 0):
             raise ValueError(f"SuccessFieldConfig.slack and margin must be >= 0, got "
                              f"{self.slack!r}, {self.margin!r}")
@@ -78,6 +87,8 @@ class SuccessField:
             grid.splat(np.vstack([np.zeros((1, 2)), np.asarray(demo, np.float64)]), out=out)
         free = free.copy()
         free.ravel()[self.source] = True  # the robot stands on its own cell
+        if self.cfg.demo_free_only:
+            out &= free
         d_robot = self.distances(free, self.source)
         reach = np.isfinite(d_robot)
         target_pt = grid.project_to_border(np.asarray(goal, dtype=np.float64).reshape(2))

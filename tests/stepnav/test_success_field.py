@@ -68,6 +68,27 @@ def test_unreachable_free_space_is_not_success_but_the_demonstrations_cells_are(
     assert lab[on_demo].all() and (on_demo & ~free).any()
 
 
+def test_with_demo_free_only_a_walkers_disc_is_never_success_though_the_drive_crossed_it():
+    walker = np.hypot(C[..., 0] - 2.5, C[..., 1]) < 0.6  # its disc, inflated, at the frame's time
+    free = ~walker
+    demo = np.column_stack([np.linspace(0.2, 5.0, 25), np.zeros(25)])  # straight through it, later
+    on_demo = GRID.splat(np.vstack([[0.0, 0.0], demo])) > 0
+    old = SuccessField(GRID).label(free, (5.0, 0.0), demo).astype(bool)
+    new = SuccessField(GRID, SuccessFieldConfig(demo_free_only=True)).label(
+        free, (5.0, 0.0), demo).astype(bool)
+    assert old[walker & on_demo].all() and (walker & on_demo).sum() >= 8
+    assert not new[walker].any()
+    # elsewhere the two labels agree: the demonstration's free cells and the corridors round it
+    assert np.array_equal(new, old & free)
+    assert new[on_demo & free].all() and new[np.abs(C[..., 1] - 0.9) < 0.1].any()
+    try:
+        SuccessFieldConfig(demo_free_only=1)
+    except ValueError as e:
+        assert "demo_free_only must be True or False" in str(e)
+    else:
+        raise AssertionError("a non-bool demo_free_only was accepted")
+
+
 def test_the_bounds_widen_the_field():
     free = np.ones(GRID.shape, bool)
     tight = SuccessField(GRID, SuccessFieldConfig(slack=0.0, margin=0.2)).label(free, (5.0, 0.0))
