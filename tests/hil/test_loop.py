@@ -163,8 +163,9 @@ def test_the_navigator_reaches_the_subgoal_with_20_percent_loss_each_way(vehicle
 def test_the_shipped_stepnav_drives_the_jackal_to_the_subgoal_from_its_camera(vehicle):
     """The shipped checkpoint on CPU, from the vehicle's MJPEG frames and a position goal (no
     goal image: the field has none), as ``stepnav hil run`` drives it. Measured here (AMD EPYC,
-    2 cores), 12 of 12 runs: the subgoal 5.0 m away reached in 8-10 s over 4.95-5.16 m of path,
-    0.18-0.20 m from it, in 25-41 plans. A plan takes 25-30 ms (median) on idle cores, 100-130
+    2 cores), 12 of 12 runs of the checkpoint before the recipe's: the subgoal 5.0 m away
+    reached in 8-10 s over 4.95-5.16 m of path, 0.18-0.20 m from it, in 25-41 plans; the
+    recipe's, on idle cores: 8.6 s over 4.97 m, 0.19 m from it, 35 plans. A plan takes 25-30 ms (median) on idle cores, 100-130
     ms on cores shared with a training run and 635 ms beside a pip install; it runs inside the
     loop, so the loop ticked at 49-50 Hz idle, 18-26 Hz and 3.8 Hz loaded. The slowest run still
     arrived, in 30 s over 6.9 m (1.38 x the straight line): this test asserts arrival, within
