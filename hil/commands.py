@@ -255,8 +255,8 @@ def run(args: argparse.Namespace) -> int:
 
 def evaluate(args: argparse.Namespace) -> int:
     """``stepnav eval``'s episodes over MAVLink, each against its own simulated vehicle."""
-    from sim.pipelines.cli import eval_steps
-    from stepnav.arguments import comma_list, jpeg_quality, positive_count, writable_folder
+    from stepnav.arguments import (comma_list, eval_steps, jpeg_quality, positive_count,
+                                   writable_folder)
 
     methods = comma_list(args.methods, "methods")
     jpeg_quality(args.camera_jpeg, "camera-jpeg")

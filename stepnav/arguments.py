@@ -6,6 +6,9 @@ from __future__ import annotations
 import argparse
 from typing import Callable
 
+# --steps: each method at its paper's step count (stepnav.methods.published_steps)
+PUBLISHED = "published"
+
 PLAN_WEIGHT_HELP = ("share of each new plan in the executed one, the rest the last executed plan "
                     "(default: the navigator's, 0.3 for learned plans, "
                     "stepnav.navigator.LEARNED_PLAN_WEIGHT; exact plans, the expert's, always run "
@@ -99,3 +102,21 @@ def jpeg_quality(value: int | None, what: str) -> int | None:
                               or not 1 <= value <= 100):
         raise ValueError(f"--{what} must be a JPEG quality in [1, 100], got {value!r}")
     return value
+
+
+def eval_steps(text: str) -> tuple:
+    """--steps: positive step counts and/or ``published`` (each method's paper's count)."""
+
+    def step(item: str):
+        if item == PUBLISHED:
+            return item
+        n = int(item)
+        if n < 1:
+            raise ValueError(item)
+        return n
+
+    try:
+        return comma_list(text, "steps", step)
+    except ValueError:
+        raise ValueError(f"--steps must list positive integers or {PUBLISHED!r} separated by "
+                         f"commas, got {text!r}") from None

@@ -9,27 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from stepnav.arguments import (PLAN_WEIGHT_HELP, add_backend_args, comma_list, jpeg_quality,
-                               positive_count, writable_folder)
-
-
-def eval_steps(text: str) -> tuple:
-    """--steps: positive step counts and/or ``published`` (each method's paper's count)."""
-    from sim.pipelines.evaluate import PUBLISHED
-
-    def step(item: str):
-        if item == PUBLISHED:
-            return item
-        n = int(item)
-        if n < 1:
-            raise ValueError(item)
-        return n
-
-    try:
-        return comma_list(text, "steps", step)
-    except ValueError:
-        raise ValueError(f"--steps must list positive integers or {PUBLISHED!r} separated by "
-                         f"commas, got {text!r}") from None
+from stepnav.arguments import (PLAN_WEIGHT_HELP, add_backend_args, comma_list, eval_steps,
+                               jpeg_quality, positive_count, writable_folder)
 
 
 def _demo(args: argparse.Namespace) -> int:

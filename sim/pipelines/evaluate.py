@@ -21,6 +21,7 @@ import numpy as np
 from sim.pipelines.jobs import read_jsonl, run_logged
 from sim.pipelines.metrics import EpisodeRecord, evaluate
 from sim.pipelines.provenance import machine
+from stepnav.arguments import PUBLISHED  # in EvalSpec.steps: each method at its paper's count
 from stepnav.navigator import plan_weight
 
 # task -> randomisation (scenarios/randomize.py): the paper's two, each other shift alone,
@@ -37,9 +38,6 @@ PAPER_PLANS = 500
 ROUTE_TIME_FACTOR = 3.0
 DEFAULT_LATENCY_S = 0.05
 
-
-# in EvalSpec.steps (``--steps 5,published``): each method at its paper's step count
-PUBLISHED = "published"
 
 
 def fixed_latency(method: str) -> float:

@@ -302,7 +302,7 @@ def test_an_episode_gets_the_papers_500_plans_or_three_times_a_long_routes_drive
 
 
 def test_published_steps_run_each_method_at_its_papers_count():
-    from sim.pipelines.cli import eval_steps
+    from stepnav.arguments import eval_steps
     from sim.pipelines.evaluate import PUBLISHED, steps_of
 
     spec = EvalSpec(methods=("stepnav", "nomad", "flownav", "navibridger", "vint", "expert"),

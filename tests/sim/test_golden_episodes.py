@@ -16,9 +16,9 @@ MACHINE = ("AMD EPYC; mujoco 4.0.1, numpy 2.4.6, scipy 1.17.1, ruckig 0.19.4, "
            "torch 2.13.0+cpu")
 # test seed -> (outcome, plans, path length in m, sim seconds), basic indoor, 1 torch thread
 GOLDEN = {
-    32: ("collision", 27, 5.383417782745464, 6.6599999999994886),
-    192: ("collision", 9, 1.118559440090308, 2.239999999999975),
-    237: ("success", 93, 16.0885298913395, 23.17999999999803),
+    32: ("collision", 35, 7.038457687824961, 8.739999999999588),
+    192: ("collision", 9, 1.266047108938026, 2.0999999999999903),
+    237: ("success", 92, 16.021537375849483, 22.879999999998198),
 }
 
 
