@@ -91,9 +91,10 @@ def project_ground(points: np.ndarray, width: int, height: int,
     depth = d @ fwd
     ahead = depth > 1e-3
     z = np.where(ahead, depth, 1.0)
-    fx = (width / 2) / np.tan(np.radians(cfg.fov_deg) / 2)  # square pixels, as back_project
-    u = fx * (d @ right) / z / (width / 2)
-    v = fx * (d @ down) / z / (height / 2)
+    # back_project's pinhole: square pixels, the focal length from the horizontal view
+    half = np.tan(np.radians(cfg.fov_deg) / 2)
+    u = (d @ right) / (z * half)
+    v = (d @ down) / (z * half) * (width / height)
     uv = np.stack([u, v], axis=-1)
     inside = ahead & (np.abs(u) <= 1) & (np.abs(v) <= 1)
     return np.where(inside[..., None], uv, 0.0), inside
