@@ -3,11 +3,13 @@ capture with arrival time stamps (the bridge's side, for any source VideoCapture
 
 from __future__ import annotations
 
+import atexit
 import json
 import logging
 import socket
 import threading
 import time
+import weakref
 from dataclasses import dataclass
 
 import cv2
@@ -318,7 +320,9 @@ class CameraConfig:
     resized to it; 0 keeps the camera's size). ``latency`` is the camera's own capture-to-delivery
     delay, known from its data sheet or measured, subtracted from arrival times. ``depth`` is
     the URL of the depth stream aligned to it (``MjpegServer.depth_url``, or an RGB-D driver's
-    equivalent), for the methods that read depth; None without one.
+    equivalent), for the methods that read depth; None without one. ``read_timeout`` bounds one
+    read of a network stream: a stream silent that long is reopened (FFmpeg's capture is dead
+    after a timed-out read), and ``close()`` returns within twice it.
     """
 
     source: str
@@ -327,6 +331,7 @@ class CameraConfig:
     latency: float = 0.0  # s
     open_timeout: float = 10.0  # s
     depth: str | None = None
+    read_timeout: float = 1.0  # s
 
     def __post_init__(self) -> None:
         if not isinstance(self.source, str) or not self.source:
@@ -339,29 +344,48 @@ class CameraConfig:
             raise ValueError(f"latency must be a non-negative number of seconds, got {self.latency!r}")
         if not (np.isfinite(self.open_timeout) and self.open_timeout > 0):
             raise ValueError(f"open_timeout must be positive, got {self.open_timeout!r}")
+        if not (np.isfinite(self.read_timeout) and 0.05 <= self.read_timeout <= 60):
+            raise ValueError(f"read_timeout must be in [0.05, 60] seconds, got {self.read_timeout!r}")
+
+    @property
+    def networked(self) -> bool:
+        """Whether ``source`` is a network stream (FFmpeg's, read with timeouts)."""
+        return self.source.partition("://")[0].lower() in NETWORK_SCHEMES and "://" in self.source
 
 
 class FrameSource:
     """Reads frames on its own thread so the newest one is always at hand, never a stale buffer.
 
     Stamps are ``time.monotonic()`` at arrival minus the configured camera latency; frames come
-    out as H x W x 3 uint8 RGB at the configured size.
+    out as H x W x 3 uint8 RGB at the configured size. A network stream is read with FFmpeg's
+    timeouts and reopened when it falls silent (the last frame stays, its age tells the rest).
+    Sources still open when the interpreter exits are closed first (``_close_all``): a reader
+    thread that returns into OpenCV's wrapper during finalisation aborts the process.
     """
 
     def __init__(self, config: CameraConfig):
         self.config = config
-        source: int | str = int(config.source) if config.source.isdigit() else config.source
-        self._cap = cv2.VideoCapture(source)
+        self._cap = self._open(config.open_timeout)
         if not self._cap.isOpened():
             raise ValueError(f"camera source {config.source!r} could not be opened by OpenCV")
         self._lock = threading.Lock()
         self._frame: np.ndarray | None = None
         self._stamp = float("nan")
         self.count = 0
+        self.reopens = 0
         self._arrivals: list[float] = []
         self._running = True
         self._thread = threading.Thread(target=self._read, name="camera", daemon=True)
+        _OPEN_SOURCES.add(self)
         self._thread.start()
+
+    def _open(self, timeout: float) -> cv2.VideoCapture:
+        c = self.config
+        if c.networked:
+            return cv2.VideoCapture(c.source, cv2.CAP_FFMPEG,
+                                    [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, int(timeout * 1000),
+                                     cv2.CAP_PROP_READ_TIMEOUT_MSEC, int(c.read_timeout * 1000)])
+        return cv2.VideoCapture(int(c.source) if c.source.isdigit() else c.source)
 
     def _read(self) -> None:
         try:
@@ -375,6 +399,10 @@ class FrameSource:
             ok, bgr = self._cap.read()
             now = time.monotonic()
             if not ok:
+                if c.networked and self._running:  # silent past read_timeout: reopen
+                    self._cap.release()
+                    self._cap = self._open(c.read_timeout)
+                    self.reopens += 1
                 time.sleep(0.01)  # a dropped stream: keep the last frame, its age tells the rest
                 continue
             rgb = _to_input(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), c)
@@ -402,7 +430,27 @@ class FrameSource:
         with self._lock:
             return _rate(list(self._arrivals))
 
+    @property
+    def reading(self) -> bool:
+        """Whether the reader thread still runs (possibly inside OpenCV)."""
+        return self._thread.is_alive()
+
     def close(self) -> None:
-        """Stop reading; a read blocked on a silent source finishes (and releases) on its own."""
+        """Stop reading. A network read or reopen ends within ``read_timeout``, so the thread is
+        joined; a device or file read blocked on a silent source finishes (and releases) on
+        its own."""
         self._running = False
-        self._thread.join(timeout=2.0)
+        _OPEN_SOURCES.discard(self)
+        c = self.config
+        self._thread.join(timeout=2 * c.read_timeout + 1.0 if c.networked else 2.0)
+
+
+NETWORK_SCHEMES = ("http", "https", "rtsp", "rtsps", "rtmp", "tcp", "udp", "srt")
+_OPEN_SOURCES: weakref.WeakSet = weakref.WeakSet()
+
+
+@atexit.register
+def _close_all() -> None:
+    """Close the sources left open: atexit runs before finalisation stops daemon threads."""
+    for source in list(_OPEN_SOURCES):
+        source.close()

@@ -1,12 +1,17 @@
 """The camera side channel: MJPEG over HTTP on loopback, read by cv2.VideoCapture."""
 
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hil.camera import CameraConfig, FrameSource, MjpegServer
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.wallclock
@@ -161,3 +166,78 @@ def test_the_lossless_stream_delivers_each_frame_as_published_and_costs_nothing_
         assert server._readers["lossless"] == 0
     finally:
         server.close()
+
+
+class _Publisher:
+    """Publishes frames to ``server`` at 20 Hz on a thread until closed; ``pause`` silences it
+    while the server (and its connection) stays up, as a stalled camera does."""
+
+    def __init__(self, server: MjpegServer):
+        self.server, self.pause, self._stop = server, threading.Event(), threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            if not self.pause.is_set():
+                self.server.publish(np.zeros((64, 64, 3), np.uint8), time.time())
+            time.sleep(0.05)
+
+    def close(self):
+        self._stop.set()
+        self._thread.join()
+
+
+@pytest.mark.wallclock
+def test_a_silent_stream_is_reopened_and_close_returns_within_the_read_timeout():
+    """FFmpeg's capture is dead after a timed-out read: the reader reopens the stream and the
+    frames resume. Closed while the stream is silent, the reader thread ends within twice the
+    read timeout (without one, FFmpeg's read blocks 30 s and the thread outlives close())."""
+    server = MjpegServer()
+    publisher = _Publisher(server)
+    source = FrameSource(CameraConfig(server.url, read_timeout=0.5))
+    try:
+        source.wait_first(5)
+        publisher.pause.set()
+        time.sleep(1.5)  # three read timeouts of silence
+        assert source.reopens >= 1
+        before = source.count
+        publisher.pause.clear()
+        deadline = time.monotonic() + 5
+        while source.count < before + 5 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert source.count >= before + 5, "frames did not resume after the stall"
+        assert time.monotonic() - source.latest()[1] < 0.3
+        publisher.pause.set()
+        time.sleep(0.2)
+        t0 = time.monotonic()
+        source.close()
+        assert time.monotonic() - t0 < 2 * 0.5 + 1.0 and not source.reading
+    finally:
+        publisher.close()
+        source.close()
+        server.close()
+    with pytest.raises(ValueError, match="read_timeout must be in"):
+        CameraConfig(server.url, read_timeout=0.0)
+
+
+@pytest.mark.wallclock
+def test_a_process_that_exits_with_its_camera_open_exits_cleanly():
+    """A reader thread that returns into OpenCV while the interpreter finalises calls
+    std::terminate (rc 134, "terminate called without an active exception"); open sources are
+    closed at exit first. Before that, 4 of 5 such processes aborted."""
+    script = (
+        "import threading, time, numpy as np\n"
+        "from hil.camera import CameraConfig, FrameSource, MjpegServer\n"
+        "server = MjpegServer()\n"
+        "def publish():\n"
+        "    while True:\n"
+        "        server.publish(np.zeros((64, 64, 3), np.uint8), time.time()); time.sleep(0.005)\n"
+        "threading.Thread(target=publish, daemon=True).start()\n"
+        "FrameSource(CameraConfig(server.url)).wait_first(5)\n"
+        "heap = [list(range(1000)) for _ in range(3000)]  # a collection that takes a while at exit\n"
+    )
+    for _ in range(3):
+        run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                             timeout=60, cwd=ROOT)
+        assert run.returncode == 0, (run.returncode, run.stderr[-400:])
