@@ -245,7 +245,7 @@ def test_the_shipped_recipe_trains_every_compared_method_from_scratch_at_stepnav
         return with_overrides(methods.get(s.args.get("method", recipe.method)).default_config(),
                               s.args.get("set", []))
 
-    shipped = {}
+    shipped, threads = {}, set()
     for s in recipe.stages:
         if s.command == "ship" and str(runner.output(s)).startswith("checkpoints/"):
             shipped[recipe.stage(s.args["checkpoint"][1:]).args.get("method", recipe.method)] = s
@@ -256,13 +256,15 @@ def test_the_shipped_recipe_trains_every_compared_method_from_scratch_at_stepnav
         train = recipe.stage(ship.args["checkpoint"][1:])
         assert "init" not in train.args and "warm_start" not in train.args  # from scratch
         assert train.args["epochs"] * train.args["max_samples"] == budget, name
-        for key in ("lr", "lr_schedule", "seed", "batch_size", "threads"):
+        for key in ("lr", "lr_schedule", "seed", "batch_size"):
             assert train.args.get(key) == first.args.get(key), (name, key)
+        threads.add(train.args.get("threads"))  # speed only: the same count for every compared
         assert config(train).augment == config(first).augment, name  # the same frames
         if name.startswith("stepnav-"):  # StepNav's config but for the ablation's one change
             own, base = methods.get(name).default_config(), methods.get("stepnav").default_config()
             assert own != base and config(train) == _with_changes(config(first), own, base), name
             assert train.args.get("own_priors", 0) in (0, first.args["own_priors"]), name
+    assert len(threads) == 1, threads
 
 
 def test_a_stage_records_the_commit_of_the_code_it_ran_not_the_runners(tmp_path, monkeypatch):
