@@ -77,6 +77,9 @@ class StepNavConfig:
     # things stand is read at their cells' pixels, not only through the fused vector. Off: the
     # shipped models.
     field_lift: bool = False
+    # The field decoder's channels: its seed grid's (grid / 2^(n-1) a side), then each
+    # upsampling stage's. The shipped models' (64, 32, 16, 8) leave 8 channels at the full grid.
+    field_widths: tuple[int, ...] = (64, 32, 16, 8)
     success: SuccessFieldConfig = _default(default_factory=SuccessFieldConfig)
     prior: PriorConfig = _default(default_factory=PriorConfig)
     prior_kind: str = "structured"  # or "gaussian": Reg-CFM from N(0, I) in network units
@@ -107,6 +110,10 @@ class StepNavConfig:
             raise ValueError(f"prior_selection must be 'best' or 'sample', got {self.prior_selection!r}")
         if self.context < 1:
             raise ValueError(f"context must be >= 1 frame, got {self.context}")
+        widths = tuple(self.field_widths)
+        if len(widths) < 2 or not all(isinstance(w, int) and w >= 1 for w in widths):
+            raise ValueError(f"field_widths must be 2 or more positive channel counts, got "
+                             f"{self.field_widths!r}")
 
 
 class StepNavModel(nn.Module):
@@ -125,7 +132,7 @@ class StepNavModel(nn.Module):
             raise ValueError("field_lift corrects a learned field: it needs field_kind='learned'")
         self.ground = (GroundLift(cfg.grid, cfg.encoder.image_size) if cfg.field_lift else None)
         if cfg.field_kind == "learned":
-            self.field = FieldDecoder(cfg.cond_dim, cfg.grid.shape)
+            self.field = FieldDecoder(cfg.cond_dim, cfg.grid.shape, tuple(cfg.field_widths))
         else:
             k = cfg.plan.waypoints
             self.regress = nn.Sequential(nn.Linear(cfg.cond_dim, cfg.regress_hidden), nn.SiLU(),

@@ -128,6 +128,27 @@ def test_field_loss_and_decoder_shapes():
     assert field_loss(smooth, label, 1.0, 1.0) == field_loss(smooth, label, 0.0, 0.0)
 
 
+def test_the_field_decoders_widths_are_configured_and_checked():
+    """``field_widths``: the seed grid's channels, then each stage's; the default is the
+    shipped models' decoder, so their checkpoints (which name no widths) load as before."""
+    from stepnav.nets.model import StepNavConfig, StepNavModel
+    from stepnav.nets.normalisation import Normalisation
+
+    norm = Normalisation(scale=(1.0, 1.0))
+    base = StepNavModel(StepNavConfig(), norm)
+    wide = StepNavModel(StepNavConfig(field_widths=(128, 64, 32, 16)), norm)
+    assert [b.out_channels for b in base.field.blocks] == [32, 16, 8]
+    assert [b.out_channels for b in wide.field.blocks] == [64, 32, 16]
+    assert wide.field.stem.out_features == 128 * 8 * 8 and wide.field.out.in_channels == 16
+    two = FieldDecoder(16, (64, 64), (32, 16, 8, 8, 8))  # a 4 x 4 seed, four stages
+    assert two(torch.randn(1, 16), torch.zeros(1, 64, 64)).shape == (1, 64, 64)
+    for bad in ((64,), (64, 0, 8), (64, 32.5, 8)):
+        with pytest.raises(ValueError, match="field_widths must be 2 or more positive"):
+            StepNavConfig(field_widths=bad)
+    with pytest.raises(ValueError, match="must be divisible by 128"):  # seven stages
+        FieldDecoder(16, (64, 64), (8,) * 8)
+
+
 def test_jerk_barrier_and_euler_integration():
     line = torch.linspace(0.25, 2.0, 8)[None, :, None] * torch.tensor([1.0, 0.0])
     assert jerk_penalty(line).item() < 1e-10  # constant velocity: no jerk
