@@ -51,6 +51,20 @@ def differences(stored: dict, given: dict, prefix: str = "") -> list[str]:
     return out
 
 
+def split_assignments(text: str) -> list[str]:
+    """``a=1,b=[2,3]`` -> ``["a=1", "b=[2,3]"]``: commas split assignments, but not those
+    inside a JSON list or object."""
+    out, depth, start = [], 0, 0
+    for i, ch in enumerate(text):
+        depth += ch in "[{"
+        depth -= ch in "]}"
+        if ch == "," and depth == 0:
+            out.append(text[start:i])
+            start = i + 1
+    out.append(text[start:])
+    return [a for a in out if a]
+
+
 def with_overrides(cfg, assignments: list[str]):
     """``cfg`` with dotted ``field.sub=value`` assignments applied (``prior.selection=horizon``);
     a value is read as JSON where it parses (numbers, true, false, lists) and as text otherwise.

@@ -27,7 +27,7 @@ def spacing_argument(text: str | None) -> float | dict | None:
 def _train(args: argparse.Namespace) -> int:
     from stepnav import methods
     from stepnav.arguments import writable_file
-    from stepnav.config import with_overrides
+    from stepnav.config import split_assignments, with_overrides
     from stepnav.training.train import TrainConfig, train
 
     writable_file(args.out, "out")  # before an epoch is spent, not after
@@ -36,7 +36,7 @@ def _train(args: argparse.Namespace) -> int:
     model_config = None
     if args.set:
         model_config = with_overrides(methods.get(args.method).default_config(),
-                                      [a for part in args.set for a in part.split(",") if a])
+                                      [a for part in args.set for a in split_assignments(part)])
 
     cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                       workers=args.workers, threads=args.threads, max_samples=args.max_samples,

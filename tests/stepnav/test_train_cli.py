@@ -30,9 +30,10 @@ def test_set_trains_another_config_and_the_checkpoint_keeps_it(tmp_path):
              str(out), "--epochs", "1", "--batch-size", "8", "--max-samples", "16",
              "--no-progress", "--threads", "1", "--own-priors", "0.5",
              "--set", "prior.selection=horizon,cfm.barrier_input=distance",
-             "--set", "prior.mode_temperature=2")
+             "--set", "prior.mode_temperature=2,field_widths=[16,8,8,8]")
     assert r.returncode == 0, r.stderr
     ck = torch.load(out, weights_only=True)
+    assert ck["config"]["field_widths"] == [16, 8, 8, 8]  # a list's commas split no assignment
     assert ck["config"]["prior"]["selection"] == "horizon"
     assert ck["config"]["prior"]["mode_temperature"] == 2
     assert ck["config"]["cfm"]["barrier_input"] == "distance"
@@ -50,7 +51,8 @@ def test_train_command_names_bad_arguments(tmp_path):
     assert r.returncode == 2 and "method must be one of" in r.stderr
     for bad, said in (("prior.nope=1", "has no field 'prior.nope'"),
                       ("nope.x=1", "has no section 'nope.x'"), ("prior", "takes FIELD=VALUE"),
-                      ("prior.selection=best", "selection must be one of")):
+                      ("prior.selection=best", "selection must be one of"),
+                      ("field_widths=[0,8]", "field_widths must be 2 or more positive")):
         r = _run("train", "--method", "stepnav", "--data", str(tmp_path), "--out",
                  str(tmp_path / "x.pt"), "--set", bad)
         assert r.returncode == 2 and said in r.stderr and r.stderr.count("\n") == 1, r.stderr
