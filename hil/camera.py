@@ -403,6 +403,10 @@ class FrameSource:
                     self._cap.release()
                     self._cap = self._open(c.read_timeout)
                     self.reopens += 1
+                    # a source that is gone refuses at once: try again a read timeout later
+                    wait = time.monotonic() + c.read_timeout
+                    while not self._cap.isOpened() and self._running and time.monotonic() < wait:
+                        time.sleep(0.05)
                 time.sleep(0.01)  # a dropped stream: keep the last frame, its age tells the rest
                 continue
             rgb = _to_input(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), c)

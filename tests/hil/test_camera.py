@@ -213,6 +213,15 @@ def test_a_silent_stream_is_reopened_and_close_returns_within_the_read_timeout()
         t0 = time.monotonic()
         source.close()
         assert time.monotonic() - t0 < 2 * 0.5 + 1.0 and not source.reading
+        # a source that is gone refuses every reopen at once: one try a read timeout
+        publisher.pause.clear()
+        source = FrameSource(CameraConfig(server.url, read_timeout=0.5))
+        source.wait_first(5)
+        publisher.close()
+        server.close()
+        tries = source.reopens
+        time.sleep(2.0)
+        assert 1 <= source.reopens - tries <= 2.0 / 0.5 + 2
     finally:
         publisher.close()
         source.close()
