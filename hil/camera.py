@@ -19,6 +19,8 @@ log = logging.getLogger(__name__)
 BOUNDARY = b"stepnavframe"
 # the server's streams, each at its own path (any other path is the colour camera)
 CHANNELS = ("color", "lossless", "depth", "agents")
+# the URL schemes of network streams, which FFmpeg reads with timeouts (FrameSource)
+NETWORK_SCHEMES = ("http", "https", "rtsp", "rtsps", "rtmp", "tcp", "udp", "srt")
 
 
 class MjpegServer:
@@ -350,7 +352,8 @@ class CameraConfig:
     @property
     def networked(self) -> bool:
         """Whether ``source`` is a network stream (FFmpeg's, read with timeouts)."""
-        return self.source.partition("://")[0].lower() in NETWORK_SCHEMES and "://" in self.source
+        scheme, sep, _ = self.source.partition("://")
+        return bool(sep) and scheme.lower() in NETWORK_SCHEMES
 
 
 class FrameSource:
@@ -449,7 +452,6 @@ class FrameSource:
         self._thread.join(timeout=2 * c.read_timeout + 1.0 if c.networked else 2.0)
 
 
-NETWORK_SCHEMES = ("http", "https", "rtsp", "rtsps", "rtmp", "tcp", "udp", "srt")
 _OPEN_SOURCES: weakref.WeakSet = weakref.WeakSet()
 
 
