@@ -16,6 +16,7 @@ slack each allows, beyond the nominal figure it tests (loopback itself takes wel
 | test_bridge: signing required, unsigned vehicle | the refusal names "unsigned" within a 2 s connect timeout | two periods of the vehicle's 1 Hz heartbeat |
 | test_bridge: fixed rate after a stall | 50 ticks of 20 ms take 1.0 +- 0.05 s; 5 ticks after a stall 0.095-0.13 s | 5%: 2.5 ticks over 50; -5/+30 ms on 0.1 s |
 | test_camera: frames | >= 12 frames in 1 s and 12-30 Hz from a 20 Hz publisher; newest frame < 0.2 s old | -40%/+50% on the rate; 4 frame periods of age |
+| test_camera: silent stream | reopened within 1.5 s of silence; close < 2 s; a gone source retried <= 6 times in 2 s | 3 read timeouts of 0.5 s; twice the read timeout + 1 s; 2 tries over the nominal 4 |
 | test_vehicle: conventions | ODOMETRY at 45-55 Hz; 0.6 +- 0.06 m/s after 1.2 s of setpoints | 10% on the rate and the speed |
 | test_vehicle: rate request | 20-30 Hz for the 25 Hz requested | 20% |
 | test_vehicle: NaN setpoint | stopped 0.5 s after it | a sixth of the 3 s ``setpoint_timeout``, so the stop is the NaN's doing |

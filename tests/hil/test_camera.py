@@ -192,7 +192,8 @@ class _Publisher:
 def test_a_silent_stream_is_reopened_and_close_returns_within_the_read_timeout():
     """FFmpeg's capture is dead after a timed-out read: the reader reopens the stream and the
     frames resume. Closed while the stream is silent, the reader thread ends within twice the
-    read timeout (without one, FFmpeg's read blocks 30 s and the thread outlives close())."""
+    read timeout (without one, FFmpeg's read blocks 30 s and the thread outlives close()). A
+    source that is gone is tried once a read timeout, not in a tight loop (183 tries in 2 s)."""
     server = MjpegServer()
     publisher = _Publisher(server)
     source = FrameSource(CameraConfig(server.url, read_timeout=0.5))
