@@ -160,6 +160,19 @@ class MjpegServer:
 DEPTH_MAX_MM = 65535  # 16-bit millimetres: 65.5 m, beyond any range the policy reads
 
 
+# The readers still open: each reads, and decodes with OpenCV, on a daemon thread, and a daemon
+# thread that returns into OpenCV's C++ wrapper while the interpreter finalises aborts the
+# process ("terminate called without an active exception"). ``_close_all`` closes them first.
+_OPEN_SOURCES: weakref.WeakSet = weakref.WeakSet()
+
+
+@atexit.register
+def _close_all() -> None:
+    """Close the readers left open: atexit runs before finalisation stops daemon threads."""
+    for source in list(_OPEN_SOURCES):
+        source.close()
+
+
 class PartStream:
     """Reads a multipart stream (``MjpegServer``'s ``/depth`` or ``/agents``) on its own thread;
     ``latest()`` gives the newest part that ``decode`` accepts, stamped with its arrival minus
@@ -187,6 +200,7 @@ class PartStream:
         self.count = 0
         self._running = True
         self._thread = threading.Thread(target=self._read, name=self.what, daemon=True)
+        _OPEN_SOURCES.add(self)
         self._thread.start()
 
     def decode(self, data: bytes, headers: dict[bytes, bytes]):
@@ -237,6 +251,7 @@ class PartStream:
 
     def close(self) -> None:
         self._running = False
+        _OPEN_SOURCES.discard(self)
         try:
             self._sock.shutdown(socket.SHUT_RDWR)
         except OSError:
@@ -362,8 +377,7 @@ class FrameSource:
     Stamps are ``time.monotonic()`` at arrival minus the configured camera latency; frames come
     out as H x W x 3 uint8 RGB at the configured size. A network stream is read with FFmpeg's
     timeouts and reopened when it falls silent (the last frame stays, its age tells the rest).
-    Sources still open when the interpreter exits are closed first (``_close_all``): a reader
-    thread that returns into OpenCV's wrapper during finalisation aborts the process.
+    Sources still open when the interpreter exits are closed first (``_close_all``).
     """
 
     def __init__(self, config: CameraConfig):
@@ -450,13 +464,3 @@ class FrameSource:
         _OPEN_SOURCES.discard(self)
         c = self.config
         self._thread.join(timeout=2 * c.read_timeout + 1.0 if c.networked else 2.0)
-
-
-_OPEN_SOURCES: weakref.WeakSet = weakref.WeakSet()
-
-
-@atexit.register
-def _close_all() -> None:
-    """Close the sources left open: atexit runs before finalisation stops daemon threads."""
-    for source in list(_OPEN_SOURCES):
-        source.close()

@@ -169,11 +169,12 @@ def test_the_lossless_stream_delivers_each_frame_as_published_and_costs_nothing_
 
 
 class _Publisher:
-    """Publishes frames to ``server`` at 20 Hz on a thread until closed; ``pause`` silences it
-    while the server (and its connection) stays up, as a stalled camera does."""
+    """Publishes frames to ``server`` every ``period`` s on a thread until closed; ``pause``
+    silences it while the server (and its connection) stays up, as a stalled camera does."""
 
-    def __init__(self, server: MjpegServer):
-        self.server, self.pause, self._stop = server, threading.Event(), threading.Event()
+    def __init__(self, server: MjpegServer, period: float = 0.05):
+        self.server, self.period = server, period
+        self.pause, self._stop = threading.Event(), threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
@@ -181,7 +182,7 @@ class _Publisher:
         while not self._stop.is_set():
             if not self.pause.is_set():
                 self.server.publish(np.zeros((64, 64, 3), np.uint8), time.time())
-            time.sleep(0.05)
+            time.sleep(self.period)
 
     def close(self):
         self._stop.set()
@@ -234,20 +235,24 @@ def test_a_silent_stream_is_reopened_and_close_returns_within_the_read_timeout()
 @pytest.mark.wallclock
 def test_a_process_that_exits_with_its_camera_open_exits_cleanly():
     """A reader thread that returns into OpenCV while the interpreter finalises calls
-    std::terminate (rc 134, "terminate called without an active exception"); open sources are
-    closed at exit first. Before that, 4 of 5 such processes aborted."""
+    std::terminate (rc 134, "terminate called without an active exception"); open readers (the
+    OpenCV capture and the PNG part streams alike) are closed at exit first. Before that, 4 of
+    5 such processes aborted. The frames come from this process, at 200 Hz, so the child's
+    readers are busy when it exits."""
     script = (
-        "import threading, time, numpy as np\n"
-        "from hil.camera import CameraConfig, FrameSource, MjpegServer\n"
-        "server = MjpegServer()\n"
-        "def publish():\n"
-        "    while True:\n"
-        "        server.publish(np.zeros((64, 64, 3), np.uint8), time.time()); time.sleep(0.005)\n"
-        "threading.Thread(target=publish, daemon=True).start()\n"
-        "FrameSource(CameraConfig(server.url)).wait_first(5)\n"
+        "import sys\n"
+        "from hil.camera import CameraConfig, FrameSource, LosslessFrameSource\n"
+        "FrameSource(CameraConfig(sys.argv[1])).wait_first(5)\n"
+        "LosslessFrameSource(CameraConfig(sys.argv[2])).wait_first(5)\n"
         "heap = [list(range(1000)) for _ in range(3000)]  # a collection that takes a while at exit\n"
     )
-    for _ in range(3):
-        run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                             timeout=60, cwd=ROOT)
-        assert run.returncode == 0, (run.returncode, run.stderr[-400:])
+    server = MjpegServer()
+    publisher = _Publisher(server, period=0.005)
+    try:
+        for _ in range(3):
+            run = subprocess.run([sys.executable, "-c", script, server.url, server.lossless_url],
+                                 capture_output=True, text=True, timeout=60, cwd=ROOT)
+            assert run.returncode == 0, (run.returncode, run.stderr[-400:])
+    finally:
+        publisher.close()
+        server.close()
