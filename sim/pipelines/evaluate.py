@@ -39,7 +39,6 @@ ROUTE_TIME_FACTOR = 3.0
 DEFAULT_LATENCY_S = 0.05
 
 
-
 def fixed_latency(method: str) -> float:
     """Seconds from a ``method``'s view to its plan taking effect under ``latency="fixed"``: the
     one home of that figure, in process and over MAVLink (``hil eval``) alike."""
