@@ -19,7 +19,10 @@ device, no display), stays a skip when it says so in either of two ways:
 Outside CI nothing changes: a developer without, say, ray sees the skip and its reason.
 """
 
+import io
 import os
+import subprocess
+from contextlib import redirect_stderr, redirect_stdout
 
 import pytest
 
@@ -87,3 +90,26 @@ def pytest_make_collect_report(collector):
             return pytest.CollectReport(report.nodeid, "passed", None, [item])
     return report
 
+
+
+def _stepnav_in_process(*args: str, **_subprocess_kw) -> subprocess.CompletedProcess:
+    """``stepnav ARGS...`` through ``stepnav.cli.main`` in this process, its output captured."""
+    from stepnav.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with redirect_stdout(out), redirect_stderr(err):
+        try:
+            code = main(list(args))
+        except SystemExit as exc:  # argparse and the handlers' refusals exit
+            code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+    return subprocess.CompletedProcess(["stepnav", *args], code or 0, out.getvalue(), err.getvalue())
+
+
+@pytest.fixture
+def stepnav_in_process():
+    """The command line without a process start (about 2 s each): for the refusal tests' many
+    cases, which refuse at the boundary before any work, so they print in this process what a
+    process would. Each such test still runs one case in a fresh process, where the exit status
+    and the absence of a traceback are the real command's. An exception that escapes the
+    command fails the test, as a traceback would."""
+    return _stepnav_in_process

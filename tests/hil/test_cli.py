@@ -17,10 +17,13 @@ def test_help_imports_nothing_heavy(cli):
         assert name in r.stdout
 
 
-def test_run_refuses_a_missing_checkpoint_method_goal_or_camera_before_connecting(cli, tmp_path):
+def test_run_refuses_a_missing_checkpoint_method_goal_or_camera_before_connecting(
+        cli, stepnav_in_process, tmp_path):
     link = ("hil", "run", "--connect", "udpout:127.0.0.1:9", "--camera", "http://127.0.0.1:9/x")
-    r = cli(*link, "--checkpoints", str(tmp_path))
+    r = cli(*link, "--checkpoints", str(tmp_path))  # the real process: one line, exit 2
     assert r.returncode == 2 and "does not exist" in r.stderr and "stepnav-sim.pt" in r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    cli = stepnav_in_process  # the other cases in this process
     r = cli(*link, "--checkpoint", str(tmp_path / "none.pt"))
     assert r.returncode == 2 and "--checkpoint" in r.stderr and "does not exist" in r.stderr
     r = cli(*link, "--method", "nope")
@@ -141,7 +144,7 @@ def test_sim_vehicle_refuses_a_bad_scene_request(cli):
         in r.stderr and r.stderr.count("\n") == 1
 
 
-def test_link_arguments_are_refused_in_one_line_before_anything_connects(cli, tmp_path):
+def test_link_arguments_are_refused_in_one_line_before_anything_connects(cli, stepnav_in_process, tmp_path):
     """A connection string, a key or a port that cannot work is named at once (not after the
     10 s connect timeout, and not as a traceback), by every command that takes it."""
     import time
@@ -164,9 +167,9 @@ def test_link_arguments_are_refused_in_one_line_before_anything_connects(cli, tm
         (["--connect", "udpout:127.0.0.1:9", "--key", str(loose)], "accessible by group or others; chmod 600"),
     ]
     for command in (("hil", "stop"), ("hil", "check", "--out", str(tmp_path / "r"))):
-        for args, message in cases:
+        for i, (args, message) in enumerate(cases):  # the first in a real process, then in this one
             t0 = time.monotonic()
-            r = cli(*command, *args, timeout=60)
+            r = (cli if i == 0 else stepnav_in_process)(*command, *args, timeout=60)
             assert r.returncode == 2 and message in r.stderr, (command, args, r.stderr)
             assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
             assert time.monotonic() - t0 < 8
@@ -175,7 +178,7 @@ def test_link_arguments_are_refused_in_one_line_before_anything_connects(cli, tm
     assert not (tmp_path / "r" / "report.json").exists()  # nothing ran, so nothing was reported
 
 
-def test_sim_vehicle_names_a_port_or_parameter_it_cannot_take(cli):
+def test_sim_vehicle_names_a_port_or_parameter_it_cannot_take(cli, stepnav_in_process):
     import socket
 
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -205,8 +208,8 @@ def test_sim_vehicle_names_a_port_or_parameter_it_cannot_take(cli):
         (["--setpoint-timeout", "0"], "--setpoint-timeout must be a positive number, got 0"),
     ]
     try:
-        for args, message in cases:
-            r = cli(*base, *args, timeout=60)
+        for i, (args, message) in enumerate(cases):  # the first in a real process, then in this one
+            r = (cli if i == 0 else stepnav_in_process)(*base, *args, timeout=60)
             assert r.returncode == 2 and message in r.stderr, (args, r.stderr)
             # one error line; --unsigned off loopback also warns, on its own line
             lines = [ln for ln in r.stderr.strip().splitlines() if " hil WARNING --listen " not in ln]

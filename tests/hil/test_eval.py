@@ -73,7 +73,8 @@ def test_jittered_ticks_are_resampled_onto_the_control_grid():
     assert np.allclose(grid, np.column_stack([0.5 * want, np.sin(want)]), atol=1e-4)
 
 
-def test_eval_refuses_a_map_method_or_a_missing_comparison_before_any_vehicle_starts(cli, tmp_path):
+def test_eval_refuses_a_map_method_or_a_missing_comparison_before_any_vehicle_starts(
+        cli, stepnav_in_process, tmp_path):
     cases = [(["--methods", "expert,stepnav-mapfield"],
               "--methods stepnav-mapfield plans on the simulator's map"),
              (["--methods", "nosuch"], "nosuch"),
@@ -83,8 +84,9 @@ def test_eval_refuses_a_map_method_or_a_missing_comparison_before_any_vehicle_st
              (["--tasks", "weather"], "tasks must be among"),
              (["--out", str(tmp_path / "file.txt" / "x")], "--out")]
     (tmp_path / "file.txt").write_text("x")
-    for args, message in cases:
-        r = cli("hil", "eval", "--out", str(tmp_path / "o"), *args, timeout=60)  # a later --out wins
+    for i, (args, message) in enumerate(cases):  # the first in a real process, then in this one
+        run = cli if i == 0 else stepnav_in_process
+        r = run("hil", "eval", "--out", str(tmp_path / "o"), *args, timeout=60)  # a later --out wins
         assert r.returncode == 2 and message in r.stderr, (args, r.stderr)
         assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "o" / "episodes.jsonl").exists()

@@ -44,15 +44,17 @@ def test_set_trains_another_config_and_the_checkpoint_keeps_it(tmp_path):
     assert policy.extractor.cfg.selection == "horizon"
 
 
-def test_train_command_names_bad_arguments(tmp_path):
+def test_train_command_names_bad_arguments(tmp_path, stepnav_in_process):
     r = _run("train", "--data", str(tmp_path / "missing"), "--out", str(tmp_path / "x.pt"))
-    assert r.returncode == 2 and "data directory" in r.stderr
-    r = _run("train", "--method", "nope", "--data", str(tmp_path), "--out", str(tmp_path / "x.pt"))
+    assert r.returncode == 2 and "data directory" in r.stderr  # the real process: one line
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    run = stepnav_in_process  # the other cases in this process
+    r = run("train", "--method", "nope", "--data", str(tmp_path), "--out", str(tmp_path / "x.pt"))
     assert r.returncode == 2 and "method must be one of" in r.stderr
     for bad, said in (("prior.nope=1", "has no field 'prior.nope'"),
                       ("nope.x=1", "has no section 'nope.x'"), ("prior", "takes FIELD=VALUE"),
                       ("prior.selection=best", "selection must be one of"),
                       ("field_widths=[0,8]", "field_widths must be 2 or more positive")):
-        r = _run("train", "--method", "stepnav", "--data", str(tmp_path), "--out",
+        r = run("train", "--method", "stepnav", "--data", str(tmp_path), "--out",
                  str(tmp_path / "x.pt"), "--set", bad)
         assert r.returncode == 2 and said in r.stderr and r.stderr.count("\n") == 1, r.stderr
