@@ -102,6 +102,22 @@ def check_prior(out: str) -> None:
                     report["ratio_python_over_compiled"]["median"])
 
 
+def check_field_probe(out: str) -> None:
+    report = last_json(out)
+    assert [r["probe"] for r in report["rows"]] == ["frozen", "none", "enc2"]
+    for r in report["rows"]:
+        assert 0 <= r["train_iou_seen"] <= 1 and 0 <= r["val_iou_seen"] <= 1
+        assert r["train_island_samples"] == 0  # the fixture's trajectories carry no occupancy
+
+
+def field_probe_args(tmp_path: Path) -> list[str]:
+    from fixture_data import write_dataset
+
+    write_dataset(tmp_path / "data", n_traj=3, frames=12, test_names=1, name="sim")
+    return ["--data", str(tmp_path / "data"), "--checkpoint", "checkpoints/stepnav-sim.pt",
+            "--every-traj", "1", "--epochs", "1", "--probes", "none,enc2", "--threads", "1", "--json"]
+
+
 BENCHMARKS = {
     "simulator": (["--repeats", "1", "--closed-loop", "stepnav,expert", "--episodes", "1",
                    "--kinds", "indoor", "--max-plans", "8", "--threads", "1", "--json"],
@@ -118,6 +134,7 @@ BENCHMARKS = {
                 check_mavlink),
     "prior": (["--scenes", "1", "--poses", "1", "--random", "1", "--rounds", "2", "--warmup", "0",
                "--json"], check_prior),
+    "field_probe": (field_probe_args, check_field_probe),  # its arguments: a dataset written here
     "scaleout": (["--episodes", "1", "--workers", "1", "--max-plans", "8",
                   "--backends", "local,ray" if RAY else "local", "--json"], check_scaleout),
 }
@@ -129,8 +146,9 @@ def test_every_benchmark_module_has_a_smoke_run():
 
 
 @pytest.mark.parametrize("name", sorted(BENCHMARKS))
-def test_benchmark_runs_as_a_module(name):
+def test_benchmark_runs_as_a_module(name, tmp_path):
     args, check = BENCHMARKS[name]
+    args = args(tmp_path) if callable(args) else args
     env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
     proc = subprocess.run([sys.executable, "-m", f"bench.{name}", *args], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=300)

@@ -1,4 +1,5 @@
-"""A tiny dataset in the GNM trajectory format, written exactly as the public scripts lay it out."""
+"""A tiny dataset in the GNM trajectory format, written exactly as the public scripts lay it out
+(shared by the tests of training, the offline benchmarks and the data loaders)."""
 
 import json
 import pickle
