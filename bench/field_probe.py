@@ -2,7 +2,7 @@
 its current frame, the trained model frozen, scored on the blocked islands in the way.
 
     python -m bench.field_probe --data DIR --checkpoint PATH [--every-traj 40] [--every 2]
-        [--val-every 3] [--epochs 12] [--probes none,raw,enc2,enc3] [--island-weight 1]
+        [--val-every 3] [--epochs 12] [--probes none,raw,enc2,enc3] [--island-weights 1,10]
         [--threads 2] [--json]
 
 The shipped field misses walkers on its own training samples (docs/walkers.md): is what it
@@ -19,10 +19,13 @@ logits, fed with the frozen logits themselves and the cells' coordinates, and
 
 Each probe trains ``--epochs`` on the training subset (every ``--every-traj``-th training
 trajectory, every ``--every``-th sample) with the field's own loss (its unseen-cell weight,
-``--island-weight`` on the islands), the same seed, batches and schedule; then on those
-samples and on the val split (every ``--val-every``-th sample of ``test``) it reports the share
-of the islands in view and in the way held blocked (F < 0.5, as ``bench.offline``) and the
-field IoU on the seen cells. Row ``frozen`` is the model unchanged.
+each of ``--island-weights`` on the islands), the same seed, batches and schedule; then on
+those samples and on the val split (every ``--val-every``-th sample of ``test``) it reports the
+share of the islands' cells in view and in the way held blocked (F < 0.5, as
+``bench.offline``), the share of those islands whose centre is held blocked (the cell deepest
+in the label's inflated disc: where the walker itself stands, which the plan must not cross,
+while the disc's rim beside the corridor is the label's margin), and the field IoU on the seen
+cells. Row ``frozen`` is the model unchanged.
 """
 
 from __future__ import annotations
@@ -92,16 +95,36 @@ def cache(model, ds, indices, batch: int = 64) -> dict:
             out["label"].append(b["field_label"][:, 0].bool())
             out["seen"].append(b["visible"].bool())
     got = {k: torch.cat(v) for k, v in out.items() if v}
-    islands = []
+    islands, centres = [], []
     for n, i in enumerate(indices):
         occ = ds.occupancy(i)
         label = got["label"][n].numpy()
-        isl = np.zeros(label.shape, bool) if occ is None else \
-            blocked_islands(ds.label(i)[0], occ, ds.cfg.grid) & got["seen"][n].numpy() \
-            & ndimage.binary_dilation(label, iterations=ISLAND_REACH_CELLS)
+        whole = np.zeros(label.shape, bool) if occ is None else \
+            blocked_islands(ds.label(i)[0], occ, ds.cfg.grid)
+        isl = whole & got["seen"][n].numpy() & ndimage.binary_dilation(label, iterations=ISLAND_REACH_CELLS)
         islands.append(isl)
+        centres.append(island_centres(whole, isl))
     got["islands"] = torch.as_tensor(np.stack(islands))
+    got["centres"] = torch.as_tensor(np.stack(centres))
     return got
+
+
+def island_centres(whole: np.ndarray, in_way: np.ndarray) -> np.ndarray:
+    """(H, W) bool: one cell per island with cells in the way, its cell farthest from free
+    space (the walker's own position, where the label's inflated disc is deepest)."""
+    from scipy import ndimage
+
+    comp, n = ndimage.label(whole, structure=np.ones((3, 3), bool))
+    out = np.zeros(whole.shape, bool)
+    if n == 0:
+        return out
+    depth = ndimage.distance_transform_edt(whole)
+    for k in np.unique(comp[in_way]):
+        if k == 0:
+            continue
+        cells = np.flatnonzero(comp.ravel() == k)
+        out.flat[cells[np.argmax(depth.ravel()[cells])]] = True
+    return out
 
 
 def build_probe(kind: str, grid, image_size: int):
@@ -150,16 +173,19 @@ def scores(fields, c) -> dict:
     (mean over samples), F = sigmoid(logits)."""
     f = fields.numpy()
     label, seen, islands = c["label"].numpy(), c["seen"].numpy(), c["islands"].numpy()
-    blocked, ious = [], []
+    centres = c["centres"].numpy() if "centres" in c else np.zeros_like(islands)
+    blocked, ious, held = [], [], []
     for n in range(len(f)):
         if islands[n].any():
             blocked.append(float(np.mean(f[n][islands[n]] < 0.5)))
+        held.extend((f[n][centres[n]] < 0.5).tolist())
         pred, lab = (f[n] > 0.5) & seen[n], label[n] & seen[n]
         union = (pred | lab).sum()
         if union:
             ious.append(float((pred & lab).sum() / union))
     return {"islands_blocked": float(np.mean(blocked)) if blocked else None,
-            "island_samples": len(blocked), "iou_seen": float(np.mean(ious)) if ious else None}
+            "island_samples": len(blocked), "iou_seen": float(np.mean(ious)) if ious else None,
+            "centres_blocked": float(np.mean(held)) if held else None, "centres": len(held)}
 
 
 def train_probe(kind, c_train, model_cfg, grid, epochs: int, island_weight: float,
@@ -209,15 +235,22 @@ def main(argv=None) -> int:
     ap.add_argument("--val-every", type=int, default=3)
     ap.add_argument("--epochs", type=int, default=12)
     ap.add_argument("--probes", default=",".join(PROBES))
-    ap.add_argument("--island-weight", type=float, default=1.0)
+    ap.add_argument("--island-weights", default="1", help="the probes' weights on the island cells, "
+                    "each a run of every probe (e.g. 1,10)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--json", action="store_true", help="print one JSON object last")
     args = ap.parse_args(argv)
     probes = [p for p in args.probes.split(",") if p]
     if not probes or any(p not in PROBES for p in probes):
         ap.error(f"--probes must list some of {','.join(PROBES)}, got {args.probes!r}")
-    if min(args.every_traj, args.every, args.val_every, args.epochs) < 1 or args.island_weight < 1:
-        ap.error("--every-traj, --every, --val-every and --epochs must be >= 1, --island-weight >= 1")
+    if min(args.every_traj, args.every, args.val_every, args.epochs) < 1:
+        ap.error("--every-traj, --every, --val-every and --epochs must be >= 1")
+    try:
+        weights = [float(w) for w in args.island_weights.split(",")]
+    except ValueError:
+        weights = []
+    if not weights or min(weights) < 1:
+        ap.error(f"--island-weights must list numbers >= 1, got {args.island_weights!r}")
     if args.threads < 1:
         ap.error(f"--threads must be >= 1, got {args.threads}")
 
@@ -254,10 +287,10 @@ def main(argv=None) -> int:
     rows = [{"probe": "frozen", **{f"train_{k}": v for k, v in
                                    scores(torch.sigmoid(c_train["logits"].float()), c_train).items()},
              **{f"val_{k}": v for k, v in scores(torch.sigmoid(c_val["logits"].float()), c_val).items()}}]
-    for kind in probes:
+    for weight, kind in ((w, k) for w in weights for k in probes):
         t = time.perf_counter()
-        correct = train_probe(kind, c_train, cfg, cfg.grid, args.epochs, args.island_weight)
-        rows.append({"probe": kind,
+        correct = train_probe(kind, c_train, cfg, cfg.grid, args.epochs, weight)
+        rows.append({"probe": kind, "island_weight": weight,
                      **{f"train_{k}": v for k, v in scores(fields_of(correct, c_train), c_train).items()},
                      **{f"val_{k}": v for k, v in scores(fields_of(correct, c_val), c_val).items()},
                      "train_s": round(time.perf_counter() - t, 1)})
@@ -266,14 +299,17 @@ def main(argv=None) -> int:
     def pct(v):
         return "n/a" if v is None else f"{v:.0%}"
 
-    print("| probe | islands blocked, train | IoU seen, train | islands blocked, val | IoU seen, val |")
-    print("|---|---|---|---|---|")
+    print("| probe | island weight | train: islands blocked | walker centres blocked | IoU seen "
+          "| val: islands blocked | walker centres blocked | IoU seen |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['probe']} | {pct(r['train_islands_blocked'])} | {r['train_iou_seen']:.3f} | "
-              f"{pct(r['val_islands_blocked'])} | {r['val_iou_seen']:.3f} |")
+        print(f"| {r['probe']} | {r.get('island_weight', '')} | {pct(r['train_islands_blocked'])} | "
+              f"{pct(r['train_centres_blocked'])} | {r['train_iou_seen']:.3f} | "
+              f"{pct(r['val_islands_blocked'])} | {pct(r['val_centres_blocked'])} | "
+              f"{r['val_iou_seen']:.3f} |")
     if args.json:
         print(json.dumps({"checkpoint": str(args.checkpoint), "epochs": args.epochs,
-                          "island_weight": args.island_weight, "machine": describe(), "rows": rows}))
+                          "machine": describe(), "rows": rows}))
     return 0
 
 

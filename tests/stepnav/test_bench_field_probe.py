@@ -78,3 +78,14 @@ def test_only_a_probe_that_sees_the_walker_holds_it_blocked(kind):
     # (its feature lifts to every floor point that ray crosses) and beside it (the field's
     # smoothness penalties)
     assert np.mean((f[c["label"]] > 0.5).numpy()) > 0.95
+
+
+def test_an_island_s_centre_is_its_deepest_cell_and_only_islands_in_the_way_count():
+    whole = np.zeros((16, 16), bool)
+    whole[2:7, 2:7] = True  # a 5 x 5 disc in the way: its centre (4, 4)
+    whole[10:13, 10:13] = True  # another, out of the way
+    in_way = np.zeros_like(whole)
+    in_way[2, 2:7] = True  # only its rim beside the corridor
+    centres = field_probe.island_centres(whole, in_way)
+    assert np.argwhere(centres).tolist() == [[4, 4]]
+    assert not field_probe.island_centres(np.zeros_like(whole), in_way).any()
