@@ -20,6 +20,7 @@ Outside CI nothing changes: a developer without, say, ray sees the skip and its 
 """
 
 import io
+import logging
 import os
 import subprocess
 from contextlib import redirect_stderr, redirect_stdout
@@ -97,11 +98,14 @@ def _stepnav_in_process(*args: str, **_subprocess_kw) -> subprocess.CompletedPro
     from stepnav.cli import main
 
     out, err = io.StringIO(), io.StringIO()
+    handlers, level = logging.root.handlers[:], logging.root.level
     with redirect_stdout(out), redirect_stderr(err):
         try:
             code = main(list(args))
         except SystemExit as exc:  # argparse and the handlers' refusals exit
             code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+        finally:  # a command's logging.basicConfig would keep writing to this call's stderr
+            logging.root.handlers[:], logging.root.level = handlers, level
     return subprocess.CompletedProcess(["stepnav", *args], code or 0, out.getvalue(), err.getvalue())
 
 
