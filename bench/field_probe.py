@@ -15,7 +15,10 @@ logits, fed with the frozen logits themselves and the cells' coordinates, and
 - ``raw``: ``GroundLift``'s own two-layer body on the current frame, trained (stride 4);
 - ``enc2``, ``enc3``: the frozen encoder's own feature map of the current frame after its
   second (stride 4, 32 channels) or third (stride 8, 64 channels) stage, sampled at the floor
-  points.
+  points;
+- ``flat``: its last map (6 x 6 x 128, what its projection flattens into the frame's feature)
+  read out by a trained linear layer to an 8 x 8 x 16 grid, upsampled to the head's: no camera
+  geometry, and 4,608 numbers a frame where the decoder sees the fused 128.
 
 Each probe trains ``--epochs`` on the training subset (every ``--every-traj``-th training
 trajectory, every ``--every``-th sample) with the field's own loss (its unseen-cell weight,
@@ -42,7 +45,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-PROBES = ("none", "raw", "enc2", "enc3")
+PROBES = ("none", "raw", "enc2", "enc3", "flat")
 ISLAND_REACH_CELLS = 3  # bench.offline's "in the way": within 0.375 m of the label's cells
 
 
@@ -78,7 +81,7 @@ def cache(model, ds, indices, batch: int = 64) -> dict:
     from stepnav.planning.islands import blocked_islands
 
     body = model.encoder.body  # [conv, bn, relu] x 4
-    out = {k: [] for k in ("logits", "frame", "enc2", "enc3", "label", "seen", "islands")}
+    out = {k: [] for k in ("logits", "frame", "enc2", "enc3", "flat", "label", "seen")}
     loader = DataLoader(Subset(ds, indices), batch_size=batch)
     with torch.no_grad():
         for b in loader:
@@ -90,7 +93,9 @@ def cache(model, ds, indices, batch: int = 64) -> dict:
             x = (cur - 0.5) * 2.0
             e2 = body[:6](x)
             out["enc2"].append(e2.half())
-            out["enc3"].append(body[6:9](e2).half())
+            e3 = body[6:9](e2)
+            out["enc3"].append(e3.half())
+            out["flat"].append(body[9:12](e3).flatten(1).half())
             out["frame"].append((cur * 255).round().to(torch.uint8))
             out["label"].append(b["field_label"][:, 0].bool())
             out["seen"].append(b["visible"].bool())
@@ -135,9 +140,12 @@ def build_probe(kind: str, grid, image_size: int):
 
     from stepnav.nets.ground import GroundLift
 
-    channels = {"none": 0, "raw": 32, "enc2": 32, "enc3": 64}[kind]
+    channels = {"none": 0, "raw": 32, "enc2": 32, "enc3": 64, "flat": 16}[kind]
     lift = GroundLift(grid, image_size)
     width = 16
+    if kind == "flat":
+        side = -(-image_size // 16)  # the encoder's four stride-2 stages
+        lift.readout = nn.Linear(128 * side * side, 16 * 8 * 8)
     lift.head = nn.Sequential(nn.Conv2d(channels + 4, width, 3, padding=1), nn.ReLU(inplace=True),
                               nn.Conv2d(width, width, 3, padding=1), nn.ReLU(inplace=True),
                               nn.Conv2d(width, 1, 1))
@@ -157,7 +165,11 @@ def build_probe(kind: str, grid, image_size: int):
             x = lift.body((c["frame"][idx].float() / 255 - 0.5) * 2.0)
         elif kind in ("enc2", "enc3"):
             x = c[kind][idx].float()
-        if kind != "none":
+        if kind == "flat":
+            grid8 = lift.readout(c["flat"][idx].float()).view(b, 16, 8, 8)
+            extra.insert(0, F.interpolate(grid8, size=lift.inside.shape[-2:], mode="bilinear",
+                                          align_corners=False))
+        elif kind != "none":
             where = lift.where.expand(b, -1, -1, -1)
             extra.insert(0, F.grid_sample(x, where, mode="bilinear", padding_mode="zeros",
                                           align_corners=False) * lift.inside)

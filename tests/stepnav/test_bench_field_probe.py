@@ -19,6 +19,7 @@ def _cache(n: int = 2) -> dict:
     return {"label": label, "seen": seen, "islands": islands,
             "logits": torch.full((n,) + grid.shape, -4.0).half(),
             "enc2": torch.randn(n, 32, 24, 24).half(), "enc3": torch.randn(n, 64, 12, 12).half(),
+            "flat": torch.randn(n, 128 * 6 * 6).half(),
             "frame": torch.randint(0, 255, (n, 3, 96, 96), dtype=torch.uint8)}
 
 
