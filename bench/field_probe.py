@@ -18,7 +18,11 @@ logits, fed with the frozen logits themselves and the cells' coordinates, and
   points;
 - ``flat``: its last map (6 x 6 x 128, what its projection flattens into the frame's feature)
   read out by a trained linear layer to an 8 x 8 x 16 grid, upsampled to the head's: no camera
-  geometry, and 4,608 numbers a frame where the decoder sees the fused 128.
+  geometry, and 4,608 numbers a frame where the decoder sees the fused 128;
+- ``ray``: the floor's end along each image column (where the floor meets whatever stands on
+  it, a walker's feet or a wall's foot), a softmax over the rows of the stage-2 map per column
+  after three trained convs; a cell whose floor point lies below that row in its column is
+  seen free, so the head gets each cell's probability of being seen free.
 
 Each probe trains ``--epochs`` on the training subset (every ``--every-traj``-th training
 trajectory, every ``--every``-th sample) with the field's own loss (its unseen-cell weight,
@@ -45,7 +49,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-PROBES = ("none", "raw", "enc2", "enc3", "flat")
+PROBES = ("none", "raw", "enc2", "enc3", "flat", "ray")
 ISLAND_REACH_CELLS = 3  # bench.offline's "in the way": within 0.375 m of the label's cells
 
 
@@ -140,7 +144,7 @@ def build_probe(kind: str, grid, image_size: int):
 
     from stepnav.nets.ground import GroundLift
 
-    channels = {"none": 0, "raw": 32, "enc2": 32, "enc3": 64, "flat": 16}[kind]
+    channels = {"none": 0, "raw": 32, "enc2": 32, "enc3": 64, "flat": 16, "ray": 1}[kind]
     lift = GroundLift(grid, image_size)
     width = 16
     if kind == "flat":
@@ -151,7 +155,11 @@ def build_probe(kind: str, grid, image_size: int):
                               nn.Conv2d(width, 1, 1))
     nn.init.zeros_(lift.head[-1].weight)
     nn.init.zeros_(lift.head[-1].bias)
-    if kind != "raw":
+    if kind == "ray":  # per column, which row of the stage-2 map the floor ends at
+        lift.body = nn.Sequential(nn.Conv2d(32, 32, 3, padding=1), nn.ReLU(inplace=True),
+                                  nn.Conv2d(32, 32, (7, 3), padding=(3, 1)), nn.ReLU(inplace=True),
+                                  nn.Conv2d(32, 1, (7, 1), padding=(3, 0)))
+    elif kind != "raw":
         lift.body = nn.Identity()  # the cached map is the input, or nothing
 
     def correct(c: dict, idx) -> torch.Tensor:
@@ -165,6 +173,9 @@ def build_probe(kind: str, grid, image_size: int):
             x = lift.body((c["frame"][idx].float() / 255 - 0.5) * 2.0)
         elif kind in ("enc2", "enc3"):
             x = c[kind][idx].float()
+        elif kind == "ray":
+            end = torch.softmax(lift.body(c["enc2"][idx].float()), dim=2)  # over the rows
+            x = end.cumsum(dim=2) - end  # P(the floor ends above this row): seen free here
         if kind == "flat":
             grid8 = lift.readout(c["flat"][idx].float()).view(b, 16, 8, 8)
             extra.insert(0, F.interpolate(grid8, size=lift.inside.shape[-2:], mode="bilinear",
