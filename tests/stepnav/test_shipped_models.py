@@ -77,9 +77,9 @@ PLANS = {
     "stepnav-peaks": (2.0027, (1.9457, -0.4742)),
     "stepnav-regress": (1.8954, (1.7999, -0.5939)),
     "stepnav-unrelaxed": (1.9287, (1.8773, -0.4423)),
-    "vint": (1.6830, (1.6756, 0.1574)),
-    "vint-depthsafe": (1.6830, (1.6756, 0.1574)),
-    "vint-smoothed": (1.6830, (1.6756, 0.1574)),
+    "vint": (1.8883, (1.8699, -0.2633)),
+    "vint-depthsafe": (1.8883, (1.8699, -0.2633)),
+    "vint-smoothed": (1.8883, (1.8699, -0.2633)),
 }
 BAND_M = 0.05
 # The mean of the field StepNav's checkpoint predicts on ``observation()`` (untrained weights:
