@@ -89,7 +89,7 @@ def observation_batch(observations: Sequence[PolicyObservation], cfg: StepNavCon
              "speed": t(speed, np.float32)}
     if images:
         batch["context"], batch["goal_image"] = t(ctx), t(goal_img)
-    if getattr(cfg, "field_lift", False):  # the field reads the current frame (stepnav.nets.ground)
+    if getattr(cfg, "reads_current_frame", False):  # stepnav.nets.ground or .readout
         batch["current_frame"] = to_tensor(
             np.stack([resize_frames(ob.context[-1], size) for ob in observations]), device)
     return batch

@@ -72,9 +72,13 @@ class CNNEncoder(Encoder):
         self.head = nn.Linear(c_in * (side * side if cfg.pool == "flatten" else 1), cfg.dim)
         self.dim = cfg.dim
 
+    def feature_map(self, frames: torch.Tensor) -> torch.Tensor:
+        """Frames (B, 3, H, W) in [0, 1] -> the last map (B, C, h, w), before the projection."""
+        return self.body((frames - 0.5) * 2.0)
+
     def forward(self, frames: torch.Tensor, sequence: int | None = None) -> torch.Tensor:
         b, t = frames.shape[:2]  # each frame alone: ``sequence`` changes nothing here
-        x = self.body((frames.flatten(0, 1) - 0.5) * 2.0)  # all frames in one pass
+        x = self.feature_map(frames.flatten(0, 1))  # all frames in one pass
         x = x.flatten(1) if self.pool == "flatten" else x.mean(dim=(2, 3))
         return self.head(x).view(b, t, self.dim)
 

@@ -39,6 +39,7 @@ from stepnav.nets.field import FieldDecoder, field_loss
 from stepnav.nets.images import AugmentConfig, batch_frames
 from stepnav.nets.ground import GroundLift
 from stepnav.nets.normalisation import Normalisation
+from stepnav.nets.readout import FrameReadout
 from stepnav.plan import PlanSpec
 from stepnav.planning.field_grid import FieldGrid
 from stepnav.planning.prior import PriorConfig, PriorExtractor
@@ -77,6 +78,10 @@ class StepNavConfig:
     # things stand is read at their cells' pixels, not only through the fused vector. Off: the
     # shipped models.
     field_lift: bool = False
+    # The current frame's whole encoder map read out onto the grid by a linear layer
+    # (stepnav.nets.readout.FrameReadout), added to the field's logits: the walkers the fused
+    # vector loses (docs/walkers.md). CNN encoder only; off: the shipped models.
+    field_readout: bool = False
     # The field decoder's channels: its seed grid's (grid / 2^(n-1) a side), then each
     # upsampling stage's. The shipped models' (64, 32, 16, 8) leave 8 channels at the full grid.
     field_widths: tuple[int, ...] = (64, 32, 16, 8)
@@ -110,10 +115,22 @@ class StepNavConfig:
             raise ValueError(f"prior_selection must be 'best' or 'sample', got {self.prior_selection!r}")
         if self.context < 1:
             raise ValueError(f"context must be >= 1 frame, got {self.context}")
+        if self.field_lift and self.field_readout:
+            raise ValueError("field_lift and field_readout each correct the field from the "
+                             "current frame: choose one")
+        if self.field_readout and self.encoder.kind != "cnn":
+            raise ValueError(f"field_readout reads the CNN encoder's map, got encoder.kind "
+                             f"{self.encoder.kind!r}")
         widths = tuple(self.field_widths)
         if len(widths) < 2 or not all(isinstance(w, int) and w >= 1 for w in widths):
             raise ValueError(f"field_widths must be 2 or more positive channel counts, got "
                              f"{self.field_widths!r}")
+
+
+    @property
+    def reads_current_frame(self) -> bool:
+        """The field reads the current frame itself (``field_lift`` or ``field_readout``)."""
+        return self.field_lift or self.field_readout
 
 
 class StepNavModel(nn.Module):
@@ -128,9 +145,18 @@ class StepNavModel(nn.Module):
         fused = cfg.context * d + d + (d + 1) + 32 + 1
         self.fuse = nn.Sequential(nn.Linear(fused, 2 * cfg.cond_dim), nn.SiLU(),
                                   nn.Linear(2 * cfg.cond_dim, cfg.cond_dim))
-        if cfg.field_lift and cfg.field_kind != "learned":
-            raise ValueError("field_lift corrects a learned field: it needs field_kind='learned'")
-        self.ground = (GroundLift(cfg.grid, cfg.encoder.image_size) if cfg.field_lift else None)
+        if cfg.reads_current_frame and cfg.field_kind != "learned":
+            which = "field_lift" if cfg.field_lift else "field_readout"
+            raise ValueError(f"{which} corrects a learned field: it needs field_kind='learned'")
+        # the correction of the field from the current frame (``self.ground``, either kind)
+        self.ground = None
+        if cfg.field_lift:
+            self.ground = GroundLift(cfg.grid, cfg.encoder.image_size)
+        elif cfg.field_readout:
+            s = cfg.encoder.image_size
+            with torch.no_grad():
+                shape = self.encoder.feature_map(torch.zeros(1, 3, s, s)).shape[1:]
+            self.ground = FrameReadout(cfg.grid, tuple(shape))
         if cfg.field_kind == "learned":
             self.field = FieldDecoder(cfg.cond_dim, cfg.grid.shape, tuple(cfg.field_widths))
         else:
@@ -157,10 +183,11 @@ class StepNavModel(nn.Module):
 
     def _encoded(self, batch, generator=None) -> tuple[torch.Tensor, dict]:
         """(features, batch), the batch with ``current_frame`` (B, 3, H, W) added, the
-        current frame as the encoder saw it, when the field lifts it."""
+        current frame as the encoder saw it, when the field reads it (lift or readout)."""
         if "features" in batch:
             if self.ground is not None:
-                raise ValueError("field_lift reads the current frame, and a frozen encoder's "
+                which = "field_lift" if self.cfg.field_lift else "field_readout"
+                raise ValueError(f"{which} reads the current frame, and a frozen encoder's "
                                  "cached features hold no frames: train it without "
                                  "--freeze-encoder")
             return batch["features"], batch
@@ -187,7 +214,10 @@ class StepNavModel(nn.Module):
         heat = batch["goal_heatmap"].to(cond.dtype) * batch["has_position"].to(cond.dtype)[:, None, None]
         logits = self.field(cond, heat)
         if self.ground is not None:
-            logits = logits + self.ground(batch["current_frame"].to(cond.dtype))
+            frame = batch["current_frame"].to(cond.dtype)
+            if self.cfg.field_readout:
+                frame = self.encoder.feature_map(frame)
+            logits = logits + self.ground(frame)
         return logits
 
     def regressed(self, cond) -> torch.Tensor:

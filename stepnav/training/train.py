@@ -188,9 +188,9 @@ def _train(method, data_dir, out, cfg, model_config, resume, progress, metric_wa
         raise ValueError(f"method {method!r} differs from {spec.base!r} only at inference and "
                          f"runs from its checkpoint: train {spec.base!r} instead")
     model_cfg = model_config or spec.default_config()
-    if cfg.freeze_encoder and getattr(model_cfg, "field_lift", False):
-        raise ValueError("freeze_encoder caches features, and field_lift reads the current "
-                         "frame itself: train a lifted field without --freeze-encoder")
+    if cfg.freeze_encoder and getattr(model_cfg, "reads_current_frame", False):
+        raise ValueError("freeze_encoder caches features, and field_lift or field_readout reads "
+                         "the current frame itself: train it without --freeze-encoder")
     out = Path(out)
     rank_batch = distributed.rank_batch(cfg.batch_size, world)
     threads = cfg.threads or max(1, _cores() // world.local_size)  # ranks share the cores

@@ -32,11 +32,12 @@ def _observations(n=3):
                               speed=0.3 * i) for i in range(n)]
 
 
-def test_onnx_plans_as_torch_plans():
-    """The recipe's model (DIFP before the per-frame MLP), with the field's ground lift (the
-    context graph's one more input), in both runtimes."""
-    torch_policy = StepNavPolicy(_model(frame_mlp=True, field_lift=True), device="cpu")
-    onnx_policy = StepNavPolicy(_model(frame_mlp=True, field_lift=True), device="cpu",
+@pytest.mark.parametrize("reads", ["field_lift", "field_readout"])
+def test_onnx_plans_as_torch_plans(reads):
+    """The recipe's model (DIFP before the per-frame MLP), with the field's ground lift or its
+    readout of the current frame (the context graph's one more input), in both runtimes."""
+    torch_policy = StepNavPolicy(_model(frame_mlp=True, **{reads: True}), device="cpu")
+    onnx_policy = StepNavPolicy(_model(frame_mlp=True, **{reads: True}), device="cpu",
                                 runtime="onnx")
     obs = _observations()
     for steps in (1, 5):

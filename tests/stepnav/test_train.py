@@ -218,7 +218,7 @@ def test_a_frozen_encoder_stays_as_loaded_and_its_cached_features_are_its_own(tr
     # a field that lifts the current frame cannot train on cached features: refused first,
     # before the (here missing) data is read
     lifted = dataclasses.replace(TINY, field_lift=True)
-    with pytest.raises(ValueError, match="field_lift reads the current frame itself"):
+    with pytest.raises(ValueError, match="field_readout reads the current frame itself"):
         train("stepnav", tmp_path / "no-data", tmp_path / "never.pt",
               TrainConfig(init=str(out), freeze_encoder=True), model_config=lifted)
     assert not (tmp_path / "never.pt").exists()
