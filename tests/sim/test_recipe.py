@@ -1,5 +1,6 @@
 """Training recipes (``stepnav pipeline``): real stages in subprocesses, on a tiny recipe."""
 
+import dataclasses
 import json
 import os
 import re
@@ -264,6 +265,14 @@ def test_the_shipped_recipe_trains_every_compared_method_from_scratch_at_stepnav
             own, base = methods.get(name).default_config(), methods.get("stepnav").default_config()
             assert own != base and config(train) == _with_changes(config(first), own, base), name
             assert train.args.get("own_priors", 0) in (0, first.args["own_priors"]), name
+    # StepNav itself at that budget, with the field's readout and without: one change apart
+    plain, read = recipe.stage("train-stepnav"), recipe.stage("train-readout")
+    for train in (plain, read):
+        assert "init" not in train.args and train.args["epochs"] * train.args["max_samples"] == budget
+        assert train.args["own_priors"] == first.args["own_priors"]
+        threads.add(train.args.get("threads"))
+    assert config(plain) == config(first) and not config(plain).field_readout
+    assert config(read) == dataclasses.replace(config(first), field_readout=True)
     assert len(threads) == 1, threads
 
 
