@@ -10,12 +10,10 @@ venv: $(STAMP)
 
 # One bootstrap for every target: rebuilt when the dependency list, the pins, the install line or
 # the compiled kernel's source change (pip install -e . builds the kernel in place).
-# --no-compile: Python compiles a module when it is first imported; compiling every module of
-# torch, ray and transformers at install took half of the set-up (2.7 -> 1.2 min).
 $(STAMP): pyproject.toml constraints.txt Makefile stepnav/planning/_gridpaths.c
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q --no-compile -c constraints.txt -e '.[test,export,cluster,vjepa]'
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test,export,cluster,vjepa]'
 	touch $(STAMP)
 
 # The main job: the shipped StepNav (from its camera, and with depth safety) and FlowNav

@@ -136,25 +136,21 @@ def island_centres(whole: np.ndarray, in_way: np.ndarray) -> np.ndarray:
     return out
 
 
-def build_probe(kind: str, grid, image_size: int):
+def build_probe(kind: str, grid, image_size: int, last_channels: int = 128):
     """A GroundLift whose body is the probe's input (``kind``) and whose head also reads the
-    frozen logits."""
+    frozen logits; ``last_channels``: the encoder's last stage's (``flat`` reads its map)."""
     import torch
     from torch import nn
 
-    from stepnav.nets.ground import GroundLift
+    from stepnav.nets.ground import GroundLift, correction_head
 
     channels = {"none": 0, "raw": 32, "enc2": 32, "enc3": 64, "flat": 16, "ray": 1}[kind]
     lift = GroundLift(grid, image_size)
     width = 16
     if kind == "flat":
         side = -(-image_size // 16)  # the encoder's four stride-2 stages
-        lift.readout = nn.Linear(128 * side * side, 16 * 8 * 8)
-    lift.head = nn.Sequential(nn.Conv2d(channels + 4, width, 3, padding=1), nn.ReLU(inplace=True),
-                              nn.Conv2d(width, width, 3, padding=1), nn.ReLU(inplace=True),
-                              nn.Conv2d(width, 1, 1))
-    nn.init.zeros_(lift.head[-1].weight)
-    nn.init.zeros_(lift.head[-1].bias)
+        lift.readout = nn.Linear(last_channels * side * side, 16 * 8 * 8)
+    lift.head = correction_head(channels + 4, width)  # the frozen logits are one more input
     if kind == "ray":  # per column, which row of the stage-2 map the floor ends at
         lift.body = nn.Sequential(nn.Conv2d(32, 32, 3, padding=1), nn.ReLU(inplace=True),
                                   nn.Conv2d(32, 32, (7, 3), padding=(3, 1)), nn.ReLU(inplace=True),
@@ -192,8 +188,8 @@ def build_probe(kind: str, grid, image_size: int):
 
 
 def scores(fields, c) -> dict:
-    """Islands in the way held blocked (mean over samples with some) and IoU on the seen cells
-    (mean over samples), F = sigmoid(logits)."""
+    """Islands in the way held blocked (mean over samples with some), their centres held
+    blocked (over all centres) and IoU on the seen cells (mean over samples); F in [0, 1]."""
     f = fields.numpy()
     label, seen, islands = c["label"].numpy(), c["seen"].numpy(), c["islands"].numpy()
     centres = c["centres"].numpy() if "centres" in c else np.zeros_like(islands)
@@ -218,7 +214,8 @@ def train_probe(kind, c_train, model_cfg, grid, epochs: int, island_weight: floa
     from stepnav.nets.field import field_loss
 
     torch.manual_seed(seed)
-    lift, correct = build_probe(kind, grid, model_cfg.encoder.image_size)
+    lift, correct = build_probe(kind, grid, model_cfg.encoder.image_size,
+                                model_cfg.encoder.channels[-1])
     params = [p for p in lift.parameters() if p.requires_grad]
     n = len(c_train["logits"])
     steps = epochs * ((n + batch - 1) // batch)
@@ -292,8 +289,10 @@ def main(argv=None) -> int:
     except (FileNotFoundError, ValueError) as exc:
         ap.error(f"--checkpoint: {exc}")
     model, cfg = policy.model.eval(), policy.cfg
-    if getattr(cfg, "field_kind", None) != "learned" or cfg.encoder.kind != "cnn":
-        ap.error("--checkpoint must hold a StepNav with a learned field and the CNN encoder")
+    if getattr(cfg, "field_kind", None) != "learned" or cfg.encoder.kind != "cnn" \
+            or len(cfg.encoder.channels) != 4:
+        ap.error("--checkpoint must hold a StepNav with a learned field and the CNN encoder of "
+                 "four stages (the probes read its maps after stages 2, 3 and 4)")
     for p in model.parameters():
         p.requires_grad_(False)
     t0 = time.perf_counter()

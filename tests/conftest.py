@@ -92,7 +92,6 @@ def pytest_make_collect_report(collector):
     return report
 
 
-
 def _stepnav_in_process(*args: str, **_subprocess_kw) -> subprocess.CompletedProcess:
     """``stepnav ARGS...`` through ``stepnav.cli.main`` in this process, its output captured."""
     from stepnav.cli import main

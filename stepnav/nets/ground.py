@@ -22,6 +22,24 @@ from stepnav.planning.depth_field import DepthFieldConfig, project_ground
 from stepnav.planning.field_grid import FieldGrid
 
 
+def cell_coords(rows: int, cols: int) -> torch.Tensor:
+    """(1, 2, rows, cols): each cell's row and column index scaled to [-1, 1], for a conv head
+    that must know where on the grid it is."""
+    ii, jj = np.meshgrid(np.linspace(-1, 1, rows), np.linspace(-1, 1, cols), indexing="ij")
+    return torch.as_tensor(np.stack([ii, jj]), dtype=torch.float32)[None]
+
+
+def correction_head(c_in: int, width: int) -> nn.Sequential:
+    """Two 3x3 convs and a 1x1 to one logit a cell, the last layer zero: a head added to a
+    field begins by changing nothing."""
+    head = nn.Sequential(nn.Conv2d(c_in, width, 3, padding=1), nn.ReLU(inplace=True),
+                         nn.Conv2d(width, width, 3, padding=1), nn.ReLU(inplace=True),
+                         nn.Conv2d(width, 1, 1))
+    nn.init.zeros_(head[-1].weight)
+    nn.init.zeros_(head[-1].bias)
+    return head
+
+
 class GroundLift(nn.Module):
     """frame (B, 3, H, W) in [0, 1] -> field logit correction (B, rows, cols).
 
@@ -46,15 +64,8 @@ class GroundLift(nn.Module):
                              persistent=False)
         self.register_buffer("inside", torch.as_tensor(inside, dtype=torch.float32)[None, None],
                              persistent=False)
-        ii, jj = np.meshgrid(np.linspace(-1, 1, lift.rows), np.linspace(-1, 1, lift.cols),
-                             indexing="ij")
-        self.register_buffer("coords", torch.as_tensor(np.stack([ii, jj]), dtype=torch.float32)[None],
-                             persistent=False)
-        self.head = nn.Sequential(nn.Conv2d(c_in + 3, width, 3, padding=1), nn.ReLU(inplace=True),
-                                  nn.Conv2d(width, width, 3, padding=1), nn.ReLU(inplace=True),
-                                  nn.Conv2d(width, 1, 1))
-        nn.init.zeros_(self.head[-1].weight)
-        nn.init.zeros_(self.head[-1].bias)
+        self.register_buffer("coords", cell_coords(lift.rows, lift.cols), persistent=False)
+        self.head = correction_head(c_in + 3, width)
         self.shape = grid.shape
 
     def lifted(self, frame: torch.Tensor) -> torch.Tensor:

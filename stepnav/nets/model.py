@@ -126,7 +126,6 @@ class StepNavConfig:
             raise ValueError(f"field_widths must be 2 or more positive channel counts, got "
                              f"{self.field_widths!r}")
 
-
     @property
     def reads_current_frame(self) -> bool:
         """The field reads the current frame itself (``field_lift`` or ``field_readout``)."""

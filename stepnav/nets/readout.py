@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from stepnav.nets.ground import cell_coords, correction_head
 from stepnav.planning.field_grid import FieldGrid
 
 
@@ -35,16 +36,10 @@ class FrameReadout(nn.Module):
             raise ValueError(f"the field grid {grid.shape} must be divisible by coarse={coarse}")
         self.seed, self.width = seed, width
         self.readout = nn.Linear(int(np.prod(map_shape)), width * seed * seed)
-        rows, cols = grid.rows // coarse, grid.cols // coarse
-        ii, jj = np.meshgrid(np.linspace(-1, 1, rows), np.linspace(-1, 1, cols), indexing="ij")
         # computed from the configuration, not stored in checkpoints
-        self.register_buffer("coords", torch.as_tensor(np.stack([ii, jj]), dtype=torch.float32)[None],
+        self.register_buffer("coords", cell_coords(grid.rows // coarse, grid.cols // coarse),
                              persistent=False)
-        self.head = nn.Sequential(nn.Conv2d(width + 2, width, 3, padding=1), nn.ReLU(inplace=True),
-                                  nn.Conv2d(width, width, 3, padding=1), nn.ReLU(inplace=True),
-                                  nn.Conv2d(width, 1, 1))
-        nn.init.zeros_(self.head[-1].weight)
-        nn.init.zeros_(self.head[-1].bias)
+        self.head = correction_head(width + 2, width)
         self.shape = grid.shape
 
     def forward(self, feature_map: torch.Tensor) -> torch.Tensor:

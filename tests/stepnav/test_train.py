@@ -409,8 +409,9 @@ def test_a_run_killed_inside_an_epoch_resumes_to_the_weights_of_an_unbroken_run(
                   log=lambda *_: None)
     out = tmp_path / "killed.pt"
     here = str(Path(__file__).parent)
-    script = _KILLABLE_RUN.format(paths=[here, str(Path(here).parents[1])], root=str(root),
-                                  out=str(out))
+    # test_train's folder, tests/ (its fixture_data) and the repository
+    script = _KILLABLE_RUN.format(paths=[here, str(Path(here).parent), str(Path(here).parents[1])],
+                                  root=str(root), out=str(out))
     child = subprocess.Popen([sys.executable, "-c", script], env=os.environ | {
         "OMP_NUM_THREADS": "1"})
     deadline, seen = time.monotonic() + 120, None

@@ -56,5 +56,5 @@ def test_train_command_names_bad_arguments(tmp_path, stepnav_in_process):
                       ("prior.selection=best", "selection must be one of"),
                       ("field_widths=[0,8]", "field_widths must be 2 or more positive")):
         r = run("train", "--method", "stepnav", "--data", str(tmp_path), "--out",
-                 str(tmp_path / "x.pt"), "--set", bad)
+                str(tmp_path / "x.pt"), "--set", bad)
         assert r.returncode == 2 and said in r.stderr and r.stderr.count("\n") == 1, r.stderr
