@@ -9,7 +9,9 @@ walkers' island cells blocked where the field held 38% and a lift through the fl
 decoder. Here the readout is part of the model: a linear layer from the map to a coarse grid of
 channels, upsampled through convs that see the cells' coordinates, added to the field's
 logits. No camera geometry: the layer learns where each part of the map lands on the grid. Its
-last layer starts at zero, so a model warm-started with it begins where it was.
+last layer starts at zero, so a model warm-started with it begins where it was. At the
+default sizes it holds 4.7 M parameters (the linear layer, 4,608 x 1,024) and costs 37 MFLOP a
+plan, 18 of them the current frame's map, computed again from the frame.
 """
 
 from __future__ import annotations
