@@ -50,7 +50,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 PROBES = ("none", "raw", "enc2", "enc3", "flat", "ray")
-ISLAND_REACH_CELLS = 3  # bench.offline's "in the way": within 0.375 m of the label's cells
 
 
 def subset_dataset(data, every_traj: int, out) -> int:
@@ -78,9 +77,9 @@ def cache(model, ds, indices, batch: int = 64) -> dict:
     """The frozen model's field logits and the current frame's inputs for each probe, with the
     label, the seen cells and the islands in the way of each sample."""
     import torch
-    from scipy import ndimage
     from torch.utils.data import DataLoader, Subset
 
+    from bench.offline import islands_in_the_way
     from stepnav.nets.images import batch_frames
     from stepnav.planning.islands import blocked_islands
 
@@ -110,7 +109,7 @@ def cache(model, ds, indices, batch: int = 64) -> dict:
         label = got["label"][n].numpy()
         whole = np.zeros(label.shape, bool) if occ is None else \
             blocked_islands(ds.label(i)[0], occ, ds.cfg.grid)
-        isl = whole & got["seen"][n].numpy() & ndimage.binary_dilation(label, iterations=ISLAND_REACH_CELLS)
+        isl = islands_in_the_way(whole, label, got["seen"][n].numpy())  # as bench.offline counts
         islands.append(isl)
         centres.append(island_centres(whole, isl))
     got["islands"] = torch.as_tensor(np.stack(islands))
@@ -166,7 +165,7 @@ def build_probe(kind: str, grid, image_size: int, last_channels: int = 128):
         coarse = F.avg_pool2d(logits[:, None], 2)
         extra = [coarse, lift.inside.expand(b, -1, -1, -1), lift.coords.expand(b, -1, -1, -1)]
         if kind == "raw":
-            x = lift.body((c["frame"][idx].float() / 255 - 0.5) * 2.0)
+            x = lift.body((c["frame"][idx].float() / 255 - 0.5) * 2.0)  # GroundLift.lifted's
         elif kind in ("enc2", "enc3"):
             x = c[kind][idx].float()
         elif kind == "ray":
@@ -177,9 +176,7 @@ def build_probe(kind: str, grid, image_size: int, last_channels: int = 128):
             extra.insert(0, F.interpolate(grid8, size=lift.inside.shape[-2:], mode="bilinear",
                                           align_corners=False))
         elif kind != "none":
-            where = lift.where.expand(b, -1, -1, -1)
-            extra.insert(0, F.grid_sample(x, where, mode="bilinear", padding_mode="zeros",
-                                          align_corners=False) * lift.inside)
+            extra.insert(0, lift.at_floor_points(x))
         out = lift.head(torch.cat(extra, dim=1))
         return logits + F.interpolate(out, size=lift.shape, mode="bilinear",
                                       align_corners=False)[:, 0]

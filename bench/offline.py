@@ -39,6 +39,13 @@ from stepnav.arguments import comma_list, method_names
 ISLAND_REACH_CELLS = 3  # an island this close to the label's cells (0.375 m) is in the way
 
 
+def islands_in_the_way(islands: np.ndarray, label: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """The island cells in view and in the way: seen, and beside the label's cells (a success
+    field's label is 0 off the goal's corridors, where any field holds an island blocked at no
+    merit)."""
+    return islands & seen & ndimage.binary_dilation(label, iterations=ISLAND_REACH_CELLS)
+
+
 def _synthetic(field_shape: tuple[int, int], seed: int = 0, size: int = 96):
     from stepnav.plan import PolicyObservation
 
@@ -77,10 +84,8 @@ def _observations(ds, count, every: int = 1):
                                goal_position=np.asarray(s["goal_position"], np.float64),
                                speed=float(s["speed"]), field=np.asarray(s["clearance"]))
         label = np.asarray(s["field_label"])[0].astype(bool)
-        # the islands in view in the way: beside the label's cells (a success field's label is 0
-        # off the goal's corridors, where any field holds an island blocked at no merit)
-        islands = None if occ is None else blocked_islands(ds.label(i)[0], occ, ds.cfg.grid) \
-            & seen & ndimage.binary_dilation(label, iterations=ISLAND_REACH_CELLS)
+        islands = None if occ is None else \
+            islands_in_the_way(blocked_islands(ds.label(i)[0], occ, ds.cfg.grid), label, seen)
         out.append((ob, np.asarray(s["waypoints"]), occ, label, seen, islands))
     return out
 

@@ -71,7 +71,11 @@ class GroundLift(nn.Module):
     def lifted(self, frame: torch.Tensor) -> torch.Tensor:
         """(B, C, rows / coarse, cols / coarse): the frame's feature map at each cell's floor
         point, zero where the camera does not see the floor."""
-        x = self.body((frame - 0.5) * 2.0)
+        return self.at_floor_points(self.body((frame - 0.5) * 2.0))
+
+    def at_floor_points(self, x: torch.Tensor) -> torch.Tensor:
+        """An image-space map (B, C, h, w) sampled at each lift cell's floor point (any h, w:
+        the points are in [-1, 1] image coordinates), zero where the floor is out of view."""
         where = self.where.expand(x.shape[0], -1, -1, -1).to(x.dtype)
         return F.grid_sample(x, where, mode="bilinear", padding_mode="zeros",
                              align_corners=False) * self.inside.to(x.dtype)
