@@ -17,7 +17,9 @@ a stage's ``sets = ["model", "augment"]`` puts those lists, in order, before its
 (the stage's arguments, and so its fingerprint, are the expanded ones).
 
 Each stage has a fingerprint: a hash of its command and arguments, of the fingerprints of the
-stages it names, and for ``train`` of every collection into its dataset so far. A finished
+stages it names, of the bytes of every committed file it reads in place of a stage (``init =
+"checkpoints/stepnav-sim.pt"``: a recipe that goes on from another's shipped model; of a
+``checkpoints`` folder, the driver's file), and for ``train`` of every collection into its dataset so far. A finished
 stage leaves a record (``stages/STAGE.json``: fingerprint, command line, the commit of the code
 it ran, asked of its own interpreter in the runner's folder, and wall time);
 a rerun skips a stage whose record matches, and reruns a stage that was cut off (no record),
@@ -43,6 +45,8 @@ from pathlib import Path
 from stepnav.atomic import write_text
 
 COMMANDS = ("collect", "train", "ship")
+# Arguments that name a model to read: a path there (not "@STAGE") is fingerprinted by content.
+MODEL_INPUTS = ("init", "warm_start", "checkpoint", "checkpoints")
 # Arguments the runner sets itself: a recipe that sets them would write outside its folder.
 RESERVED = {"collect": ("out",), "train": ("data", "out"), "ship": ()}
 STAGES_DIR = "stages"
@@ -213,6 +217,9 @@ class Runner:
                                if s.command == "collect" and s.dataset == stage.dataset})
             payload = {"command": stage.command, "args": stage.args, "dataset": stage.dataset,
                        "method": self.recipe.method, "inputs": inputs}
+            files = _input_files(stage)
+            if files:  # only then, so that the fingerprints of recipes without them stay
+                payload["files"] = files
             prints[stage.name] = hashlib.sha256(
                 json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
         return prints
@@ -367,6 +374,25 @@ class Runner:
                 f"`{self.recipe.name}`, fingerprint `{_recipe_print(prints)}`), stage by stage:\n\n"
                 "| stage | command | fingerprint | commit | wall s | last train / val loss |\n"
                 "|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n" + words)
+
+
+def _input_files(stage: Stage) -> dict[str, str]:
+    """The SHA-256 of every file a stage reads by path in ``MODEL_INPUTS``, by path (of a
+    driver's ``checkpoints`` folder, the driver's own checkpoint); a path that does not exist
+    is left to the command to refuse."""
+    digests = {}
+    for key in MODEL_INPUTS:
+        value = stage.args.get(key)
+        if not isinstance(value, str) or value.startswith("@"):
+            continue
+        path = Path(value)
+        if key == "checkpoints":
+            from stepnav.methods import checkpoint_path
+
+            path = checkpoint_path(str(stage.args.get("driver", "expert")), path)
+        if path.is_file():
+            digests[str(path)] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return digests
 
 
 def _recipe_print(prints: dict[str, str]) -> str:

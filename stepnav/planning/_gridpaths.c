@@ -14,6 +14,8 @@
  *   reference calls ndarray.sum.
  * - relax() is relax_plan's loop: each float64 operation of its numpy expressions, in their
  *   order and association (built without FMA contraction, so each rounds as numpy's does).
+ * - visible() is field_grid.visible_cells_reference's ray casting, ray by ray: the same points
+ *   (the rays' cosines and sines come from numpy), the same cells, the same first hit.
  *
  * Arrays come in through the buffer protocol (no numpy headers: the build environment has none).
  * A grid() capsule holds the checked neighbour table and the work buffers of one graph; the GIL
@@ -100,7 +102,8 @@ static Grid *grid_of(PyObject *capsule) {
 }
 
 typedef struct { const char *name, *codes; Py_ssize_t itemsize; } Kind;
-static const Kind FLOAT64 = {"float64", "d", 8}, INT64 = {"int64", "lq", 8}, INT32 = {"int32", "i", 4};
+static const Kind FLOAT64 = {"float64", "d", 8}, INT64 = {"int64", "lq", 8}, INT32 = {"int32", "i", 4},
+                  UINT8 = {"uint8", "B?", 1};
 
 /* A C-contiguous buffer of `kind` with `count` items (any number where count < 0);
  * ValueError naming `name` otherwise. */
@@ -941,7 +944,73 @@ done:
     Py_RETURN_NONE;
 }
 
+/* visible(occupied, grid, origins, cos, sin, radii, seen): for each view v (origins (n, 2)) and
+ * each of its rays (cos, sin (n, rays)), the points origin + direction * radius at every radius,
+ * as visible_cells_reference forms them: a point inside the grid is seen until the ray's first
+ * occupied cell, which is seen too; points outside neither count nor block. Sets seen's cells
+ * to 1 (rows * cols uint8), leaving the others as they are. */
+static PyObject *py_visible(PyObject *self, PyObject *args) {
+    PyObject *occ_obj, *grid, *o_obj, *c_obj, *s_obj, *r_obj, *seen_obj;
+    if (!PyArg_ParseTuple(args, "OO!OOOOO:visible", &occ_obj, &PyTuple_Type, &grid, &o_obj,
+                          &c_obj, &s_obj, &r_obj, &seen_obj))
+        return NULL;
+    Relax g;
+    if (relax_grid(&g, grid) < 0) return NULL;
+    Py_buffer b[6];
+    int held = 0, rc = -1;
+    if (get_array(occ_obj, "occupied", UINT8, g.rows * g.cols, 0, &b[held]) < 0) goto done;
+    held++;
+    if (get_array(o_obj, "origins", FLOAT64, -1, 0, &b[held]) < 0) goto done;
+    held++;
+    Py_ssize_t n = b[1].len / 16;
+    if (b[1].len % 16) {
+        PyErr_SetString(PyExc_ValueError, "origins must have shape (n, 2)");
+        goto done;
+    }
+    if (get_array(c_obj, "cos", FLOAT64, -1, 0, &b[held]) < 0) goto done;
+    held++;
+    if (get_array(s_obj, "sin", FLOAT64, b[2].len / 8, 0, &b[held]) < 0) goto done;
+    held++;
+    if (n == 0 ? b[2].len != 0 : (b[2].len / 8) % n) {
+        PyErr_SetString(PyExc_ValueError, "cos and sin must have shape (n, rays)");
+        goto done;
+    }
+    if (get_array(r_obj, "radii", FLOAT64, -1, 0, &b[held]) < 0) goto done;
+    held++;
+    if (get_array(seen_obj, "seen", UINT8, g.rows * g.cols, 1, &b[held]) < 0) goto done;
+    held++;
+    const uint8_t *occ = b[0].buf;
+    const double *org = b[1].buf, *cs = b[2].buf, *sn = b[3].buf, *rad = b[4].buf;
+    uint8_t *seen = b[5].buf;
+    Py_ssize_t rays = n ? b[2].len / 8 / n : 0, m = b[4].len / 8;
+    for (Py_ssize_t v = 0; v < n; v++) {
+        double x = org[2 * v], y = org[2 * v + 1];
+        for (Py_ssize_t k = 0; k < rays; k++) {
+            double c = cs[v * rays + k], s = sn[v * rays + k];
+            for (Py_ssize_t j = 0; j < m; j++) {
+                /* numpy's order: the offset first, then the origin; fractional, then floor */
+                double tx = c * rad[j], ty = s * rad[j];
+                double px = x + tx, py = y + ty;
+                double fr = floor(((px - g.x_min) / g.dx - 0.5) + 0.5);
+                double fc = floor(((py - g.y_min) / g.dy - 0.5) + 0.5);
+                if (!(fr >= 0 && fr < (double)g.rows && fc >= 0 && fc < (double)g.cols)) continue;
+                Py_ssize_t cell = (Py_ssize_t)fr * g.cols + (Py_ssize_t)fc;
+                seen[cell] = 1;
+                if (occ[cell]) break;  /* the first occupied cell is seen and ends the ray */
+            }
+        }
+    }
+    rc = 0;
+done:
+    while (held > 0) PyBuffer_Release(&b[--held]);
+    if (rc < 0) return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
+    {"visible", py_visible, METH_VARARGS,
+     "visible(occupied, grid, origins, cos, sin, radii, seen): marks in seen (rows * cols uint8)\n"
+     "the cells the rays see, as field_grid.visible_cells_reference does."},
     {"grid", py_grid, METH_VARARGS,
      "grid(nbr) -> capsule: the checked (n, 8) int64 neighbour table and work buffers."},
     {"slot_weights", py_slot_weights, METH_VARARGS,

@@ -192,20 +192,49 @@ class FieldGrid:
                 "y_max": self.y_max, "rows": int(self.rows), "cols": int(self.cols)}
 
 
-def visible_cells(occupied: np.ndarray, grid: FieldGrid, viewpoints: np.ndarray,
-                  fov_deg: float = 90.0, rays: int = 128) -> np.ndarray:
-    """(rows, cols) bool: the cells of ``grid`` a camera sees from any of ``viewpoints`` (n, 3)
-    x, y, yaw in the grid's frame, over a horizontal field of view ``fov_deg``, with
-    ``occupied`` (rows, cols) blocking the view beyond the first occupied cell on each ray (that
-    cell itself is seen). Rays are cast every half cell out to the grid's far corner."""
+def _rays(occupied, grid: FieldGrid, viewpoints, fov_deg: float):
+    """The checked occupancy, the views (n, 3), the radii along a ray and the half field of
+    view of ``visible_cells``."""
     occupied = np.asarray(occupied, dtype=bool)
     if occupied.shape != grid.shape:
         raise ValueError(f"occupied must have shape {grid.shape}, got {occupied.shape}")
     views = np.asarray(viewpoints, dtype=np.float64).reshape(-1, 3)
     step = 0.5 * min(grid.dx, grid.dy)
     reach = float(np.hypot(grid.x_max - grid.x_min, grid.y_max - grid.y_min))
-    r = np.arange(1, int(reach / step) + 1) * step
-    half = np.radians(fov_deg) / 2
+    return occupied, views, np.arange(1, int(reach / step) + 1) * step, np.radians(fov_deg) / 2
+
+
+def visible_cells(occupied: np.ndarray, grid: FieldGrid, viewpoints: np.ndarray,
+                  fov_deg: float = 90.0, rays: int = 128) -> np.ndarray:
+    """(rows, cols) bool: the cells of ``grid`` a camera sees from any of ``viewpoints`` (n, 3)
+    x, y, yaw in the grid's frame, over a horizontal field of view ``fov_deg``, with
+    ``occupied`` (rows, cols) blocking the view beyond the first occupied cell on each ray (that
+    cell itself is seen). Rays are cast every half cell out to the grid's far corner.
+
+    The rays run in the compiled kernel (``_gridpaths.visible``) wherever ``prior.compiled()``,
+    with the same cells as ``visible_cells_reference`` (tested): a training sample's visibility
+    took 2 to 4 ms of its 7 to 11 in numpy."""
+    from stepnav.planning import prior  # field_grid is below prior: imported when called
+
+    if not prior.compiled():
+        return visible_cells_reference(occupied, grid, viewpoints, fov_deg, rays)
+    occupied, views, r, half = _rays(occupied, grid, viewpoints, fov_deg)
+    # the directions as the reference forms them, view by view, in numpy
+    angles = [yaw + np.linspace(-half, half, rays) for yaw in views[:, 2]]
+    cos = np.ascontiguousarray([np.cos(a) for a in angles], np.float64).reshape(len(views), rays)
+    sin = np.ascontiguousarray([np.sin(a) for a in angles], np.float64).reshape(len(views), rays)
+    seen = np.zeros(grid.rows * grid.cols, np.uint8)
+    constants = (grid.x_min, grid.y_min, grid.dx, grid.dy, grid.rows, grid.cols)
+    prior._gridpaths.visible(np.ascontiguousarray(occupied, np.uint8), constants,
+                             np.ascontiguousarray(views[:, :2]), cos, sin, r, seen)
+    return seen.reshape(grid.shape).astype(bool)
+
+
+def visible_cells_reference(occupied: np.ndarray, grid: FieldGrid, viewpoints: np.ndarray,
+                            fov_deg: float = 90.0, rays: int = 128) -> np.ndarray:
+    """``visible_cells`` in numpy: the reference the kernel is tested against, and the fallback
+    where it was not built."""
+    occupied, views, r, half = _rays(occupied, grid, viewpoints, fov_deg)
     seen = np.zeros(grid.rows * grid.cols, bool)
     for x, y, yaw in views:
         angles = yaw + np.linspace(-half, half, rays)

@@ -28,7 +28,7 @@ import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from stepnav.planning.field_grid import FieldGrid
-from stepnav.planning.prior import GridGraph
+from stepnav.planning.prior import GridGraph, compiled, shortest_tree
 
 
 # what a field learns: the reachable free space (the shipped models), or this success field
@@ -68,9 +68,12 @@ class SuccessField:
         # one unit of cost a metre on free cells; edges touching any other cell are dropped
         cost = np.where(f, 1.0, np.inf)
         w = self.graph.slot_weights(cost)
-        m = self.graph.matrix(cost, w_slot=np.where(np.isfinite(w), w, 0.0))
-        m.eliminate_zeros()
-        d = dijkstra(m, indices=cell)
+        if compiled():  # the kernel's search never takes an infinite edge: the same distances
+            d = shortest_tree(self.graph, w, cell)[0]
+        else:
+            m = self.graph.matrix(cost, w_slot=np.where(np.isfinite(w), w, 0.0))
+            m.eliminate_zeros()
+            d = dijkstra(m, indices=cell)
         d[~f] = np.inf
         return d
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from sim.pipelines.recipe import RecipeError, Runner, load
+from sim.pipelines.recipe import RecipeError, Runner, _input_files, load
 
 TINY = """
 name = "tiny"
@@ -192,6 +192,39 @@ def test_the_shipped_recipe_loads_and_chains_its_rounds():
     starts = [s.args.get("start", 0) for s in recipe.stages if s.command == "collect"
               and s.args.get("split") == "train"]
     assert len(set(starts)) == len(starts)  # no round reuses another's seeds
+
+
+def test_a_model_read_by_path_is_fingerprinted_by_its_bytes(tmp_path):
+    model = tmp_path / "checkpoints" / "stepnav-sim.pt"
+    model.parent.mkdir()
+    model.write_bytes(b"first")
+    path = tmp_path / "next.toml"
+    path.write_text('name = "next"\nmethod = "stepnav"\n[[stages]]\nname = "drive"\ncommand = '
+                    f'"collect"\nargs = {{ driver = "stepnav", checkpoints = "{model.parent}" }}\n'
+                    '[[stages]]\nname = "tune"\ncommand = "train"\n'
+                    f'args = {{ init = "{model}", epochs = 1 }}\n')
+    runner = Runner(load(path), tmp_path / "work")
+    before = runner.fingerprints()
+    (model.parent / "other-sim.pt").write_bytes(b"another method's model")
+    assert runner.fingerprints() == before  # a driver's folder counts by the driver's file
+    model.write_bytes(b"second")
+    after = runner.fingerprints()
+    assert after["drive"] != before["drive"] and after["tune"] != before["tune"]
+
+
+def test_the_readout_recipe_goes_on_from_the_shipped_model_one_change_apart():
+    root = Path(__file__).resolve().parents[2]
+    recipe = load(root / "recipes" / "stepnav-sim-readout.toml")
+    shipped = load(root / "recipes" / "stepnav-sim.toml").stage("train3")
+    control, readout = recipe.stage("train-control"), recipe.stage("train-readout")
+    assert control.args["init"] == readout.args["warm_start"] == "checkpoints/stepnav-sim.pt"
+    assert control.args["set"] == shipped.args["set"]  # an --init run keeps the config
+    assert readout.args["set"] == control.args["set"] + ["field_readout=true"]
+    same = {k: v for k, v in control.args.items() if k not in ("init", "set")}
+    assert same == {k: v for k, v in readout.args.items() if k not in ("warm_start", "set")}
+    runner = Runner(recipe, "runs/x")
+    assert "--checkpoints checkpoints" in " ".join(runner.argv(recipe.stage("dagger4")))
+    assert list(_input_files(control)) == ["checkpoints/stepnav-sim.pt"]  # read from the root
 
 
 def test_a_stage_run_from_a_dirty_tree_is_said_in_words_on_the_card(tmp_path):

@@ -98,3 +98,25 @@ def test_visible_cells_stop_at_the_first_wall_and_outside_the_view():
     assert both[i, j] and (both >= seen).all()
     with pytest.raises(ValueError, match="occupied"):
         visible_cells(np.zeros((3, 3), bool), grid, [(0.0, 0.0, 0.0)])
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_visible_cells_compiled_see_the_references_cells_exactly(compiled, monkeypatch):
+    from stepnav.planning import field_grid, prior
+
+    if compiled and not prior.compiled():
+        pytest.skip("the kernel is not built here")
+    monkeypatch.setattr(prior, "use_compiled", compiled)
+    grid, rng = FieldGrid(), np.random.default_rng(0)
+    for _ in range(100):
+        occupied = rng.random(grid.shape) < rng.uniform(0.0, 0.3)
+        n = int(rng.integers(1, 6))
+        # viewpoints inside and outside the grid, in every direction
+        views = np.c_[rng.uniform(grid.x_min - 2, grid.x_max + 2, n),
+                      rng.uniform(grid.y_min - 2, grid.y_max + 2, n), rng.uniform(-4, 4, n)]
+        fov = rng.uniform(60, 120)
+        seen = field_grid.visible_cells(occupied, grid, views, fov)
+        assert seen.dtype == bool and seen.shape == grid.shape
+        assert np.array_equal(seen, field_grid.visible_cells_reference(occupied, grid, views, fov))
+    empty = field_grid.visible_cells(np.zeros(grid.shape, bool), grid, np.zeros((0, 3)))
+    assert not empty.any()

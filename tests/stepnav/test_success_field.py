@@ -2,6 +2,7 @@
 demonstration's own cells; and the loader's samples that train on it."""
 
 import numpy as np
+import pytest
 
 from stepnav.planning.field_grid import FieldGrid
 from stepnav.planning.prior import label_distance
@@ -119,3 +120,23 @@ def test_samples_train_on_the_success_field_and_the_barrier_keeps_the_free_space
         assert s["field_label"][0].sum() < f["field_label"][0].sum()
         np.testing.assert_array_equal(s["signed_distance"], label_distance(labels[t, 0], g))
         np.testing.assert_array_equal(s["signed_distance"], f["signed_distance"])
+
+
+def test_the_compiled_search_gives_the_references_labels_to_the_last_bit(monkeypatch):
+    from scipy.ndimage import binary_dilation
+
+    from stepnav.planning import prior
+
+    if not prior.compiled():
+        pytest.skip("the kernel is not built here")
+    field, rng = SuccessField(FieldGrid()), np.random.default_rng(1)
+    for _ in range(40):
+        # blobs of obstacles, some free space cut off from the robot, goals on and off the grid
+        free = ~binary_dilation(rng.random(field.grid.shape) < 0.02, iterations=2)
+        goal = rng.uniform([-3.0, -6.0], [10.0, 6.0])
+        demo = np.cumsum(rng.normal(0.2, 0.1, (20, 2)), axis=0)
+        monkeypatch.setattr(prior, "use_compiled", True)
+        fast, d_fast = field.label(free, goal, demo), field.distances(free, field.source)
+        monkeypatch.setattr(prior, "use_compiled", False)
+        slow, d_slow = field.label(free, goal, demo), field.distances(free, field.source)
+        assert np.array_equal(fast, slow) and np.array_equal(d_fast, d_slow)
