@@ -118,6 +118,24 @@ def field_probe_args(tmp_path: Path) -> list[str]:
             "--every-traj", "1", "--epochs", "1", "--probes", "none,enc2", "--threads", "1", "--json"]
 
 
+def check_loader(out: str) -> None:
+    report = last_json(out)
+    assert report["same_samples"] is True and report["samples"] == 8
+    assert positive(report["rows"]["compiled"]["median_ms"],
+                    report["rows"]["reference"]["median_ms"],
+                    report["ratio_reference_over_compiled"]["median"])
+
+
+def loader_args(tmp_path: Path) -> list[str]:
+    """One real drive (its sidecar's occupancy is what the visibility rays read)."""
+    data = tmp_path / "data"
+    subprocess.run([sys.executable, "-m", "stepnav.cli", "collect", "--kinds", "indoor",
+                    "--episodes", "1", "--out", str(data), "--no-progress"], check=True,
+                   capture_output=True, timeout=300, cwd=ROOT,
+                   env={**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"})
+    return ["--data", str(data), "--samples", "8", "--rounds", "1", "--json"]
+
+
 BENCHMARKS = {
     "simulator": (["--repeats", "1", "--closed-loop", "stepnav,expert", "--episodes", "1",
                    "--kinds", "indoor", "--max-plans", "8", "--threads", "1", "--json"],
@@ -135,6 +153,7 @@ BENCHMARKS = {
     "prior": (["--scenes", "1", "--poses", "1", "--random", "1", "--rounds", "2", "--warmup", "0",
                "--json"], check_prior),
     "field_probe": (field_probe_args, check_field_probe),  # its arguments: a dataset written here
+    "loader": (loader_args, check_loader),
     "scaleout": (["--episodes", "1", "--workers", "1", "--max-plans", "8",
                   "--backends", "local,ray" if RAY else "local", "--json"], check_scaleout),
 }
