@@ -222,6 +222,13 @@ def test_the_readout_recipe_goes_on_from_the_shipped_model_one_change_apart():
     assert readout.args["set"] == control.args["set"] + ["field_readout=true"]
     same = {k: v for k, v in control.args.items() if k not in ("init", "set")}
     assert same == {k: v for k, v in readout.args.items() if k not in ("warm_start", "set")}
+    augment = recipe.stage("train-augment")  # the augmentation's strengths alone differ
+    assert augment.args["warm_start"] == "checkpoints/stepnav-sim.pt"
+    assert same == {k: v for k, v in augment.args.items() if k not in ("warm_start", "set")}
+    changed = [(a, b) for a, b in zip(control.args["set"], augment.args["set"]) if a != b]
+    assert len(augment.args["set"]) == len(control.args["set"]) and changed
+    assert all(a.startswith("augment.") and a.split("=")[0] == b.split("=")[0]
+               and float(b.split("=")[1]) > float(a.split("=")[1]) for a, b in changed)
     runner = Runner(recipe, "runs/x")
     assert "--checkpoints checkpoints" in " ".join(runner.argv(recipe.stage("dagger4")))
     assert list(_input_files(control)) == ["checkpoints/stepnav-sim.pt"]  # read from the root
