@@ -22,12 +22,12 @@ stages it names, of the bytes of every committed file it reads in place of a sta
 ``checkpoints`` folder, the driver's file), and for ``train`` of every collection into its
 dataset so far. A finished stage leaves a record (``stages/STAGE.json``: fingerprint, command
 line, the commit of the code it ran, asked of its own interpreter in the runner's folder, and
-wall time); a rerun skips a stage whose record matches, and reruns a stage that was cut off (no record),
-which resumes by itself: collection skips the episodes it logged, training continues from its
-checkpoint. So a recipe spans as many working sessions as it needs. A stage whose arguments
-changed after it ran is redone from scratch (``train``, ``ship``), or refused (``collect``: its
-trajectories are mixed into a dataset that later stages read, so the error says to start a new
-work folder).
+wall time); a rerun skips a stage whose record matches, and reruns a stage that was cut off
+(no record), which resumes by itself: collection skips the episodes it logged, training
+continues from its checkpoint. So a recipe spans as many working sessions as it needs. A
+stage whose arguments (or input files) changed after it ran is redone from scratch (``train``,
+``ship``), or refused (``collect``: its trajectories are mixed into a dataset that later stages
+read, so the error says to start a new work folder).
 """
 
 from __future__ import annotations
