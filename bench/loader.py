@@ -6,7 +6,7 @@
 Times ``TrajectoryDataset.__getitem__`` for the model config of ``--checkpoint`` (its label
 target, visibility and priors) on ``--samples`` samples spread over the train split, two ways:
 ``compiled``, as training runs now, and ``reference``, the visibility rays in numpy and the
-success field's searches in scipy (``field_grid.visible_cells_reference``, the scipy branch of
+success field's searches in scipy (``visibility.visible_cells_reference``, the scipy branch of
 ``SuccessField.distances``), as they ran before the kernel took them; the prior's searches are
 compiled in both. Each sample's priors are extracted anew on every load (a first epoch's work:
 the dataset keeps them after). Interleaved, one thread: each round loads every sample once each
@@ -39,11 +39,11 @@ WAYS = ("compiled", "reference")
 def reference_labels():
     """The visibility and the success field's searches as they ran before the kernel took them
     (the prior's searches stay compiled)."""
-    from stepnav.planning import field_grid, success_field
+    from stepnav.planning import success_field, visibility
     from stepnav.training import data
 
     saved = data.visible_cells, success_field.compiled
-    data.visible_cells, success_field.compiled = field_grid.visible_cells_reference, lambda: False
+    data.visible_cells, success_field.compiled = visibility.visible_cells_reference, lambda: False
     try:
         yield
     finally:

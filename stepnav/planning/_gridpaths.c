@@ -14,7 +14,7 @@
  *   reference calls ndarray.sum.
  * - relax() is relax_plan's loop: each float64 operation of its numpy expressions, in their
  *   order and association (built without FMA contraction, so each rounds as numpy's does).
- * - visible() is field_grid.visible_cells_reference's ray casting, ray by ray: the same points
+ * - visible() is visibility.visible_cells_reference's ray casting, ray by ray: the same points
  *   (the rays' cosines and sines come from numpy), the same cells, the same first hit.
  *
  * Arrays come in through the buffer protocol (no numpy headers: the build environment has none).
@@ -1010,7 +1010,7 @@ done:
 static PyMethodDef methods[] = {
     {"visible", py_visible, METH_VARARGS,
      "visible(occupied, grid, origins, cos, sin, radii, seen): marks in seen (rows * cols uint8)\n"
-     "the cells the rays see, as field_grid.visible_cells_reference does."},
+     "the cells the rays see, as visibility.visible_cells_reference does."},
     {"grid", py_grid, METH_VARARGS,
      "grid(nbr) -> capsule: the checked (n, 8) int64 neighbour table and work buffers."},
     {"slot_weights", py_slot_weights, METH_VARARGS,

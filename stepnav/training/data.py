@@ -88,7 +88,8 @@ import numpy as np
 
 from stepnav.nets.images import resize_frames
 from stepnav.plan import GOAL_RANGE_M, PlanSpec
-from stepnav.planning.field_grid import FieldGrid, visible_cells
+from stepnav.planning.field_grid import FieldGrid
+from stepnav.planning.visibility import visible_cells
 from stepnav.planning.geometry import resample_arclength, to_robot_frame
 from stepnav.planning.islands import blocked_islands
 from stepnav.planning.prior import PriorConfig, PriorExtractor, label_distance, label_field
@@ -492,7 +493,7 @@ class TrajectoryDataset:
 
     def visible(self, i: int, ctx_idx: np.ndarray) -> np.ndarray:
         """(H, W) uint8: the cells that some context frame's camera sees, on the occupancy at
-        the sample's frame (``stepnav.planning.field_grid.visible_cells``); all ones without
+        the sample's frame (``stepnav.planning.visibility.visible_cells``); all ones without
         ``visibility`` or without an occupancy in the sidecar."""
         cfg = self.cfg
         occ = self.occupancy(i) if cfg.visibility else None
