@@ -6,10 +6,10 @@
 Times ``TrajectoryDataset.__getitem__`` for the model config of ``--checkpoint`` (its label
 target, visibility and priors) on ``--samples`` samples spread over the train split, two ways:
 ``compiled``, as training runs now, and ``reference``, the visibility rays in numpy and the
-success field's searches in scipy (``visibility.visible_cells_reference``, the scipy branch of
-``SuccessField.distances``), as they ran before the kernel took them; the prior's searches are
-compiled in both. Each sample's priors are extracted anew on every load (a first epoch's work:
-the dataset keeps them after). Interleaved, one thread: each round loads every sample once each
+success field's searches in scipy (``visibility.visible_cells_reference``, and the scipy branch
+of ``prior.shortest_tree`` under ``SuccessField.distances``), as they ran before the kernel took
+them; the prior's searches are compiled in both. Each sample's priors are extracted anew on
+every load (a first epoch's work: the dataset keeps them after). Interleaved, one thread: each round loads every sample once each
 way, the samples in an order shuffled anew per round and each sample's two loads back to back
 in a random order. Reports each way's median and p95 per sample and the reference's time over
 the compiled per round (its total), median and quartiles; checks both give the same arrays.
@@ -39,15 +39,22 @@ WAYS = ("compiled", "reference")
 def reference_labels():
     """The visibility and the success field's searches as they ran before the kernel took them
     (the prior's searches stay compiled)."""
-    from stepnav.planning import success_field, visibility
+    from stepnav.planning import prior, success_field, visibility
     from stepnav.training import data
 
-    saved = data.visible_cells, success_field.compiled
-    data.visible_cells, success_field.compiled = visibility.visible_cells_reference, lambda: False
+    def scipy_tree(*args, **kw):  # the success field's searches alone on scipy
+        prior.use_compiled = False
+        try:
+            return prior.shortest_tree(*args, **kw)
+        finally:
+            prior.use_compiled = True
+
+    saved = data.visible_cells, success_field.shortest_tree
+    data.visible_cells, success_field.shortest_tree = visibility.visible_cells_reference, scipy_tree
     try:
         yield
     finally:
-        data.visible_cells, success_field.compiled = saved
+        data.visible_cells, success_field.shortest_tree = saved
 
 
 def load_ms(ds, i: int, way: str) -> tuple[float, dict]:

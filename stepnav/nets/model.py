@@ -131,6 +131,11 @@ class StepNavConfig:
         """The field reads the current frame itself (``field_lift`` or ``field_readout``)."""
         return self.field_lift or self.field_readout
 
+    @property
+    def frame_reader(self) -> str:
+        """Which option reads the current frame, for errors: ``field_lift`` or ``field_readout``."""
+        return "field_lift" if self.field_lift else "field_readout"
+
 
 class StepNavModel(nn.Module):
     def __init__(self, cfg: StepNavConfig = StepNavConfig(), norm: Normalisation = Normalisation()):
@@ -145,8 +150,7 @@ class StepNavModel(nn.Module):
         self.fuse = nn.Sequential(nn.Linear(fused, 2 * cfg.cond_dim), nn.SiLU(),
                                   nn.Linear(2 * cfg.cond_dim, cfg.cond_dim))
         if cfg.reads_current_frame and cfg.field_kind != "learned":
-            which = "field_lift" if cfg.field_lift else "field_readout"
-            raise ValueError(f"{which} corrects a learned field: it needs field_kind='learned'")
+            raise ValueError(f"{cfg.frame_reader} corrects a learned field: it needs field_kind='learned'")
         # the correction of the field from the current frame (``self.ground``, either kind)
         self.ground = None
         if cfg.field_lift:
@@ -185,8 +189,7 @@ class StepNavModel(nn.Module):
         current frame as the encoder saw it, when the field reads it (lift or readout)."""
         if "features" in batch:
             if self.ground is not None:
-                which = "field_lift" if self.cfg.field_lift else "field_readout"
-                raise ValueError(f"{which} reads the current frame, and a frozen encoder's "
+                raise ValueError(f"{self.cfg.frame_reader} reads the current frame, and a frozen encoder's "
                                  "cached features hold no frames: train it without "
                                  "--freeze-encoder")
             return batch["features"], batch

@@ -25,10 +25,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse.csgraph import dijkstra
 
 from stepnav.planning.field_grid import FieldGrid
-from stepnav.planning.prior import GridGraph, compiled, shortest_tree
+from stepnav.planning.prior import GridGraph, shortest_tree
 
 
 # what a field learns: the reachable free space (the shipped models), or this success field
@@ -67,13 +66,8 @@ class SuccessField:
         f = free.ravel()
         # one unit of cost a metre on free cells; edges touching any other cell are dropped
         cost = np.where(f, 1.0, np.inf)
-        w = self.graph.slot_weights(cost)
-        if compiled():  # the kernel's search never takes an infinite edge: the same distances
-            d = shortest_tree(self.graph, w, cell)[0]
-        else:
-            m = self.graph.matrix(cost, w_slot=np.where(np.isfinite(w), w, 0.0))
-            m.eliminate_zeros()
-            d = dijkstra(m, indices=cell)
+        # the prior's search (compiled where built): no path takes an infinite edge
+        d = shortest_tree(self.graph, self.graph.slot_weights(cost), cell)[0]
         d[~f] = np.inf
         return d
 
