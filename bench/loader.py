@@ -9,11 +9,12 @@ target, visibility and priors) on ``--samples`` samples spread over the train sp
 success field's searches in scipy (``visibility.visible_cells_reference``, and the scipy branch
 of ``prior.shortest_tree`` under ``SuccessField.distances``), as they ran before the kernel took
 them; the prior's searches are compiled in both. Each sample's priors are extracted anew on
-every load (a first epoch's work: the dataset keeps them after). Interleaved, one thread: each round loads every sample once each
-way, the samples in an order shuffled anew per round and each sample's two loads back to back
-in a random order. Reports each way's median and p95 per sample and the reference's time over
-the compiled per round (its total), median and quartiles; checks both give the same arrays.
-The load average is taken at the start and the end. ``--json`` prints one JSON object last.
+every load (a first epoch's work: the dataset keeps them after). Interleaved, one thread: each
+round loads every sample once each way, the samples in an order shuffled anew per round and
+each sample's two loads back to back in a random order. Reports each way's median and p95 per
+sample and the reference's time over the compiled per round (its total), median and
+quartiles; checks both give the same arrays. The load average is taken at the start and the
+end. ``--json`` prints one JSON object last.
 """
 
 from __future__ import annotations
